@@ -1,0 +1,132 @@
+"""Parameters of the scene-memory factor.
+
+`MemoryConfig` holds static sizes (capacities, grid geometry): changing one recompiles.
+`MemoryParams` holds float/bool/int leaves: ablations and sweeps vmap over them without recompiling.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jaxtyping import Array, Bool, Float
+
+from ..text import lexicon, vocabulary
+
+
+@dataclasses.dataclass(frozen=True)
+class MemoryConfig:
+    """Static capacities and grid geometry (hashable, so it can be a jit static argument)."""
+
+    max_instances: int = 64          # N: instance slots (padded, with a valid mask)
+    max_points: int = 256            # P: surface points kept per instance (uniform reservoir subsample)
+    max_voxels: int = 16384          # V: occupied voxels in the sparse voxel map
+    voxel_slots: int = 4             # L: instance ids kept per voxel (its truncated ID distribution)
+    max_regions: int = 32            # R: region nodes
+    max_new_per_frame: int = 8       # instances created in one frame (= detections per frame)
+    num_categories: int = vocabulary.NUM_CATEGORIES
+    embed_dim: int = 384             # MiniLM-L6 sentence embeddings
+    num_attributes: int = lexicon.NUM_ATTRIBUTES
+    voxel_size: float = 0.05         # m; OmniMap-scale object voxels
+    # The world box covered by the voxel keys and the 2D grid: corner (x, y, z) and extent in metres.
+    world_origin: tuple[float, float, float] = (-10.0, -10.0, -0.5)
+    world_extent: tuple[float, float, float] = (20.0, 20.0, 3.5)
+    cell_size: float = 0.1           # m; 2D progress / occupancy grid
+
+    def __post_init__(self):
+        for f in ("max_instances", "max_points", "max_voxels", "voxel_slots", "max_regions",
+                  "max_new_per_frame", "num_categories", "embed_dim", "num_attributes"):
+            v = getattr(self, f)
+            if not isinstance(v, (int, np.integer)) or v <= 0:
+                raise ValueError(f"MemoryConfig.{f} must be a positive int, got {v!r}")
+        if self.voxel_size <= 0 or self.cell_size <= 0:
+            raise ValueError("MemoryConfig.voxel_size and cell_size must be positive")
+        if len(self.world_origin) != 3 or len(self.world_extent) != 3 or min(self.world_extent) <= 0:
+            raise ValueError("MemoryConfig.world_origin / world_extent must be 3 numbers, extent > 0")
+        if int(np.prod(self.voxel_dims)) >= 2**31 - 1:
+            raise ValueError(f"voxel grid {self.voxel_dims} too large for int32 keys; raise voxel_size")
+
+    @property
+    def voxel_dims(self) -> tuple[int, int, int]:
+        return tuple(int(np.ceil(e / self.voxel_size)) for e in self.world_extent)
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        return tuple(int(np.ceil(e / self.cell_size)) for e in self.world_extent[:2])
+
+
+@struct.dataclass
+class MemoryParams:
+    """Every number of the memory factor. Defaults are the paper's where it gives one, else our choice.
+
+    Persistence filter (Eqs. hmm_trans, obs_model, filter_update, death_rule):
+      epsilon      ε, P(valid -> invalid) between two checks. 0.01: an instance survives ~100 checks
+                   without evidence.
+      phi_s_pos    φ_s⁺, P(support | valid).       phi_s_neg  φ_s⁻, P(support | invalid): small, noise.
+      phi_o        φ_o, P(occluded), shared by both states, so occlusion is neutral evidence.
+                   φ_e⁺ = 1 − φ_s⁺ − φ_o and φ_e⁻ = 1 − φ_s⁻ − φ_o complete the two multinomials.
+      tau0, kappa  depth tolerance τ_d(d̂) = τ0 + κ d̂² (m, 1/m): 5 cm plus a quadratic term that is
+                   ~14 cm at 3 m, the usual growth of a stereo / ToF sensor's error.
+      tau_death    τ_death: remove the instance when b < τ_death.
+      min_points   the filter runs only with at least this many informative (support + empty) points.
+      check_period K: structural (non-movable) categories are checked every K frames.
+      movable      [num_categories] bool, the category -> schedule-class table.
+      dynamic      False disables the persistence update (the OmniNav* ablation: stale instances stay).
+    Fusion (Static Fusion Backbone):
+      assoc_threshold  a detection joins the map instance of highest likelihood (mean ID probability
+                   over its voxels) if that is at least this; otherwise it starts a new instance.
+      min_detection_points  detections with fewer valid depth pixels are ignored.
+    Scene graph (Section SGSM): tau_region (m), edge tolerances on_tol, near_dist (m).
+    Progress map (Section 2D_Exploration_map): central_fov_deg (paper: 50), obstacle band heights (m)
+      and r_max, the radius within which a cell is assigned to the nearest region centroid.
+    """
+
+    epsilon: Float[Array, ""] = 0.01
+    phi_s_pos: Float[Array, ""] = 0.6
+    phi_s_neg: Float[Array, ""] = 0.05
+    phi_o: Float[Array, ""] = 0.25
+    tau0: Float[Array, ""] = 0.05
+    kappa: Float[Array, ""] = 0.01
+    tau_death: Float[Array, ""] = 0.1
+    min_points: Float[Array, ""] = 10.0
+    check_period: Float[Array, ""] = 10.0
+    movable: Bool[Array, "k"] = struct.field(default_factory=lambda: jnp.asarray(vocabulary.movable_table()))
+    dynamic: Bool[Array, ""] = True
+    assoc_threshold: Float[Array, ""] = 0.2
+    min_detection_points: Float[Array, ""] = 8.0
+    tau_region: Float[Array, ""] = 2.0
+    on_tol: Float[Array, ""] = 0.05
+    near_dist: Float[Array, ""] = 0.5
+    central_fov_deg: Float[Array, ""] = 50.0
+    obstacle_min_height: Float[Array, ""] = 0.1
+    obstacle_max_height: Float[Array, ""] = 1.5
+    r_max: Float[Array, ""] = 2.5
+
+    @property
+    def phi_e_pos(self):
+        return 1.0 - self.phi_s_pos - self.phi_o
+
+    @property
+    def phi_e_neg(self):
+        return 1.0 - self.phi_s_neg - self.phi_o
+
+    def check(self) -> "MemoryParams":
+        """Raise a clear error for values outside their domain (on concrete, unbatched params)."""
+        v = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}
+        def need(cond, msg):
+            if not np.all(cond):
+                raise ValueError(f"MemoryParams: {msg}")
+        need((v["epsilon"] >= 0) & (v["epsilon"] < 1), "epsilon must be in [0, 1)")
+        for k in ("phi_s_pos", "phi_s_neg", "phi_o"):
+            need((v[k] > 0) & (v[k] < 1), f"{k} must be in (0, 1)")
+        need(1 - v["phi_s_pos"] - v["phi_o"] > 0, "phi_s_pos + phi_o must be < 1 (phi_e_pos > 0)")
+        need(1 - v["phi_s_neg"] - v["phi_o"] > 0, "phi_s_neg + phi_o must be < 1 (phi_e_neg > 0)")
+        need(v["tau0"] >= 0, "tau0 must be >= 0")
+        need(v["kappa"] >= 0, "kappa must be >= 0")
+        need((v["tau_death"] >= 0) & (v["tau_death"] < 1), "tau_death must be in [0, 1)")
+        need(v["check_period"] >= 1, "check_period must be >= 1")
+        need((v["assoc_threshold"] > 0) & (v["assoc_threshold"] <= 1), "assoc_threshold must be in (0, 1]")
+        need((v["central_fov_deg"] > 0) & (v["central_fov_deg"] <= 180), "central_fov_deg in (0, 180]")
+        need(v["obstacle_max_height"] > v["obstacle_min_height"], "obstacle band must have positive height")
+        return self

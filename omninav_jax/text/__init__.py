@@ -1,0 +1,1 @@
+"""Text side of the system: the category vocabulary, the attribute lexicon, caption embeddings."""

@@ -1,0 +1,222 @@
+"""The persistence filter against its loop-by-loop NumPy reference, plus the paper's invariants."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from omninav_jax import geometry
+from omninav_jax.memory import persistence
+from omninav_jax.memory.params import MemoryParams
+from omninav_jax.types import Camera, DepthFrame
+from reference import persistence as ref
+
+CAM = Camera.from_fov(16, 12, hfov_deg=79.0, min_depth=0.3, max_depth=5.0)
+PARAMS = MemoryParams()
+_update = jax.jit(persistence.update)
+_filter = jax.jit(persistence.filter_update)
+
+
+def _ref_params(p: MemoryParams):
+    return {k: (np.asarray(getattr(p, k)) if k == "movable" else np.asarray(getattr(p, k)).item())
+            for k in p.__dataclass_fields__}
+
+
+def _random_scene(rng, n=6, p=32):
+    """A camera at a random pose, a random depth image with invalid pixels, and points mostly in view:
+    each point is placed on a pixel ray at that pixel's depth plus a random offset, so every label occurs."""
+    pose = geometry.camera_pose_from_base(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi),
+                                          rng.uniform(0.3, 1.2), rng.uniform(-0.3, 0.3))
+    depth = rng.uniform(0.4, 5.5, (CAM.height, CAM.width)).astype(np.float32)
+    bad = rng.random(depth.shape)
+    depth[bad < 0.05] = np.nan
+    depth[(bad >= 0.05) & (bad < 0.08)] = 0.0
+    depth[(bad >= 0.08) & (bad < 0.1)] = np.inf
+    frame = DepthFrame.create(depth, pose, CAM)
+    rows = rng.integers(-2, CAM.height + 2, (n, p))
+    cols = rng.integers(-2, CAM.width + 2, (n, p))
+    base = np.nan_to_num(depth, nan=2.0, posinf=2.0)
+    base = np.where(base <= 0, 2.0, base)
+    d_hat = base[np.clip(rows, 0, CAM.height - 1), np.clip(cols, 0, CAM.width - 1)]
+    d_hat = d_hat + rng.choice([0.0, 0.5, -0.5, 0.02, 3.0], (n, p))
+    d_hat = np.where(rng.random((n, p)) < 0.05, -1.0, d_hat)       # some behind the camera
+    rays = np.asarray(geometry.pixel_rays(CAM))
+    ray = rays[np.clip(rows, 0, CAM.height - 1), np.clip(cols, 0, CAM.width - 1)]
+    ray[..., 0] += (rows < 0) * 0 + (cols < 0) * -3.0 + (cols >= CAM.width) * 3.0   # push off-image
+    ray[..., 1] += (rows < 0) * -3.0 + (rows >= CAM.height) * 3.0
+    pc = ray * d_hat[..., None]
+    pts = np.asarray(geometry.transform(pose, jnp.asarray(pc, jnp.float32)))
+    point_valid = rng.random((n, p)) < 0.9
+    return frame, pts, point_valid
+
+
+def _frame_np(frame):
+    intr = tuple(float(getattr(frame.camera, k)) for k in ("fx", "fy", "cx", "cy"))
+    return (np.asarray(frame.depth), np.asarray(frame.valid), np.asarray(frame.pose.rot),
+            np.asarray(frame.pose.trans), intr, float(frame.camera.max_depth))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_update_matches_reference(seed):
+    rng = np.random.default_rng(seed)
+    n = 6
+    frame, pts, pv = _random_scene(rng, n=n)
+    params = PARAMS.replace(min_points=float(rng.integers(1, 8)), epsilon=float(rng.uniform(0, 0.2)),
+                            tau0=float(rng.uniform(0.01, 0.2)), kappa=float(rng.uniform(0, 0.05)))
+    belief = rng.uniform(0.05, 1.0, n).astype(np.float32)
+    belief[0] = 1.0
+    active = rng.random(n) < 0.8
+    category = rng.integers(-1, params.movable.shape[0] + 1, n)
+    last_check = rng.integers(0, 20, n)
+    t = 20
+    active[:2] = True
+    category[:2] = (20, 0)           # one movable (mug) and one structural (table) due for a check
+    last_check[1] = 0
+    got = _update(jnp.asarray(belief), jnp.asarray(active), jnp.asarray(pts), jnp.asarray(pv),
+                  jnp.asarray(category), jnp.asarray(last_check), t, frame, params)
+    want = ref.update(belief, active, pts, pv, category, last_check, t, *_frame_np(frame), _ref_params(params))
+    # Points within float32 rounding of a class boundary may classify differently: allow none here by
+    # checking counts exactly, and say which instance differs if it happens.
+    np.testing.assert_array_equal(np.asarray(got["counts"]), want["counts"])
+    np.testing.assert_array_equal(np.asarray(got["checked"]), want["checked"])
+    np.testing.assert_allclose(np.asarray(got["belief"]), want["belief"], rtol=2e-5, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(got["died"]), want["died"])
+    np.testing.assert_array_equal(np.asarray(got["last_check"]), want["last_check"])
+    assert want["checked"].any() and want["counts"].sum() > 0   # the scene exercises the filter
+
+
+counts_st = st.tuples(st.integers(0, 300), st.integers(0, 300), st.integers(0, 300))
+belief_st = st.floats(0.0, 1.0)
+phi_st = st.tuples(st.floats(0.3, 0.8), st.floats(0.01, 0.1), st.floats(0.05, 0.19))
+
+
+@given(belief_st, counts_st, st.floats(0.0, 0.3), phi_st)
+def test_filter_matches_reference_and_stays_in_unit_interval(b, counts, eps, phi):
+    p = PARAMS.replace(epsilon=eps, phi_s_pos=phi[0], phi_s_neg=phi[1], phi_o=phi[2])
+    got = float(_filter(jnp.float32(b), jnp.asarray(counts, jnp.float32), p))
+    want = ref.filter_step(np.float32(b).item(), counts, np.float32(eps).item(), *(np.float32(x).item() for x in phi))
+    assert 0.0 <= got <= 1.0 and np.isfinite(got)
+    assert got == pytest.approx(want, rel=1e-4, abs=1e-6)
+
+
+@given(belief_st, st.tuples(st.integers(0, 20), st.integers(0, 20), st.integers(0, 20)))
+def test_log_reference_equals_literal_pmf(b, counts):
+    """The reference's log-space Bayes rule equals Eq. filter_update evaluated with the pmf itself."""
+    args = (0.01, 0.6, 0.05, 0.25)
+    assert ref.filter_step(b, counts, *args) == pytest.approx(ref.filter_step_direct(b, counts, *args),
+                                                              rel=1e-9, abs=1e-12)
+
+
+@given(belief_st, counts_st, st.integers(1, 500))
+def test_occlusion_is_neutral(b, counts, extra_occluded):
+    """Occluded points cancel from the likelihood ratio: adding them never changes the update."""
+    c2 = (counts[0], counts[1], counts[2] + extra_occluded)
+    b1 = _filter(jnp.float32(b), jnp.asarray(counts, jnp.float32), PARAMS)
+    b2 = _filter(jnp.float32(b), jnp.asarray(c2, jnp.float32), PARAMS)
+    assert float(b1) == pytest.approx(float(b2), rel=1e-5, abs=1e-7)
+
+
+@given(st.floats(0.01, 0.99), st.integers(1, 300))
+def test_support_raises_and_empty_lowers(b, n):
+    b_hat = (1 - float(PARAMS.epsilon)) * np.float32(b)
+    up = float(_filter(jnp.float32(b), jnp.asarray([n, 0, 0], jnp.float32), PARAMS))
+    down = float(_filter(jnp.float32(b), jnp.asarray([0, n, 0], jnp.float32), PARAMS))
+    assert up > b_hat or up == pytest.approx(1.0)
+    assert down < b_hat
+    assert down <= b
+    # monotone in the amount of evidence
+    up2 = float(_filter(jnp.float32(b), jnp.asarray([n + 1, 0, 0], jnp.float32), PARAMS))
+    down2 = float(_filter(jnp.float32(b), jnp.asarray([0, n + 1, 0], jnp.float32), PARAMS))
+    assert up2 >= up and down2 <= down
+
+
+@given(counts_st)
+def test_invalid_state_is_absorbing(counts):
+    """b = 0 never comes back, whatever the evidence."""
+    assert float(_filter(jnp.float32(0.0), jnp.asarray(counts, jnp.float32), PARAMS)) == 0.0
+    assert float(_filter(jnp.float32(1.0), jnp.asarray(counts, jnp.float32), PARAMS.replace(epsilon=0.0))) == 1.0
+
+
+def _one_instance_frame(d_obs):
+    """One instance of 20 points on the optical axis at 2 m; the depth image reads `d_obs` everywhere."""
+    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.0, 1.0)
+    frame = DepthFrame.create(np.full((CAM.height, CAM.width), d_obs, np.float32), pose, CAM)
+    pts = np.tile(np.array([[2.0, 0.0, 1.0]], np.float32), (1, 20, 1))
+    return frame, jnp.asarray(pts), jnp.ones((1, 20), bool)
+
+
+def _step(frame, pts, pv, belief=1.0, category=20, last_check=0, t=1, params=PARAMS, active=True):
+    return _update(jnp.asarray([belief], jnp.float32), jnp.asarray([active]), pts, pv,
+                   jnp.asarray([category]), jnp.asarray([last_check]), t, frame, params)
+
+
+def test_occlusion_only_leaves_belief_exactly_unchanged():
+    frame, pts, pv = _one_instance_frame(1.0)      # a surface 1 m in front of the 2 m instance
+    out = _step(frame, pts, pv, belief=0.7)
+    assert np.asarray(out["counts"]).tolist() == [[0.0, 0.0, 20.0]]
+    assert not bool(out["checked"][0]) and float(out["belief"][0]) == np.float32(0.7)
+
+
+def test_empty_evidence_kills_and_support_keeps():
+    frame, pts, pv = _one_instance_frame(4.0)      # free space behind where the instance was
+    out = _step(frame, pts, pv)
+    assert bool(out["checked"][0]) and bool(out["died"][0])
+    frame, pts, pv = _one_instance_frame(2.0)
+    out = _step(frame, pts, pv)
+    assert not bool(out["died"][0]) and float(out["belief"][0]) > 0.99
+
+
+def test_schedule_structural_every_k_frames_and_dynamic_switch():
+    frame, pts, pv = _one_instance_frame(4.0)
+    table = 0                                        # "table" is structural
+    assert not bool(_step(frame, pts, pv, category=table, last_check=5, t=10)["checked"][0])
+    assert bool(_step(frame, pts, pv, category=table, last_check=0, t=10)["checked"][0])
+    assert bool(_step(frame, pts, pv, category=20, last_check=9, t=10)["checked"][0])    # mug: movable
+    off = _step(frame, pts, pv, params=PARAMS.replace(dynamic=False))
+    assert not bool(off["checked"][0]) and float(off["belief"][0]) == 1.0 and not bool(off["died"][0])
+    inactive = _step(frame, pts, pv, active=False)
+    assert not bool(inactive["checked"][0]) and not bool(inactive["died"][0])
+
+
+@pytest.mark.parametrize("bad", [np.nan, 0.0, np.inf, -1.0, 9.0])
+def test_invalid_depth_gives_no_observation(bad):
+    frame, pts, pv = _one_instance_frame(bad)
+    out = _step(frame, pts, pv, belief=0.8)
+    assert np.asarray(out["counts"]).sum() == 0 and float(out["belief"][0]) == np.float32(0.8)
+    assert np.all(np.isfinite(np.asarray(out["belief"])))
+
+
+def test_zero_instances_and_mismatched_shapes():
+    frame, _, _ = _one_instance_frame(2.0)
+    out = persistence.update(jnp.zeros(0), jnp.zeros(0, bool), jnp.zeros((0, 4, 3)), jnp.zeros((0, 4), bool),
+                             jnp.zeros(0, jnp.int32), jnp.zeros(0, jnp.int32), 0, frame, PARAMS)
+    assert out["belief"].shape == (0,) and out["counts"].shape == (0, 3)
+    with pytest.raises(ValueError, match="disagree"):
+        persistence.update(jnp.zeros(2), jnp.zeros(2, bool), jnp.zeros((2, 4, 3)), jnp.zeros((2, 5), bool),
+                           jnp.zeros(2, jnp.int32), jnp.zeros(2, jnp.int32), 0, frame, PARAMS)
+
+
+def test_vmap_over_episodes_and_params():
+    """One compiled program over a batch of maps and a batch of parameter values (an ablation sweep)."""
+    frame, pts, pv = _one_instance_frame(4.0)
+    eps = jnp.asarray([0.0, 0.1, 0.5])
+    f = jax.vmap(lambda e: _update(jnp.ones(1), jnp.ones(1, bool), pts, pv, jnp.asarray([20]),
+                                   jnp.zeros(1, jnp.int32), 1, frame, PARAMS.replace(epsilon=e))["belief"][0])
+    got = np.asarray(f(eps))
+    want = [ref.filter_step(1.0, (0, 20, 0), float(e), 0.6, 0.05, 0.25) for e in np.asarray(eps)]
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-7)
+
+
+def test_params_check_rejects_bad_values():
+    with pytest.raises(ValueError, match="phi_s_pos"):
+        MemoryParams(phi_s_pos=0.8, phi_o=0.3).check()
+    with pytest.raises(ValueError, match="epsilon"):
+        MemoryParams(epsilon=1.5).check()
+    MemoryParams().check()
+
+
+def test_filter_is_differentiable_in_phi():
+    """The persistence_study notebook fits φ by gradient descent through the filter."""
+    g = jax.grad(lambda s: persistence.filter_update(jnp.float32(0.9), jnp.asarray([5.0, 3.0, 2.0]),
+                                                     PARAMS.replace(phi_s_pos=s)))(0.6)
+    assert np.isfinite(float(g)) and float(g) != 0.0
