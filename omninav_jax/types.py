@@ -13,7 +13,7 @@ import math
 
 import jax.numpy as jnp
 from flax import struct
-from jaxtyping import Array, Bool, Float
+from jaxtyping import Array, Bool, Float, Int
 
 
 @struct.dataclass
@@ -81,3 +81,24 @@ class DepthFrame:
                  & (depth <= camera.max_depth))
         # Invalid pixels hold 0 so that no NaN reaches arithmetic downstream.
         return cls(depth=jnp.where(valid, depth, 0.0), valid=valid, pose=pose, camera=camera)
+
+
+@struct.dataclass
+class Detections:
+    """What a detector + captioner + sentence encoder report for one frame, padded to D detections.
+
+    mask: per-detection pixel mask on the depth image's grid. category: vocabulary id (ids outside the
+    vocabulary make the detection ignored). embedding: the caption's sentence embedding (SBERT).
+    attributes: lexicon counts of the caption (`text.lexicon.caption_attributes`). valid: padding mask."""
+
+    mask: Bool[Array, "d h w"]
+    category: Int[Array, "d"]
+    embedding: Float[Array, "d e"]
+    attributes: Float[Array, "d a"]
+    valid: Bool[Array, "d"]
+
+    @classmethod
+    def empty(cls, d: int, height: int, width: int, embed_dim: int, num_attributes: int) -> "Detections":
+        return cls(mask=jnp.zeros((d, height, width), bool), category=jnp.zeros(d, jnp.int32),
+                   embedding=jnp.zeros((d, embed_dim), jnp.float32),
+                   attributes=jnp.zeros((d, num_attributes), jnp.float32), valid=jnp.zeros(d, bool))

@@ -1,0 +1,307 @@
+"""Object-centric voxel memory: the static fusion backbone of paper Section PIMSSE (after OmniMap).
+
+A sparse voxel map of static capacity V stores, per occupied voxel, a truncated instance-ID distribution:
+L (instance slot, weight) pairs; P(γ | voxel) = weight_γ / Σ weights. Keys are the voxel's linear index
+in the world box of `MemoryConfig`, kept sorted so that lookup is a binary search and insertion a merge.
+
+Fusing one detection (mask, category, caption embedding, attributes) with depth and pose:
+1. back-project its valid masked pixels to world points and take the set of voxels they fall in;
+2. the likelihood of map instance γ is the mean of P(γ | v) over the detection's voxels; the detection
+   joins the instance of maximum likelihood if that is >= `assoc_threshold`, else it starts a new one
+   (the paper's maximum-likelihood assignment over projected voxel sets);
+3. each of its voxels gains weight 1 for that instance (a voxel whose L slots are full replaces its
+   lightest entry, so the distribution keeps its L heaviest modes);
+4. voxels that did not hold the instance before are "newly fused": their positions (the first measured
+   point that fell in the voxel) enter the instance's surface-point set by reservoir sampling (Algorithm R),
+   which keeps a uniform subsample of every position ever added, bounded by P;
+5. the instance's category votes, attribute counts, embedding (running mean), N_obs, t_last, centroid
+   (mean of all fused positions) and axis-aligned box (running min / max) are updated.
+
+Detections are fused one after another (a `lax.scan`), so two detections of one new object in a frame
+merge. Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated
+object seen elsewhere has no voxel overlap with its old instance, so it becomes a new instance.
+Capacity: a new instance with no free slot, or voxels beyond V, set `overflow_*` flags; nothing existing
+is ever overwritten.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from .. import geometry
+from ..types import DepthFrame, Detections
+from .params import MemoryConfig, MemoryParams
+
+EMPTY_KEY = jnp.iinfo(jnp.int32).max
+
+
+@struct.dataclass
+class VoxelMap:
+    keys: Int[Array, "v"]            # sorted linear voxel indices; EMPTY_KEY marks a free row (at the end)
+    ids: Int[Array, "v l"]           # instance slot per entry, -1 = empty entry
+    weight: Float[Array, "v l"]      # accumulated evidence per entry
+
+    @property
+    def occupied(self) -> Bool[Array, "v"]:
+        return self.keys != EMPTY_KEY
+
+
+@struct.dataclass
+class Instances:
+    """Per-instance attributes of the active set Γ_t, padded to N slots (`valid` marks Γ_t)."""
+
+    valid: Bool[Array, "n"]
+    uid: Int[Array, "n"]                  # unique id over the episode (slots are reused, uids never)
+    category_votes: Float[Array, "n k"]
+    embedding: Float[Array, "n e"]        # running mean of caption embeddings (the codebook B_t)
+    attributes: Float[Array, "n a"]       # lexicon occurrence counts
+    points: Float[Array, "n p 3"]         # surface points S^γ, world frame
+    point_valid: Bool[Array, "n p"]
+    n_fused: Int[Array, "n"]              # positions ever added to S^γ (the reservoir's stream length)
+    position_sum: Float[Array, "n 3"]     # sum of those positions, for the centroid
+    bbox_min: Float[Array, "n 3"]
+    bbox_max: Float[Array, "n 3"]
+    n_obs: Int[Array, "n"]                # N_obs: detections fused
+    t_last: Int[Array, "n"]               # frame of the last fused detection
+    t_created: Int[Array, "n"]
+    belief: Float[Array, "n"]             # persistence belief b_t (1 at creation)
+    last_check: Int[Array, "n"]           # frame of the last persistence update
+
+    @property
+    def centroid(self) -> Float[Array, "n 3"]:
+        return self.position_sum / jnp.maximum(self.n_fused, 1)[:, None]
+
+    @property
+    def category(self) -> Int[Array, "n"]:
+        """cat(γ): the category with the most votes."""
+        return jnp.argmax(self.category_votes, -1).astype(jnp.int32)
+
+
+@struct.dataclass
+class ObjectMap:
+    """The object-map state M̄_t = (V_t, B_t) plus the instance attributes and capacity flags."""
+
+    voxels: VoxelMap
+    instances: Instances
+    next_uid: Int[Array, ""]
+    overflow_instances: Bool[Array, ""]
+    overflow_voxels: Bool[Array, ""]
+
+
+def _empty_instances(config: MemoryConfig) -> Instances:
+    n, p = config.max_instances, config.max_points
+    zi = jnp.zeros(n, jnp.int32)
+    return Instances(
+        valid=jnp.zeros(n, bool), uid=jnp.full(n, -1, jnp.int32),
+        category_votes=jnp.zeros((n, config.num_categories), jnp.float32),
+        embedding=jnp.zeros((n, config.embed_dim), jnp.float32),
+        attributes=jnp.zeros((n, config.num_attributes), jnp.float32),
+        points=jnp.zeros((n, p, 3), jnp.float32), point_valid=jnp.zeros((n, p), bool), n_fused=zi,
+        position_sum=jnp.zeros((n, 3), jnp.float32), bbox_min=jnp.full((n, 3), jnp.inf, jnp.float32),
+        bbox_max=jnp.full((n, 3), -jnp.inf, jnp.float32), n_obs=zi, t_last=zi, t_created=zi,
+        belief=jnp.zeros(n, jnp.float32), last_check=zi)
+
+
+def init(config: MemoryConfig) -> ObjectMap:
+    v, l = config.max_voxels, config.voxel_slots
+    voxels = VoxelMap(keys=jnp.full(v, EMPTY_KEY, jnp.int32), ids=jnp.full((v, l), -1, jnp.int32),
+                      weight=jnp.zeros((v, l), jnp.float32))
+    return ObjectMap(voxels=voxels, instances=_empty_instances(config), next_uid=jnp.int32(0),
+                     overflow_instances=jnp.bool_(False), overflow_voxels=jnp.bool_(False))
+
+
+def voxel_keys(pts: Float[Array, "... 3"], config: MemoryConfig):
+    """Linear voxel index of world points and whether they lie inside the world box."""
+    dims = jnp.asarray(config.voxel_dims, jnp.int32)
+    ijk = jnp.floor((pts - jnp.asarray(config.world_origin, jnp.float32)) / config.voxel_size)
+    inside = jnp.all((ijk >= 0) & (ijk < dims) & jnp.isfinite(pts), -1)
+    ijk = jnp.clip(jnp.nan_to_num(ijk), 0, dims - 1).astype(jnp.int32)
+    key = (ijk[..., 0] * dims[1] + ijk[..., 1]) * dims[2] + ijk[..., 2]
+    return jnp.where(inside, key, EMPTY_KEY), inside
+
+
+def lookup(voxels: VoxelMap, keys: Int[Array, "m"]):
+    """Row of each key in the map and whether it is there."""
+    row = jnp.clip(jnp.searchsorted(voxels.keys, keys), 0, voxels.keys.shape[0] - 1)
+    return row, (voxels.keys[row] == keys) & (keys != EMPTY_KEY)
+
+
+def id_probability(voxels: VoxelMap, rows: Int[Array, "m"], found: Bool[Array, "m"], n: int) -> Float[Array, "m n"]:
+    """P(γ | voxel) for the given map rows, as a dense [m, n] table (zero rows where not found)."""
+    ids, w = voxels.ids[rows], voxels.weight[rows]
+    w = jnp.where((ids >= 0) & found[:, None], w, 0.0)
+    prob = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-12)
+    onehot = jax.nn.one_hot(jnp.where(ids >= 0, ids, n), n + 1)[..., :n]
+    return jnp.einsum("ml,mln->mn", prob, onehot)
+
+
+def _unique_voxels(pts, pmask, config):
+    """Unique voxel keys of the masked points (padded with EMPTY_KEY) and one representative point each."""
+    keys, inside = voxel_keys(pts, config)
+    keys = jnp.where(pmask & inside, keys, EMPTY_KEY)
+    m = keys.shape[0]
+    ukeys, first = jnp.unique(keys, size=m, fill_value=EMPTY_KEY, return_index=True)
+    uvalid = ukeys != EMPTY_KEY
+    return ukeys, uvalid, pts[jnp.clip(first, 0, m - 1)]
+
+
+def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma):
+    """Add weight 1 for instance `gamma` to each unique voxel; insert missing voxels while capacity lasts.
+
+    Returns the new map, which voxels newly hold gamma, and whether any voxel could not be stored."""
+    v, l = voxels.ids.shape
+    rows, found = lookup(voxels, ukeys)
+    found = found & uvalid
+    ids, w = voxels.ids[rows], voxels.weight[rows]
+    has = ids == gamma
+    in_slot = jnp.any(has, -1)
+    # Slot to write: gamma's own, else an empty one, else the lightest entry.
+    empty = ids < 0
+    slot = jnp.where(in_slot, jnp.argmax(has, -1),
+                     jnp.where(jnp.any(empty, -1), jnp.argmax(empty, -1), jnp.argmin(w, -1)))
+    cur_w = jnp.take_along_axis(w, slot[:, None], -1)[:, 0]
+    new_w = jnp.where(in_slot, cur_w + 1.0, 1.0)
+    row_upd = jnp.where(found, rows, v)                      # v = out of bounds: dropped
+    voxels = voxels.replace(ids=voxels.ids.at[row_upd, slot].set(gamma, mode="drop"),
+                            weight=voxels.weight.at[row_upd, slot].set(new_w, mode="drop"))
+    # New voxels: keep only as many as there are free rows (existing voxels are never pushed out).
+    is_new = uvalid & ~found
+    n_free = v - voxels.occupied.sum()
+    rank = jnp.cumsum(is_new) - 1
+    take = is_new & (rank < n_free)
+    overflow = jnp.any(is_new & ~take)
+    m = ukeys.shape[0]
+    all_keys = jnp.concatenate([voxels.keys, jnp.where(take, ukeys, EMPTY_KEY)])
+    new_ids = jnp.full((m, l), -1, jnp.int32).at[:, 0].set(jnp.where(take, gamma, -1))
+    new_w = jnp.zeros((m, l), jnp.float32).at[:, 0].set(jnp.where(take, 1.0, 0.0))
+    order = jnp.argsort(all_keys, stable=True)[:v]
+    voxels = VoxelMap(keys=all_keys[order], ids=jnp.concatenate([voxels.ids, new_ids])[order],
+                      weight=jnp.concatenate([voxels.weight, new_w])[order])
+    newly = (found & ~in_slot) | take
+    return voxels, newly, overflow
+
+
+def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
+    """Algorithm R over a batch: the i-th new position (stream index c_i) goes to slot c_i while the
+    reservoir is filling, else to a slot drawn uniformly from [0, c_i] if that is < P. Where several land
+    on one slot the latest wins, exactly as the sequential algorithm overwrites."""
+    p = points.shape[0]
+    rank = jnp.cumsum(new_mask) - 1
+    c = n_seen + rank
+    j = jax.random.randint(key, c.shape, 0, jnp.maximum(c, 0) + 1)
+    target = jnp.where(c < p, c, jnp.where(j < p, j, p))
+    target = jnp.where(new_mask, target, p)
+    winner = jnp.full(p + 1, -1, jnp.int32).at[target].max(rank.astype(jnp.int32))[:p]
+    # rank -> index in new_pts
+    idx_of_rank = jnp.full(new_mask.shape[0], 0, jnp.int32).at[jnp.where(new_mask, rank, new_mask.shape[0])].set(
+        jnp.arange(new_mask.shape[0], dtype=jnp.int32), mode="drop")
+    src = idx_of_rank[jnp.clip(winner, 0)]
+    hit = winner >= 0
+    points = jnp.where(hit[:, None], new_pts[src], points)
+    point_valid = point_valid | hit
+    return points, point_valid, n_seen + new_mask.sum().astype(jnp.int32)
+
+
+def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, t, key, params: MemoryParams, config: MemoryConfig):
+    mask, category, embedding, attributes, valid = det
+    n = config.max_instances
+    inst = omap.instances
+    pmask = mask.reshape(-1) & frame_valid
+    ukeys, uvalid, upts = _unique_voxels(frame_pts, pmask, config)
+    n_vox = uvalid.sum()
+    usable = (valid & (pmask.sum() >= params.min_detection_points) & (n_vox > 0)
+              & (category >= 0) & (category < config.num_categories))
+    # Likelihood of each map instance: mean P(γ | v) over the detection's voxels.
+    rows, found = lookup(omap.voxels, ukeys)
+    prob = id_probability(omap.voxels, rows, found & uvalid, n)
+    score = jnp.where(inst.valid, prob.sum(0) / jnp.maximum(n_vox, 1), 0.0)
+    best = jnp.argmax(score).astype(jnp.int32)
+    match = score[best] >= params.assoc_threshold
+    free = ~inst.valid
+    has_free = jnp.any(free)
+    new_slot = jnp.argmax(free).astype(jnp.int32)
+    gamma = jnp.where(match, best, new_slot)
+    apply = usable & (match | has_free)
+    overflow_inst = omap.overflow_instances | (usable & ~match & ~has_free)
+    creating = apply & ~match
+
+    new_voxels, newly, overflow_vox = _add_to_voxels(omap.voxels, ukeys, uvalid, gamma)
+    voxels = jax.tree.map(lambda a, b: jnp.where(apply, a, b), new_voxels, omap.voxels)
+    newly = newly & apply
+
+    g = gamma
+    pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], upts, newly, key)
+    lo = jnp.min(jnp.where(uvalid[:, None], upts, jnp.inf), 0)
+    hi = jnp.max(jnp.where(uvalid[:, None], upts, -jnp.inf), 0)
+    # Free slots always hold the values of `_empty_instances` (init and `remove` guarantee it), so a new
+    # instance and an existing one are updated by the same formulas.
+    cur = jax.tree.map(lambda f: f[g], inst)
+
+    def row(field, value):                      # write one instance's row when `apply`
+        return field.at[g].set(jnp.where(apply, value, field[g]))
+
+    inst = inst.replace(
+        valid=row(inst.valid, True),
+        uid=row(inst.uid, jnp.where(creating, omap.next_uid, cur.uid)),
+        category_votes=row(inst.category_votes, cur.category_votes.at[category].add(1.0)),
+        embedding=row(inst.embedding, (cur.embedding * cur.n_obs + embedding) / (cur.n_obs + 1)),
+        attributes=row(inst.attributes, cur.attributes + attributes),
+        points=row(inst.points, pts),
+        point_valid=row(inst.point_valid, pv),
+        n_fused=row(inst.n_fused, nf),
+        position_sum=row(inst.position_sum, cur.position_sum + jnp.where(newly[:, None], upts, 0).sum(0)),
+        bbox_min=row(inst.bbox_min, jnp.minimum(cur.bbox_min, lo)),
+        bbox_max=row(inst.bbox_max, jnp.maximum(cur.bbox_max, hi)),
+        n_obs=row(inst.n_obs, cur.n_obs + 1),
+        t_last=row(inst.t_last, t),
+        t_created=row(inst.t_created, jnp.where(creating, t, cur.t_created)),
+        belief=row(inst.belief, jnp.where(creating, 1.0, cur.belief)),
+        last_check=row(inst.last_check, jnp.where(creating, t, cur.last_check)),
+    )
+    return ObjectMap(voxels=voxels, instances=inst,
+                     next_uid=omap.next_uid + creating.astype(jnp.int32),
+                     overflow_instances=overflow_inst,
+                     overflow_voxels=omap.overflow_voxels | (apply & overflow_vox)), jnp.where(apply, gamma, -1)
+
+
+def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, params: MemoryParams,
+         config: MemoryConfig):
+    """Fuse a frame's detections into the map, one after another. Returns (map, assigned slot per
+    detection, -1 for ignored ones: padding, unknown category, too few valid depth pixels, or no free slot)."""
+    d, h, w = detections.mask.shape
+    if (h, w) != frame.depth.shape:
+        raise ValueError(f"detection masks are {h}x{w} but the depth image is {frame.depth.shape}")
+    if detections.embedding.shape[-1] != config.embed_dim:
+        raise ValueError(f"embeddings have dim {detections.embedding.shape[-1]}, config.embed_dim is "
+                         f"{config.embed_dim}")
+    if detections.attributes.shape[-1] != config.num_attributes:
+        raise ValueError(f"attributes have dim {detections.attributes.shape[-1]}, config.num_attributes "
+                         f"is {config.num_attributes}")
+    pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth)).reshape(-1, 3)
+    fvalid = frame.valid.reshape(-1)
+    keys = jax.random.split(key, d)
+
+    def body(m, xs):
+        det, k = xs
+        return _fuse_one(m, det, pts, fvalid, t, k, params, config)
+
+    xs = ((detections.mask, detections.category.astype(jnp.int32), detections.embedding,
+           detections.attributes, detections.valid), keys)
+    return jax.lax.scan(body, omap, xs)
+
+
+def remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> ObjectMap:
+    """Global map consistency: drop dead instances from Γ_t and clear all their voxel entries."""
+    vox = omap.voxels
+    gone = (vox.ids >= 0) & died[jnp.clip(vox.ids, 0)]
+    ids = jnp.where(gone, -1, vox.ids)
+    weight = jnp.where(gone, 0.0, vox.weight)
+    keys = jnp.where(jnp.any(ids >= 0, -1), vox.keys, EMPTY_KEY)     # voxels left with no entry are freed
+    order = jnp.argsort(keys, stable=True)
+    vox = VoxelMap(keys=keys[order], ids=ids[order], weight=weight[order])
+    fresh = _empty_instances(config)
+    inst = jax.tree.map(lambda f, e: jnp.where(died.reshape(died.shape + (1,) * (f.ndim - 1)), e, f),
+                        omap.instances, fresh)
+    return omap.replace(voxels=vox, instances=inst)

@@ -1,0 +1,206 @@
+"""Voxel fusion against the dict-based reference, the reservoir's uniformity, and capacity / bad input."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from omninav_jax import analytic, geometry
+from omninav_jax.memory import instances
+from omninav_jax.memory.params import MemoryConfig, MemoryParams
+from omninav_jax.types import Camera, DepthFrame, Detections
+from reference.instances import RefMap
+
+CFG = MemoryConfig(max_instances=6, max_points=24, max_voxels=1024, voxel_slots=8, embed_dim=4,
+                   world_origin=(-2.0, -2.0, -0.5), world_extent=(6.0, 4.0, 2.0), voxel_size=0.1)
+CAM = Camera.from_fov(32, 24, min_depth=0.2, max_depth=5.0)
+PARAMS = MemoryParams(min_detection_points=4.0)
+_fuse = jax.jit(instances.fuse, static_argnums=(6,))
+_remove = jax.jit(instances.remove, static_argnums=(2,))
+_render = jax.jit(analytic.render)
+
+
+def _boxes(rng, n=4):
+    c = np.stack([rng.uniform(1.5, 3.5, n), rng.uniform(-1.2, 1.2, n), np.zeros(n)], 1)
+    half = rng.uniform(0.1, 0.35, (n, 3))
+    lo, hi = c - half, c + half
+    lo[:, 2], hi[:, 2] = 0.0, 2 * half[:, 2]
+    return lo.astype(np.float32), hi.astype(np.float32)
+
+
+def _frame_and_dets(rng, lo, hi, present, d=4):
+    pose = geometry.camera_pose_from_base(rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3),
+                                          rng.uniform(-0.3, 0.3), rng.uniform(0.4, 0.9), rng.uniform(0.1, 0.4))
+    depth, ids = _render(CAM, pose, jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(present))
+    depth = np.asarray(depth).copy()
+    depth[rng.random(depth.shape) < 0.05] = np.nan
+    frame = DepthFrame.create(depth, pose, CAM)
+    ids = np.asarray(ids)
+    masks = np.stack([(ids == i) & (rng.random(ids.shape) < 0.9) for i in range(d)])
+    cats = rng.integers(0, 40, d)
+    cats[rng.random(d) < 0.1] = 99                                   # unknown category: ignored
+    dets = Detections(mask=jnp.asarray(masks), category=jnp.asarray(cats),
+                      embedding=jnp.asarray(rng.normal(size=(d, CFG.embed_dim)), jnp.float32),
+                      attributes=jnp.asarray(rng.integers(0, 2, (d, CFG.num_attributes)), jnp.float32),
+                      valid=jnp.asarray(rng.random(d) < 0.9))
+    return frame, dets
+
+
+def _ref_fuse(ref, frame, dets, t):
+    pts = np.asarray(geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth))).reshape(-1, 3)
+    fvalid = np.asarray(frame.valid).reshape(-1)
+    p = {k: np.asarray(getattr(PARAMS, k)).item() for k in ("min_detection_points", "assoc_threshold")}
+    out = []
+    for i in range(dets.valid.shape[0]):
+        out.append(ref.fuse_detection(pts, np.asarray(dets.mask[i]).reshape(-1) & fvalid, int(dets.category[i]),
+                                      np.asarray(dets.embedding[i], np.float64), np.asarray(dets.attributes[i]),
+                                      bool(dets.valid[i]), t, p))
+    return out
+
+
+def _compare(m, ref):
+    vox = m.voxels
+    keys = np.asarray(vox.keys)
+    occ = keys != np.iinfo(np.int32).max
+    assert np.all(np.diff(keys) >= 0), "voxel keys must stay sorted"
+    got = {}
+    for kk, ids, w in zip(keys[occ], np.asarray(vox.ids)[occ], np.asarray(vox.weight)[occ]):
+        got[int(kk)] = {int(i): float(x) for i, x in zip(ids, w) if i >= 0}
+    want = {kk: {g: w for g, w in en} for kk, en in ref.vox.items()}
+    assert got == want
+    inst = m.instances
+    for g in range(CFG.max_instances):
+        r = ref.inst[g]
+        assert bool(inst.valid[g]) == (r is not None)
+        if r is None:
+            continue
+        assert int(inst.uid[g]) == r["uid"] and int(inst.n_obs[g]) == r["n_obs"]
+        np.testing.assert_allclose(np.asarray(inst.category_votes[g]), r["votes"])
+        np.testing.assert_allclose(np.asarray(inst.embedding[g]), r["emb"], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(inst.attributes[g]), r["attr"])
+        np.testing.assert_allclose(np.asarray(inst.bbox_min[g]), r["lo"], atol=1e-6)
+        np.testing.assert_allclose(np.asarray(inst.bbox_max[g]), r["hi"], atol=1e-6)
+        fused = np.array(r["fused"])
+        assert int(inst.n_fused[g]) == len(fused)
+        np.testing.assert_allclose(np.asarray(inst.centroid[g]), fused.mean(0), atol=1e-4)
+        pv = np.asarray(inst.point_valid[g])
+        assert pv.sum() == min(CFG.max_points, len(fused))
+        for q in np.asarray(inst.points[g])[pv]:                      # each kept point was fused
+            assert np.min(np.abs(fused - q).max(1)) < 1e-6
+    assert bool(m.overflow_instances) == ref.overflow_instances
+    assert bool(m.overflow_voxels) == ref.overflow_voxels
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_fusion_matches_reference_over_a_sequence(seed):
+    rng = np.random.default_rng(seed)
+    lo, hi = _boxes(rng)
+    present = np.ones(4, bool)
+    m = instances.init(CFG)
+    dims = CFG.voxel_dims
+    ref = RefMap(CFG.max_instances, CFG.max_voxels, CFG.voxel_slots, CFG.num_categories, CFG.embed_dim,
+                 CFG.num_attributes, CFG.voxel_size, CFG.world_origin, dims)
+    key = jax.random.PRNGKey(seed)
+    most = 0
+    for t in range(6):
+        if t == 3:                                   # one object is removed from the map (death)
+            died = np.zeros(CFG.max_instances, bool)
+            died[0] = True
+            m = _remove(m, jnp.asarray(died), CFG)
+            ref.remove(died)
+        frame, dets = _frame_and_dets(rng, lo, hi, present)
+        key, k = jax.random.split(key)
+        m, assigned = _fuse(m, dets, frame, t, k, PARAMS, CFG)
+        want = _ref_fuse(ref, frame, dets, t)
+        assert np.asarray(assigned).tolist() == want
+        _compare(m, ref)
+        most = max(most, sum(r is not None for r in ref.inst))
+    assert most >= 2                                             # the sequence built several instances
+
+
+def test_reservoir_is_uniform():
+    """Every streamed position is kept with probability P / n, whatever the batch it came in."""
+    p, n, batch, trials = 8, 64, 16, 400
+    add = jax.jit(jax.vmap(lambda k: _stream(k, p, n, batch)))
+    kept = np.asarray(add(jax.random.split(jax.random.PRNGKey(0), trials)))      # [trials, p] stream ids
+    counts = np.bincount(kept.reshape(-1), minlength=n)
+    expect = trials * p / n
+    # binomial sd = sqrt(trials * q * (1 - q)) with q = p / n: allow 4.5 sd per item
+    sd = np.sqrt(trials * (p / n) * (1 - p / n))
+    assert np.all(np.abs(counts - expect) < 4.5 * sd), counts
+    assert np.all([len(set(row)) == p for row in kept])               # no position kept twice
+
+
+def _stream(key, p, n, batch):
+    pts = jnp.zeros((p, 3))
+    pv = jnp.zeros(p, bool)
+    seen = jnp.int32(0)
+    for b in range(n // batch):
+        key, k = jax.random.split(key)
+        ids = jnp.arange(b * batch, (b + 1) * batch, dtype=jnp.float32)
+        new = jnp.stack([ids, ids, ids], -1)
+        pts, pv, seen = instances._reservoir_add(pts, pv, seen, new, jnp.ones(batch, bool), k)
+    return pts[:, 0].astype(jnp.int32)
+
+
+def test_instance_capacity_overflow_is_flagged_not_overwritten():
+    rng = np.random.default_rng(7)
+    cfg = CFG
+    lo = np.array([[2.0, -1.5 + 0.5 * i, 0.0] for i in range(7)], np.float32)
+    hi = lo + np.array([0.2, 0.2, 0.4], np.float32)
+    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.0, 0.6, 0.2)
+    depth, ids = _render(CAM, pose, jnp.asarray(lo), jnp.asarray(hi), jnp.ones(7, bool))
+    frame = DepthFrame.create(depth, pose, CAM)
+    ids = np.asarray(ids)
+    seen = [i for i in range(7) if (ids == i).sum() >= 8]
+    assert len(seen) > cfg.max_instances                              # more objects than slots
+    d = len(seen)
+    dets = Detections(mask=jnp.asarray(np.stack([ids == i for i in seen])), category=jnp.full(d, 20),
+                      embedding=jnp.zeros((d, cfg.embed_dim)), attributes=jnp.zeros((d, cfg.num_attributes)),
+                      valid=jnp.ones(d, bool))
+    m, assigned = instances.fuse(instances.init(cfg), dets, frame, 0, jax.random.PRNGKey(0), PARAMS, cfg)
+    assigned = np.asarray(assigned)
+    assert bool(m.overflow_instances)
+    assert assigned[: cfg.max_instances].tolist() == list(range(cfg.max_instances))
+    assert np.all(assigned[cfg.max_instances:] == -1)
+    assert int(m.instances.valid.sum()) == cfg.max_instances
+    assert np.all(np.asarray(m.instances.n_obs) == 1)                # no slot was written twice
+
+
+def test_voxel_capacity_overflow_is_flagged_and_existing_voxels_kept():
+    cfg = MemoryConfig(max_instances=4, max_points=8, max_voxels=12, embed_dim=4, world_origin=(-2, -2, -0.5),
+                       world_extent=(6, 4, 2), voxel_size=0.1)
+    lo = np.array([[2.0, -0.6, 0.0], [2.0, 0.2, 0.0]], np.float32)
+    hi = lo + np.array([0.3, 0.4, 0.5], np.float32)
+    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.0, 0.6, 0.2)
+    depth, ids = _render(CAM, pose, jnp.asarray(lo), jnp.asarray(hi), jnp.ones(2, bool))
+    frame = DepthFrame.create(depth, pose, CAM)
+    ids = np.asarray(ids)
+    det = lambda i: Detections(mask=jnp.asarray((ids == i)[None]), category=jnp.full(1, 20),
+                               embedding=jnp.zeros((1, 4)), attributes=jnp.zeros((1, cfg.num_attributes)),
+                               valid=jnp.ones(1, bool))
+    m, _ = instances.fuse(instances.init(cfg), det(0), frame, 0, jax.random.PRNGKey(0), PARAMS, cfg)
+    first = np.asarray(m.voxels.keys).copy()
+    assert bool(m.overflow_voxels) and np.all(first != np.iinfo(np.int32).max)
+    m2, _ = instances.fuse(m, det(1), frame, 1, jax.random.PRNGKey(1), PARAMS, cfg)
+    np.testing.assert_array_equal(np.asarray(m2.voxels.keys), first)     # nothing pushed out
+
+
+def test_bad_detections_are_ignored_and_shapes_checked():
+    m = instances.init(CFG)
+    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.0, 0.6)
+    frame = DepthFrame.create(np.full((CAM.height, CAM.width), np.nan, np.float32), pose, CAM)
+    dets = Detections(mask=jnp.ones((2, CAM.height, CAM.width), bool), category=jnp.asarray([3, -1]),
+                      embedding=jnp.zeros((2, CFG.embed_dim)), attributes=jnp.zeros((2, CFG.num_attributes)),
+                      valid=jnp.ones(2, bool))
+    m2, assigned = _fuse(m, dets, frame, 0, jax.random.PRNGKey(0), PARAMS, CFG)     # all-NaN depth
+    assert np.asarray(assigned).tolist() == [-1, -1] and not bool(m2.instances.valid.any())
+    empty = Detections.empty(3, CAM.height, CAM.width, CFG.embed_dim, CFG.num_attributes)
+    frame = DepthFrame.create(np.full((CAM.height, CAM.width), 2.0, np.float32), pose, CAM)
+    m3, assigned = _fuse(m, empty, frame, 0, jax.random.PRNGKey(0), PARAMS, CFG)        # empty masks
+    assert np.asarray(assigned).tolist() == [-1, -1, -1] and not bool(m3.instances.valid.any())
+    with pytest.raises(ValueError, match="masks are"):
+        instances.fuse(m, Detections.empty(1, 5, 5, CFG.embed_dim, CFG.num_attributes), frame, 0,
+                       jax.random.PRNGKey(0), PARAMS, CFG)
+    with pytest.raises(ValueError, match="embeddings have dim"):
+        instances.fuse(m, Detections.empty(1, CAM.height, CAM.width, 7, CFG.num_attributes), frame, 0,
+                       jax.random.PRNGKey(0), PARAMS, CFG)

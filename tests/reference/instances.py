@@ -1,0 +1,105 @@
+"""Plain-Python reference of the object-centric voxel fusion (Section PIMSSE, Static Fusion Backbone).
+
+Dict-based: voxel key -> list of [instance, weight] entries; instances as dicts. Written from the module
+docstring's rules, independently of the kernel's sorted-array layout. The reservoir's random slot choice
+is not reproduced; instead the reference records every position ever fused into an instance, and the test
+checks that the kernel's surface points are a subset of those of the right size.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class RefMap:
+    def __init__(self, n, v, l, k, e, a, voxel_size, origin, dims):
+        self.n, self.v, self.l = n, v, l
+        self.voxel_size, self.origin, self.dims = voxel_size, np.asarray(origin, np.float64), dims
+        self.vox: dict[int, list[list]] = {}
+        self.inst: list[dict | None] = [None] * n
+        self.k, self.e, self.a = k, e, a
+        self.next_uid = 0
+        self.overflow_instances = False
+        self.overflow_voxels = False
+
+    def key(self, p):
+        ijk = [math.floor((p[i] - self.origin[i]) / self.voxel_size) for i in range(3)]
+        if not all(0 <= ijk[i] < self.dims[i] for i in range(3)):
+            return None
+        return (ijk[0] * self.dims[1] + ijk[1]) * self.dims[2] + ijk[2]
+
+    def fuse_detection(self, pts, mask, category, embedding, attributes, valid, t, p):
+        """pts: [H*W, 3] world points of the frame, mask: [H*W] masked & valid depth."""
+        if not valid or not (0 <= category < self.k) or mask.sum() < p["min_detection_points"]:
+            return -1
+        first = {}
+        for i in np.flatnonzero(mask):
+            kk = self.key(pts[i])
+            if kk is not None and kk not in first:
+                first[kk] = i
+        if not first:
+            return -1
+        keys = sorted(first)
+        # likelihood of each active instance = mean over voxels of P(gamma | voxel)
+        score = [0.0] * self.n
+        for kk in keys:
+            entries = self.vox.get(kk, [])
+            tot = sum(w for _, w in entries)
+            for g, w in entries:
+                if self.inst[g] is not None:
+                    score[g] += w / tot
+        score = [s / len(keys) if self.inst[g] is not None else 0.0 for g, s in enumerate(score)]
+        best = int(np.argmax(score))
+        if score[best] >= p["assoc_threshold"]:
+            g = best
+        else:
+            free = [i for i in range(self.n) if self.inst[i] is None]
+            if not free:
+                self.overflow_instances = True
+                return -1
+            g = free[0]
+            self.inst[g] = dict(uid=self.next_uid, votes=np.zeros(self.k), emb=np.zeros(self.e),
+                                attr=np.zeros(self.a), fused=[], lo=np.full(3, np.inf), hi=np.full(3, -np.inf),
+                                n_obs=0, t_last=t, t_created=t, belief=1.0)
+            self.next_uid += 1
+        ins = self.inst[g]
+        n_free = self.v - len(self.vox)
+        for kk in keys:
+            pos = pts[first[kk]]
+            if kk in self.vox:
+                entries = self.vox[kk]
+                mine = [en for en in entries if en[0] == g]
+                if mine:
+                    mine[0][1] += 1.0
+                    continue
+                if len(entries) < self.l:
+                    entries.append([g, 1.0])
+                else:  # replace the lightest entry (first one among equals, in slot order)
+                    j = int(np.argmin([w for _, w in entries]))
+                    entries[j] = [g, 1.0]
+                ins["fused"].append(pos)
+            elif n_free > 0:
+                self.vox[kk] = [[g, 1.0]]
+                n_free -= 1
+                ins["fused"].append(pos)
+            else:
+                self.overflow_voxels = True
+        upts = np.array([pts[first[kk]] for kk in keys])
+        ins["lo"] = np.minimum(ins["lo"], upts.min(0))
+        ins["hi"] = np.maximum(ins["hi"], upts.max(0))
+        ins["votes"][category] += 1
+        ins["emb"] = (ins["emb"] * ins["n_obs"] + embedding) / (ins["n_obs"] + 1)
+        ins["attr"] = ins["attr"] + attributes
+        ins["n_obs"] += 1
+        ins["t_last"] = t
+        return g
+
+    def remove(self, died):
+        for g, d in enumerate(died):
+            if d and self.inst[g] is not None:
+                self.inst[g] = None
+                for kk in list(self.vox):
+                    self.vox[kk] = [en for en in self.vox[kk] if en[0] != g]
+                    if not self.vox[kk]:
+                        del self.vox[kk]
