@@ -44,3 +44,22 @@ def render(camera: Camera, pose: Pose, box_lo: Float[Array, "b 3"], box_hi: Floa
     seen = jnp.isfinite(t) & (t <= camera.max_depth)
     ids = jnp.where(seen, jnp.where(idx == box_lo.shape[0], FLOOR, idx), NOTHING).astype(jnp.int32)
     return jnp.where(seen, t, 0.0), ids
+
+
+def detections_from_ids(ids, instance_category, embeddings, attributes, max_detections: int,
+                        min_pixels: int = 1):
+    """Perfect perception for the analytic scene: one detection per box visible in the id image.
+
+    ids [h, w] from `render`; instance_category [b] vocabulary ids; embeddings [b, e]; attributes [b, a].
+    Boxes beyond `max_detections` are dropped (in index order)."""
+    from .types import Detections  # local: keeps this module's import surface small
+
+    b = instance_category.shape[0]
+    masks = ids[None] == jnp.arange(b)[:, None, None]
+    visible = masks.sum((1, 2)) >= min_pixels
+    d = max_detections
+    pad = max(0, d - b)
+    take = lambda x: jnp.concatenate([x, jnp.zeros((pad,) + x.shape[1:], x.dtype)])[:d]
+    return Detections(mask=take(masks), category=take(instance_category.astype(jnp.int32)),
+                      embedding=take(embeddings.astype(jnp.float32)),
+                      attributes=take(attributes.astype(jnp.float32)), valid=take(visible))

@@ -56,6 +56,16 @@ class MemoryConfig:
         return tuple(int(np.ceil(e / self.cell_size)) for e in self.world_extent[:2])
 
 
+def _f32(x):
+    # Leaves are float32 arrays from the start: a Python float default is weakly typed, and mixing it
+    # with explicit arrays (a sweep's values) would silently retrace every jitted kernel.
+    return struct.field(default_factory=lambda: jnp.float32(x))
+
+
+def _bool(x):
+    return struct.field(default_factory=lambda: jnp.bool_(x))
+
+
 @struct.dataclass
 class MemoryParams:
     """Every number of the memory factor. Defaults are the paper's where it gives one, else our choice.
@@ -82,26 +92,26 @@ class MemoryParams:
       and r_max, the radius within which a cell is assigned to the nearest region centroid.
     """
 
-    epsilon: Float[Array, ""] = 0.01
-    phi_s_pos: Float[Array, ""] = 0.6
-    phi_s_neg: Float[Array, ""] = 0.05
-    phi_o: Float[Array, ""] = 0.25
-    tau0: Float[Array, ""] = 0.05
-    kappa: Float[Array, ""] = 0.01
-    tau_death: Float[Array, ""] = 0.1
-    min_points: Float[Array, ""] = 10.0
-    check_period: Float[Array, ""] = 10.0
+    epsilon: Float[Array, ""] = _f32(0.01)
+    phi_s_pos: Float[Array, ""] = _f32(0.6)
+    phi_s_neg: Float[Array, ""] = _f32(0.05)
+    phi_o: Float[Array, ""] = _f32(0.25)
+    tau0: Float[Array, ""] = _f32(0.05)
+    kappa: Float[Array, ""] = _f32(0.01)
+    tau_death: Float[Array, ""] = _f32(0.1)
+    min_points: Float[Array, ""] = _f32(10.0)
+    check_period: Float[Array, ""] = _f32(10.0)
     movable: Bool[Array, "k"] = struct.field(default_factory=lambda: jnp.asarray(vocabulary.movable_table()))
-    dynamic: Bool[Array, ""] = True
-    assoc_threshold: Float[Array, ""] = 0.2
-    min_detection_points: Float[Array, ""] = 8.0
-    tau_region: Float[Array, ""] = 2.0
-    on_tol: Float[Array, ""] = 0.05
-    near_dist: Float[Array, ""] = 0.5
-    central_fov_deg: Float[Array, ""] = 50.0
-    obstacle_min_height: Float[Array, ""] = 0.1
-    obstacle_max_height: Float[Array, ""] = 1.5
-    r_max: Float[Array, ""] = 2.5
+    dynamic: Bool[Array, ""] = _bool(True)
+    assoc_threshold: Float[Array, ""] = _f32(0.2)
+    min_detection_points: Float[Array, ""] = _f32(8.0)
+    tau_region: Float[Array, ""] = _f32(2.0)
+    on_tol: Float[Array, ""] = _f32(0.05)
+    near_dist: Float[Array, ""] = _f32(0.5)
+    central_fov_deg: Float[Array, ""] = _f32(50.0)
+    obstacle_min_height: Float[Array, ""] = _f32(0.1)
+    obstacle_max_height: Float[Array, ""] = _f32(1.5)
+    r_max: Float[Array, ""] = _f32(2.5)
 
     @property
     def phi_e_pos(self):

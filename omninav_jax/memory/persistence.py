@@ -22,11 +22,34 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import geometry
 from ..types import DepthFrame
 from .params import MemoryParams
 
 SUPPORT, EMPTY, OCCLUDED = 0, 1, 2
+
+
+def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams):
+    """Projected depth d̂, observed depth d, tolerance τ_d(d̂) and the mask of points that give an observation.
+
+    Written per coordinate (not as a matrix product over the trailing axis of 3) and with a single gather
+    from the depth image: this is the hot loop of the memory factor, over instances x points."""
+    cam = frame.camera
+    rot, trans = frame.pose.rot, frame.pose.trans
+    w = [points[..., i] - trans[i] for i in range(3)]
+    x, y, d_hat = ((rot[0, j] * w[0] + rot[1, j] * w[1] + rot[2, j] * w[2]) for j in range(3))   # Rᵀ(p − t)
+    inv_z = 1.0 / d_hat
+    u = cam.fx * x * inv_z + cam.cx
+    v = cam.fy * y * inv_z + cam.cy
+    # Points behind the camera give non-finite or meaningless u, v: `ok` masks them, and the pixel
+    # index is computed only under `ok`, where u, v >= 0 makes truncation equal to floor.
+    ok = ((d_hat > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height) & point_valid
+          & (d_hat <= cam.max_depth))
+    pix = jnp.where(ok, v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
+    depth = jnp.where(frame.valid, frame.depth, 0.0).reshape(-1)       # 0 marks an invalid measurement
+    d = depth[pix]
+    ok = ok & frame.valid.reshape(-1)[pix] & (d > 0)
+    tau = params.tau0 + params.kappa * d_hat * d_hat
+    return d_hat, d, tau, ok
 
 
 def classify_points(points: Float[Array, "n p 3"], point_valid: Bool[Array, "n p"], frame: DepthFrame,
@@ -36,12 +59,7 @@ def classify_points(points: Float[Array, "n p 3"], point_valid: Bool[Array, "n p
     A point gives no observation when it is padding, projects outside the image or behind the camera, its
     projected depth d̂ is beyond the sensor's max range, the observed depth there is invalid, or
     |d − d̂| = τ_d exactly (the paper's three cases are strict inequalities)."""
-    cam = frame.camera
-    pc = geometry.transform(geometry.inverse(frame.pose), points)
-    row, col, d_hat, inside = geometry.project(cam, pc)
-    d = frame.depth[row, col]
-    ok = point_valid & inside & frame.valid[row, col] & (d_hat <= cam.max_depth)
-    tau = params.tau0 + params.kappa * d_hat**2
+    d_hat, d, tau, ok = _observe(points, point_valid, frame, params)
     label = jnp.where(jnp.abs(d - d_hat) < tau, SUPPORT,
                       jnp.where(d > d_hat + tau, EMPTY, jnp.where(d < d_hat - tau, OCCLUDED, -1)))
     return jnp.where(ok, label, -1)
@@ -50,28 +68,39 @@ def classify_points(points: Float[Array, "n p 3"], point_valid: Bool[Array, "n p
 def count_observations(points: Float[Array, "n p 3"], point_valid: Bool[Array, "n p"], frame: DepthFrame,
                        params: MemoryParams) -> Float[Array, "n 3"]:
     """Count vector n_t = (n_s, n_e, n_o) per instance (floats, so the filter is differentiable in φ)."""
-    label = classify_points(points, point_valid, frame, params)
-    return jnp.stack([(label == c).sum(-1) for c in (SUPPORT, EMPTY, OCCLUDED)], -1).astype(jnp.float32)
+    d_hat, d, tau, ok = _observe(points, point_valid, frame, params)
+    s = ok & (jnp.abs(d - d_hat) < tau)
+    e = ok & (d > d_hat + tau)
+    o = ok & (d < d_hat - tau)
+    if points.shape[-2] < 1024:
+        # One reduction instead of three: pack the three counts into 10-bit fields of an int32.
+        tot = (s.astype(jnp.int32) + (e.astype(jnp.int32) << 10) + (o.astype(jnp.int32) << 20)).sum(-1)
+        counts = jnp.stack([tot & 1023, (tot >> 10) & 1023, tot >> 20], -1)
+    else:
+        counts = jnp.stack([s.sum(-1), e.sum(-1), o.sum(-1)], -1)
+    return counts.astype(jnp.float32)
 
 
-def log_likelihoods(counts: Float[Array, "... 3"], params: MemoryParams):
-    """log P(n | z=1), log P(n | z=0) without the multinomial coefficient (it cancels in the update)."""
+def log_likelihood_ratio(counts: Float[Array, "... 3"], params: MemoryParams) -> Float[Array, "..."]:
+    """log P(n | z=1) − log P(n | z=0) of Eq. obs_model. The multinomial coefficient is common to both and
+    cancels, and so does the occlusion term (φ_o is shared): its coefficient is exactly 0, not a float
+    difference of two large numbers."""
     log_phi1 = jnp.log(jnp.stack([params.phi_s_pos, params.phi_e_pos, params.phi_o]))
     log_phi0 = jnp.log(jnp.stack([params.phi_s_neg, params.phi_e_neg, params.phi_o]))
-    return counts @ log_phi1, counts @ log_phi0
+    return counts @ (log_phi1 - log_phi0)
 
 
 def filter_update(belief: Float[Array, "..."], counts: Float[Array, "... 3"],
                   params: MemoryParams) -> Float[Array, "..."]:
-    """One prediction + correction step, Eqs. persistence_prediction and filter_update, in log space.
+    """One prediction + correction step, Eqs. persistence_prediction and filter_update, in log-odds:
+    b_t = σ(log P(n|1)/P(n|0) + logit b̂),  b̂ = (1 − ε) b_{t−1}.
 
-    b = 0 stays 0 (absorbing) and b = 1 with ε = 0 stays 1: log(0) = −inf enters only as a summand of
-    logaddexp next to a finite term, so neither edge gives NaN."""
-    ll1, ll0 = log_likelihoods(counts, params)
-    # log b̂ = log(1 − ε) + log b: no underflow of b̂ itself for tiny b.
-    num = ll1 + jnp.log1p(-params.epsilon) + jnp.log(belief)
-    den = jnp.logaddexp(num, ll0 + jnp.log1p(-(1.0 - params.epsilon) * belief))
-    return jnp.clip(jnp.exp(num - den), 0.0, 1.0)
+    b = 0 stays 0 (absorbing: logit b̂ = −inf) and b = 1 with ε = 0 stays 1 (+inf); the likelihood ratio
+    is always finite, so neither edge gives NaN. Subnormal float32 beliefs (< 1.2e-38) may be flushed to 0
+    by XLA (it does so on CPU) and are then absorbed too; any τ_death > 0 has removed them long before."""
+    log_b_hat = jnp.log1p(-params.epsilon) + jnp.log(belief)      # no underflow of b̂ for tiny b
+    logit_b_hat = log_b_hat - jnp.log1p(-(1.0 - params.epsilon) * belief)
+    return jax.nn.sigmoid(log_likelihood_ratio(counts, params) + logit_b_hat)
 
 
 def scheduled(category: Int[Array, "n"], last_check: Int[Array, "n"], t, params: MemoryParams) -> Bool[Array, "n"]:

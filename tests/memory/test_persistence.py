@@ -86,7 +86,8 @@ def test_update_matches_reference(seed):
 
 
 counts_st = st.tuples(st.integers(0, 300), st.integers(0, 300), st.integers(0, 300))
-belief_st = st.floats(0.0, 1.0)
+# float32 beliefs; subnormals (< 1.2e-38) are flushed to 0 by XLA on CPU, i.e. absorbed (documented).
+belief_st = st.floats(0.0, 1.0, width=32, allow_subnormal=False)
 phi_st = st.tuples(st.floats(0.3, 0.8), st.floats(0.01, 0.1), st.floats(0.05, 0.19))
 
 

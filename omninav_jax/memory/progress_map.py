@@ -1,0 +1,257 @@
+"""2D exploration-progress map (paper Section 2D_Exploration_map) and its region aggregation (Section ExpProg).
+
+Every grid cell is UNKNOWN (no valid depth ray has covered it), OBSERVED (traversed by at least one valid
+ray) or EXPLORED (contains the endpoint of a valid ray inside the central horizontal field of view, paper:
+50°). Per frame, valid depth pixels are back-projected, moved to the world frame with the camera pose and
+rasterised in (x, y): the segment from the camera centre to the endpoint promotes every cell it passes
+through to at least OBSERVED; a central ray's endpoint cell becomes EXPLORED. States only go up (max).
+
+Grid: cell (ix, iy) covers world x in [x0 + ix c, x0 + (ix + 1) c), y likewise, with (x0, y0) =
+`config.world_origin[:2]`, c = `config.cell_size` (m) and shape `config.grid_shape` (`geometry.world_to_cell`).
+Cells outside the grid are dropped: no wrap-around, nothing is clipped onto the border.
+
+Traversal is exact, not sampled. In cell units the ray is p(t) = g0 + t (g1 − g0), t ∈ [0, 1]. The cells it
+passes through (meets in their interior) are those of the open intervals between consecutive breakpoints
+t ∈ {0, 1} ∪ {x-gridline crossings} ∪ {y-gridline crossings} (the cells of their midpoints). We get the same
+set without a per-ray sort: the cell entered at each crossing is the start cell moved by the number of
+x- and of y-crossings at or before it (`segment_cells`). A ray through an exact grid corner steps
+diagonally and does not mark the two cells it only touches at a point; the endpoint's own cell
+(`geometry.world_to_cell`) is always marked. Each axis has a static number of crossing slots,
+floor(max_range / c) + 1, from a static bound `max_range` on the ray's horizontal length; a longer valid ray
+keeps only its cells up to its first dropped crossing (plus its endpoint cell: nothing off the ray is ever
+marked) and sets the map's sticky `overflow` flag (DESIGN: capacity overflow is reported, never silent).
+
+The height layer keeps, per cell, the highest endpoint z (m, world frame) among valid endpoints inside the
+obstacle band [obstacle_min_height, obstacle_max_height]; HEIGHT_NONE marks "no such endpoint".
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from .. import geometry
+from ..types import DepthFrame
+from .params import MemoryConfig, MemoryParams
+
+UNKNOWN, OBSERVED, EXPLORED = 0, 1, 2
+
+# "No obstacle-band endpoint seen" in the height layer. Finite (no inf reaches arithmetic or plots) and far
+# below any sensible band: world z can be negative (the default world box starts at z = -0.5 m).
+HEIGHT_NONE = -1000.0
+
+# Static bound (m) on a ray's horizontal length. The DESIGN head camera (79° horizontal FOV, 4:3, 5 m max
+# depth) has rays of at most 5 m * |(tan 39.5°, 0.75 tan 39.5°, 1)| ≈ 7.2 m at the image corners.
+DEFAULT_MAX_RANGE = 7.5
+
+
+@struct.dataclass
+class ProgressMap:
+    """state  int8 [gx, gy]: UNKNOWN / OBSERVED / EXPLORED.
+    height float32 [gx, gy]: highest obstacle-band endpoint z (m), HEIGHT_NONE where none was seen.
+    overflow bool []: some valid ray was longer than the traversal's static bound (see module docstring)."""
+
+    state: Int[Array, "gx gy"]
+    height: Float[Array, "gx gy"]
+    overflow: Bool[Array, ""]
+
+
+def init(config: MemoryConfig) -> ProgressMap:
+    """All cells UNKNOWN, no heights, no overflow."""
+    shape = config.grid_shape
+    return ProgressMap(state=jnp.zeros(shape, jnp.int8), height=jnp.full(shape, HEIGHT_NONE, jnp.float32),
+                       overflow=jnp.zeros((), bool))
+
+
+def crossing_slots(config: MemoryConfig, max_range: float = DEFAULT_MAX_RANGE) -> int:
+    """Gridline crossings per axis a ray of horizontal length <= max_range can have (static)."""
+    if not max_range > 0:
+        raise ValueError(f"max_range must be positive, got {max_range}")
+    return int(math.floor(max_range / config.cell_size)) + 1
+
+
+def _dfloor(v, s):
+    """Index of the cell a coordinate v lies in just after v when moving with sign s (floor unless s < 0)."""
+    return jnp.where(s < 0, jnp.ceil(v) - 1.0, jnp.floor(v))
+
+
+def _count_le(a: Float[Array, "... k"], v: Float[Array, "... k"]) -> Int[Array, "... k"]:
+    """For each v[..., i], how many of the sorted a[..., :] are <= it (a batched searchsorted, side right)."""
+    k = a.shape[-1]
+    flat = jax.vmap(lambda aa, vv: jnp.searchsorted(aa, vv, side="right"))(a.reshape(-1, k), v.reshape(-1, k))
+    return flat.reshape(v.shape).astype(jnp.int32)
+
+
+def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slots: int):
+    """Cells whose interior the segments g0 -> g1 meet, for points in cell units (cell (i, j) = [i, i+1) x [j, j+1)).
+
+    Returns (cells int32 [..., 2 num_slots + 2, 2], mask bool [..., 2 num_slots + 2], overflow bool [...]):
+    entry 0 is the start cell, entry 1 the endpoint cell floor(g1), then one entry per x-gridline crossing
+    and one per y-gridline crossing (num_slots each, masked where the segment has fewer). Cells are not
+    bounds-checked.
+
+    Each crossing's entry is the cell the ray enters there: along the crossed axis one step on from the start
+    cell per crossing so far; along the other axis one step per crossing of that axis at a parameter t <= this
+    one (a searchsorted on the very same float t values). Both axes thus read one ordering of the
+    breakpoints, so the cells always form a connected staircase: an exact corner crossing (equal t) is one
+    diagonal step, and float rounding near a corner can at worst swap the order of two nearly simultaneous
+    crossings (marking the corner cell the ray grazes), never skip the cell beyond.
+
+    `overflow` is set where an axis has more crossings than slots. Such a ray keeps only the entries before
+    its first dropped crossing, plus the endpoint cell: what it marks is still exactly on the ray."""
+    d = g1 - g0
+    s = jnp.sign(d)
+    m = jnp.arange(num_slots + 1, dtype=g0.dtype)
+    start = _dfloor(g0, s)
+
+    def crossings(a):
+        first = jnp.where(s[..., a] < 0, jnp.ceil(g0[..., a]) - 1.0, jnp.floor(g0[..., a]) + 1.0)  # ahead
+        line = first[..., None] + s[..., a, None] * m                                             # [..., K+1]
+        # Strictly between the two ends, decided on the inputs: a line through the endpoint is not crossed.
+        ok = (s[..., a, None] != 0) & (s[..., a, None] * (g1[..., a, None] - line) > 0)
+        t = (line - g0[..., a, None]) / jnp.where(d[..., a] == 0, 1.0, d[..., a])[..., None]
+        # Invalid slots hold +inf, so each row stays sorted (crossings are a prefix of the slots).
+        return jnp.where(ok, t, jnp.inf), ok
+
+    tx, okx = crossings(0)
+    ty, oky = crossings(1)
+    over_x, over_y = okx[..., -1], oky[..., -1]
+    # Parameter of the first crossing that has no slot; entries at or after it are dropped.
+    t_cut = jnp.minimum(jnp.where(over_x, tx[..., -1], jnp.inf), jnp.where(over_y, ty[..., -1], jnp.inf))
+    tx, okx, ty, oky = tx[..., :-1], okx[..., :-1], ty[..., :-1], oky[..., :-1]
+    steps = jnp.arange(1, num_slots + 1, dtype=jnp.int32)
+    st = start.astype(jnp.int32)
+    si = s.astype(jnp.int32)
+    # x-entry i: i + 1 steps in x, and one y step per y-crossing at t <= tx[i]; y-entries likewise.
+    cx = jnp.stack([st[..., 0, None] + si[..., 0, None] * steps,
+                    st[..., 1, None] + si[..., 1, None] * _count_le(ty, tx)], -1)
+    cy = jnp.stack([st[..., 0, None] + si[..., 0, None] * _count_le(tx, ty),
+                    st[..., 1, None] + si[..., 1, None] * steps], -1)
+    okx = okx & (tx < t_cut[..., None])
+    oky = oky & (ty < t_cut[..., None])
+    cells = jnp.concatenate([st[..., None, :], jnp.floor(g1).astype(jnp.int32)[..., None, :], cx, cy], -2)
+    ones = jnp.ones(g0.shape[:-1] + (2,), bool)
+    return cells, jnp.concatenate([ones, okx, oky], -1), over_x | over_y
+
+
+def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: MemoryConfig,
+              max_range: float = DEFAULT_MAX_RANGE) -> ProgressMap:
+    """Rasterise one posed depth frame into the map (pure; jit with `config`, `max_range` static; vmap-able).
+
+    frame.depth [h, w] (m, camera z), frame.valid [h, w] (only valid pixels count; `DepthFrame.create`
+    masks NaN / inf / <= 0 / out-of-range depths); pose camera-to-world. A pixel is central when
+    |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's).
+    max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
+    longer than it are truncated and set `overflow` (module docstring)."""
+    cam = frame.camera
+    pts = geometry.transform(frame.pose, geometry.backproject(cam, frame.depth))            # [h, w, 3]
+    origin = jnp.asarray(config.world_origin[:2], jnp.float32)
+    shape = config.grid_shape
+    g0 = (frame.pose.trans[:2] - origin) / config.cell_size
+    g1 = (pts[..., :2] - origin) / config.cell_size
+    g0 = jnp.broadcast_to(g0, g1.shape)
+    cells, mask, over = segment_cells(g0, g1, crossing_slots(config, max_range))          # [h, w, E, 2]
+    end = geometry.world_to_cell(pts[..., :2], origin, config.cell_size)                   # same as cells[..., 1, :]
+    valid = frame.valid
+    central = jnp.abs(geometry.pixel_azimuth(cam)) <= jnp.deg2rad(params.central_fov_deg) / 2   # [w]
+    explored = valid & central[None, :] & geometry.cells_in_bounds(end, shape)
+
+    obs_ok = mask & valid[..., None] & geometry.cells_in_bounds(cells, shape)
+    lin_obs = cells[..., 0] * shape[1] + cells[..., 1]
+    lin_end = end[..., 0] * shape[1] + end[..., 1]
+    # Masked entries scatter the neutral value of max into cell 0, so no index ever wraps or clips.
+    lin = jnp.concatenate([jnp.where(obs_ok, lin_obs, 0).ravel(), jnp.where(explored, lin_end, 0).ravel()])
+    val = jnp.concatenate([jnp.where(obs_ok, OBSERVED, UNKNOWN).ravel(),
+                           jnp.where(explored, EXPLORED, UNKNOWN).ravel()]).astype(jnp.int32)
+    # Scatter in int32 (the atomic width every backend has), then one elementwise max with the old state.
+    upd = jnp.zeros(shape[0] * shape[1], jnp.int32).at[lin].max(val).reshape(shape)
+    state = jnp.maximum(pm.state, upd.astype(jnp.int8))
+
+    z = pts[..., 2]
+    band = (valid & (z >= params.obstacle_min_height) & (z <= params.obstacle_max_height)
+            & geometry.cells_in_bounds(end, shape))
+    hupd = (jnp.full(shape[0] * shape[1], HEIGHT_NONE, jnp.float32)
+            .at[jnp.where(band, lin_end, 0).ravel()].max(jnp.where(band, z, HEIGHT_NONE).ravel()))
+    height = jnp.maximum(pm.height, hupd.reshape(shape))
+    overflow = pm.overflow | jnp.any(over & valid)
+    return ProgressMap(state=state, height=height, overflow=overflow)
+
+
+def occupied(pm: ProgressMap, params: MemoryParams) -> Bool[Array, "gx gy"]:
+    """Cells where an obstacle-band endpoint was seen (band of the integrating calls; `params` unused)."""
+    del params
+    return pm.height > HEIGHT_NONE
+
+
+def traversable(pm: ProgressMap, params: MemoryParams) -> Bool[Array, "gx gy"]:
+    """Covered by some ray (OBSERVED or EXPLORED) and not occupied."""
+    return (pm.state >= OBSERVED) & ~occupied(pm, params)
+
+
+def frontier(pm: ProgressMap, params: MemoryParams) -> Bool[Array, "gx gy"]:
+    """Frontier cells (paper Section EE: "traversable cells lying on the boundary between Explored and
+    Observed areas"). Our reading: a traversable cell that is OBSERVED (not yet EXPLORED) and has at least
+    one EXPLORED 4-neighbour (off-grid neighbours count as not EXPLORED). Reachability is the frontier
+    selector's job (geodesic distance), not this mask's."""
+    ex = jnp.pad(pm.state == EXPLORED, 1)
+    nb = ex[:-2, 1:-1] | ex[2:, 1:-1] | ex[1:-1, :-2] | ex[1:-1, 2:]
+    return traversable(pm, params) & (pm.state == OBSERVED) & nb
+
+
+def cell_centres(config: MemoryConfig) -> Float[Array, "gx gy 2"]:
+    """World (x, y) of every cell centre (m)."""
+    gx, gy = config.grid_shape
+    ix, iy = jnp.meshgrid(jnp.arange(gx, dtype=jnp.float32), jnp.arange(gy, dtype=jnp.float32), indexing="ij")
+    origin = jnp.asarray(config.world_origin[:2], jnp.float32)
+    return jnp.stack([ix + 0.5, iy + 0.5], -1) * config.cell_size + origin
+
+
+def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array, "r"],
+                 inst_bbox_min: Float[Array, "n 3"], inst_bbox_max: Float[Array, "n 3"],
+                 inst_region: Int[Array, "n"], inst_valid: Bool[Array, "n"],
+                 params: MemoryParams, config: MemoryConfig) -> Int[Array, "gx gy"]:
+    """Region of every grid cell, int32 [gx, gy], -1 for background (paper Section ExpProg).
+
+    region_centroid [R, 3] (m, world; only x, y used), region_valid [R]; instance boxes inst_bbox_min /
+    inst_bbox_max [N, 3] (m, world, axis-aligned; only x, y used), inst_region [N] (region index, -1 none),
+    inst_valid [N]; params.r_max (m, default 2.5).
+
+    1. A cell whose square intersects the xy footprint (axis-aligned box, open overlap: touching edges do
+       not count) of a valid instance belonging to a valid region gets that region ("grid cells
+       intersecting the occupied footprint of any instance γ ∈ Γ_r"); if instances of several regions
+       intersect it, the region whose centroid is nearest the cell centre (xy) wins.
+    2. Otherwise the nearest valid region centroid (xy distance from the cell centre) within r_max (m, <=).
+    3. Otherwise -1. Ties go to the lowest region index."""
+    num_r = region_centroid.shape[0]
+    half = 0.5 * config.cell_size
+    c = cell_centres(config)                                                             # [gx, gy, 2]
+    rid = jnp.clip(inst_region, 0, num_r - 1)
+    usable = inst_valid & (inst_region >= 0) & (inst_region < num_r) & region_valid[rid]   # [n]
+    lo, hi = inst_bbox_min[:, :2], inst_bbox_max[:, :2]
+    hit = jnp.all((c[:, :, None] - half < hi) & (c[:, :, None] + half > lo), -1) & usable  # [gx, gy, n]
+    onehot = (rid[:, None] == jnp.arange(num_r)) & usable[:, None]                         # [n, r]
+    region_hit = (hit.astype(jnp.float32) @ onehot.astype(jnp.float32)) > 0                # [gx, gy, r]
+
+    dist = jnp.linalg.norm(c[:, :, None] - region_centroid[:, :2], axis=-1)               # [gx, gy, r]
+    dist = jnp.where(region_valid, dist, jnp.inf)
+    d_fp = jnp.where(region_hit, dist, jnp.inf)
+    r_fp = jnp.argmin(d_fp, -1)
+    near = region_valid & (dist <= params.r_max)
+    r_nn = jnp.argmin(jnp.where(near, dist, jnp.inf), -1)
+    out = jnp.where(jnp.any(region_hit, -1), r_fp, jnp.where(jnp.any(near, -1), r_nn, -1))
+    return out.astype(jnp.int32)
+
+
+def region_cell_counts(state: Int[Array, "gx gy"], cell_region: Int[Array, "gx gy"], num_regions: int):
+    """(N_Explored^r, N_Observed^r), int32 [num_regions] each: cells of region r in state EXPLORED, and in
+    state OBSERVED (exactly, i.e. not EXPLORED), as in Eq. expl_prog η_r = N_E / (N_E + N_O). Background
+    (-1) and out-of-range region ids are dropped."""
+    r = cell_region.ravel()
+    seg = jnp.where((r >= 0) & (r < num_regions), r, num_regions)
+    st = state.ravel()
+    n_e = jax.ops.segment_sum((st == EXPLORED).astype(jnp.int32), seg, num_regions + 1)[:num_regions]
+    n_o = jax.ops.segment_sum((st == OBSERVED).astype(jnp.int32), seg, num_regions + 1)[:num_regions]
+    return n_e, n_o
