@@ -1,4 +1,4 @@
-"""`omninav` command line."""
+"""`omninav` command line: one entry point, subcommands delegate to the module that owns the work."""
 from __future__ import annotations
 
 import argparse
@@ -12,12 +12,27 @@ def main(argv=None) -> int:
     demo.add_argument("which", choices=["memory"], help="memory: the persistence filter on an analytic scene")
     demo.add_argument("--out", default="outputs/memory_demo", help="folder for the plot")
     demo.add_argument("--frames", type=int, default=16)
+    co = sub.add_parser("cooccur", help="the offline co-occurrence prior q(k_i, k_j)")
+    co.add_argument("action", choices=["build"])
+    co.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of `cooccur build` (see --help)")
+    sh = sub.add_parser("shell", help="the offline reachability shell of the arm")
+    sh.add_argument("action", choices=["build"])
+    sh.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of `shell build` (see --help)")
     a = ap.parse_args(argv)
-    if a.cmd == "demo" and a.which == "memory":
+    if a.cmd == "demo":
         from . import demo as demo_mod
 
         demo_mod.run(a.out, frames=a.frames)
-    return 0
+        return 0
+    if a.cmd == "cooccur":
+        from .search import cooccurrence
+
+        return int(cooccurrence.main(a.rest) or 0)
+    if a.cmd == "shell":
+        from .interact import reachability
+
+        return int(reachability.main(a.rest) or 0)
+    return 2
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""The MJX world: procedural houses, the template model, rendering, perception and events."""
