@@ -33,10 +33,11 @@ class MemoryConfig:
     world_origin: tuple[float, float, float] = (-10.0, -10.0, -0.5)
     world_extent: tuple[float, float, float] = (20.0, 20.0, 3.5)
     cell_size: float = 0.1           # m; 2D progress / occupancy grid
+    max_footprint_cells: int = 40    # cells per axis of an instance footprint in the cell -> region map
 
     def __post_init__(self):
         for f in ("max_instances", "max_points", "max_voxels", "voxel_slots", "max_regions",
-                  "max_new_per_frame", "num_categories", "embed_dim", "num_attributes"):
+                  "max_new_per_frame", "num_categories", "embed_dim", "num_attributes", "max_footprint_cells"):
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ValueError(f"MemoryConfig.{f} must be a positive int, got {v!r}")

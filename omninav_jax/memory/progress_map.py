@@ -224,24 +224,54 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
        intersecting the occupied footprint of any instance γ ∈ Γ_r"); if instances of several regions
        intersect it, the region whose centroid is nearest the cell centre (xy) wins.
     2. Otherwise the nearest valid region centroid (xy distance from the cell centre) within r_max (m, <=).
-    3. Otherwise -1. Ties go to the lowest region index."""
+    3. Otherwise -1. Ties go to the lowest region index.
+    A footprint is rasterised within a window of config.max_footprint_cells cells per axis (default 40,
+    4 m at 0.1 m cells): cells of a larger box beyond that window are not marked by step 1."""
     num_r = region_centroid.shape[0]
-    half = 0.5 * config.cell_size
-    c = cell_centres(config)                                                             # [gx, gy, 2]
+    gx, gy = config.grid_shape
+    k = min(config.max_footprint_cells, gx, gy)
+    cs = config.cell_size
+    origin = jnp.asarray(config.world_origin[:2], jnp.float32)
+    centres = cell_centres(config)
     rid = jnp.clip(inst_region, 0, num_r - 1)
-    usable = inst_valid & (inst_region >= 0) & (inst_region < num_r) & region_valid[rid]   # [n]
-    lo, hi = inst_bbox_min[:, :2], inst_bbox_max[:, :2]
-    hit = jnp.all((c[:, :, None] - half < hi) & (c[:, :, None] + half > lo), -1) & usable  # [gx, gy, n]
-    onehot = (rid[:, None] == jnp.arange(num_r)) & usable[:, None]                         # [n, r]
-    region_hit = (hit.astype(jnp.float32) @ onehot.astype(jnp.float32)) > 0                # [gx, gy, r]
+    usable = inst_valid & (inst_region >= 0) & (inst_region < num_r) & region_valid[rid]
+    # Cells whose square meets the open footprint: indices [floor(lo / c), ceil(hi / c)) per axis.
+    g_lo = jnp.floor((inst_bbox_min[:, :2] - origin) / cs).astype(jnp.int32)
+    g_hi = jnp.ceil((inst_bbox_max[:, :2] - origin) / cs).astype(jnp.int32)
+    usable = usable & jnp.all(inst_bbox_max[:, :2] > inst_bbox_min[:, :2], -1)
+    shape = jnp.asarray([gx, gy], jnp.int32)
+    corner = jnp.clip(g_lo, 0, shape - k)                 # a k x k window holding (the start of) the footprint
+    win = jnp.arange(k, dtype=jnp.int32)
+    rc = region_centroid[:, :2]
 
-    dist = jnp.linalg.norm(c[:, :, None] - region_centroid[:, :2], axis=-1)               # [gx, gy, r]
-    dist = jnp.where(region_valid, dist, jnp.inf)
-    d_fp = jnp.where(region_hit, dist, jnp.inf)
-    r_fp = jnp.argmin(d_fp, -1)
-    near = region_valid & (dist <= params.r_max)
-    r_nn = jnp.argmin(jnp.where(near, dist, jnp.inf), -1)
-    out = jnp.where(jnp.any(region_hit, -1), r_fp, jnp.where(jnp.any(near, -1), r_nn, -1))
+    # Step 1 as two scatters over every instance's k x k window of candidate cells: the nearest centroid
+    # per cell (scatter-min of the distance), then the lowest region among the equally near (ties).
+    # XLA on CPU does this ~100x faster than one [gx, gy, n] broadcast.
+    ii = corner[:, 0, None, None] + win[None, :, None]                     # [n, k, 1]
+    jj = corner[:, 1, None, None] + win[None, None, :]                     # [n, 1, k]
+    hit = ((ii >= g_lo[:, 0, None, None]) & (ii < g_hi[:, 0, None, None]) & (jj >= g_lo[:, 1, None, None])
+           & (jj < g_hi[:, 1, None, None]) & usable[:, None, None])        # [n, k, k]
+    cell = jnp.where(hit, ii * gy + jj, gx * gy).reshape(-1)                  # gx * gy: dropped
+    # Cell centres from indices; x and y kept apart (XLA on CPU is slow on trailing axes of size 2).
+    cx = origin[0] + (ii.astype(jnp.float32) + 0.5) * cs - rc[rid, 0][:, None, None]
+    cy = origin[1] + (jj.astype(jnp.float32) + 0.5) * cs - rc[rid, 1][:, None, None]
+    d = jnp.sqrt(cx * cx + cy * cy).reshape(-1)
+    best_d = jnp.full(gx * gy, jnp.inf, jnp.float32).at[cell].min(d, mode="drop")
+    tie = jnp.where(d == best_d[jnp.clip(cell, 0, gx * gy - 1)], cell, gx * gy)
+    r_fp = (jnp.full(gx * gy, num_r, jnp.int32).at[tie].min(rid.repeat(k * k, 0), mode="drop")
+            .reshape(gx, gy))
+    init = (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32))
+
+    xs, ys = centres[..., 0], centres[..., 1]
+
+    def nearest(r, carry):
+        best_d, best_r = carry
+        d = jnp.sqrt((xs - rc[r, 0]) ** 2 + (ys - rc[r, 1]) ** 2)
+        better = region_valid[r] & (d <= params.r_max) & (d < best_d)      # strict: ties keep the lower r
+        return jnp.where(better, d, best_d), jnp.where(better, r, best_r)
+
+    _, r_nn = jax.lax.fori_loop(0, num_r, nearest, init, unroll=min(8, max(num_r, 1)))
+    out = jnp.where(r_fp < num_r, r_fp, jnp.where(r_nn < num_r, r_nn, -1))
     return out.astype(jnp.int32)
 
 
