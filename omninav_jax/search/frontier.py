@@ -1,0 +1,75 @@
+"""Navigation decision over frontier cells (paper Section EEDecision, Eqs. frontier_score,
+frontier_select).
+
+score(f) = λ P(ξ_{r(f)} | U_{r(f)}) + (1 − λ)(1 − d̃_f), d̃_f = min(d_f, d_max) / d_max, with d_f the
+geodesic distance (m, `geodesic.geodesic_distance`) from the robot; frontiers in no region (r(f) = −1,
+or an invalid region) use `background_prior` as their posterior term. Only reachable frontiers (finite
+d_f) compete; f* = argmax score, ties (within 1e-6) broken by the shorter distance, then the lowest
+flat index. With no reachable frontier the decision is `exhausted` (cell (−1, −1), score −inf).
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from . import geodesic
+from .params import SearchConfig, SearchParams
+
+_TIE = 1e-6
+
+
+@struct.dataclass
+class FrontierDecision:
+    cell: Int[Array, "2"]          # f* as (ix, iy); (-1, -1) when exhausted
+    score: Float[Array, ""]        # score(f*); -inf when exhausted
+    distance: Float[Array, ""]     # d_{f*} (m); inf when exhausted
+    exhausted: Bool[Array, ""]     # no reachable frontier
+    converged: Bool[Array, ""]     # geodesic relaxation settled before its pass cap
+
+
+def normalised_distance(dist: Float[Array, "..."], d_max) -> Float[Array, "..."]:
+    """d̃ = min(d, d_max) / d_max (inf -> 1)."""
+    return jnp.minimum(dist, d_max) / d_max
+
+
+def frontier_posterior(cell_region: Int[Array, "gx gy"], post: Float[Array, "r"], region_valid: Bool[Array, "r"],
+                       params: SearchParams) -> Float[Array, "gx gy"]:
+    """P(ξ_{r(f)} | U_{r(f)}) per cell, background_prior where r(f) is -1, out of range or invalid."""
+    num_r = post.shape[0]
+    rid = jnp.clip(cell_region, 0, num_r - 1)
+    ok = (cell_region >= 0) & (cell_region < num_r) & region_valid[rid]
+    return jnp.where(ok, post[rid], params.background_prior)
+
+
+def scores(frontier: Bool[Array, "gx gy"], dist: Float[Array, "gx gy"], cell_region: Int[Array, "gx gy"],
+           post: Float[Array, "r"], region_valid: Bool[Array, "r"], params: SearchParams) -> Float[Array, "gx gy"]:
+    """Eq. frontier_score on every reachable frontier cell; -inf elsewhere."""
+    s = (params.lam * frontier_posterior(cell_region, post, region_valid, params)
+         + (1.0 - params.lam) * (1.0 - normalised_distance(dist, params.d_max)))
+    return jnp.where(frontier & jnp.isfinite(dist), s, -jnp.inf)
+
+
+def select(score: Float[Array, "gx gy"], dist: Float[Array, "gx gy"]):
+    """Eq. frontier_select with the tie rule of the module docstring. Returns (cell [2], score, dist,
+    exhausted)."""
+    gy = score.shape[1]
+    flat_s, flat_d = score.ravel(), dist.ravel()
+    best = jnp.max(flat_s)
+    exhausted = ~jnp.isfinite(best)
+    tied = jnp.isfinite(flat_s) & (flat_s >= best - _TIE)
+    idx = jnp.argmin(jnp.where(tied, flat_d, jnp.inf))      # first index among equal distances
+    cell = jnp.stack([idx // gy, idx % gy]).astype(jnp.int32)
+    return (jnp.where(exhausted, -1, cell), jnp.where(exhausted, -jnp.inf, flat_s[idx]),
+            jnp.where(exhausted, jnp.inf, flat_d[idx]), exhausted)
+
+
+def decide(traversable: Bool[Array, "gx gy"], frontier: Bool[Array, "gx gy"], cell_region: Int[Array, "gx gy"],
+           post: Float[Array, "r"], region_valid: Bool[Array, "r"], robot_cell: Int[Array, "2"], cell_size,
+           params: SearchParams, config: SearchConfig = SearchConfig()) -> FrontierDecision:
+    """One frontier decision: geodesic distance from the robot's cell, scores, f*. Pure, jit with
+    `config` static; vmap over episodes and params."""
+    dist, converged, _ = geodesic.geodesic_distance(traversable, robot_cell, cell_size, config.max_passes)
+    s = scores(frontier, dist, cell_region, post, region_valid, params)
+    cell, sc, d, ex = select(s, dist)
+    return FrontierDecision(cell=cell, score=sc, distance=d, exhausted=ex, converged=converged)

@@ -1,0 +1,121 @@
+"""Shortest-path (geodesic) distance on the 2D grid, 8-connected (paper Section EEDecision, d_f).
+
+Moves: 4 axis steps of cost 1 cell and 4 diagonal steps of cost √2 cells. A move needs both end cells
+traversable; a diagonal move also needs the two cells it passes between (no corner cutting: a robot
+cannot squeeze between two diagonally touching obstacles). The robot's own cell is the source and counts
+as traversable (at t = 0 it may still be UNKNOWN, or hold a noisy obstacle return).
+
+Algorithm: Gauss-Seidel raster sweeps (the fast-sweeping idea), each vectorised along one axis: a
+*sweep* walks the rows in order (an in-place `lax.fori_loop`) and relaxes every cell of row i from its
+three neighbours in the previous row (straight +1, diagonals +√2) at once. Sweeps cycle down, up, right,
+left (columns as rows of the transposed grid); every shortest path monotone in one axis is exact after
+that axis' sweep, so a cycle of four follows a path around about four turns. Sweeping stops when the
+three sweeps after the last improvement (by more than 1e-4 cells: float rounding is not progress)
+improved nothing, capped at 4 * `max_passes` sweeps (static); `converged` says whether the cap came
+first. Why sweeps: measured on 256 x 256 on CPU, one sweep costs ~0.15 ms, one pass of segmented
+associative scans along rows, columns and diagonals ~13 ms, and Jacobi relaxation needs one iteration
+per cell of path length.
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Int
+
+_SQRT2 = math.sqrt(2.0)
+_TOL = 1e-4
+_INF = float("inf")
+
+
+def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed):
+    """One sweep over rows, in place: for i in order (step +1: 1..h-1, step -1: h-2..0), relax row i from
+    row i - step: d[i, j] <- min(d[i, j], d[i-step, j] + c_from, d[i-step, j-1] + c_diag_lo,
+    d[i-step, j+1] + c_diag_hi) (costs inf where a move is forbidden). A cell is written only when it
+    improves by more than _TOL; `changed` accumulates whether any did."""
+    h = d.shape[0]
+
+    def body(k, s):
+        d, ch = s
+        i = k if step > 0 else h - 1 - k
+        prev = jax.lax.dynamic_index_in_dim(d, i - step, 0, keepdims=False)
+        old = jax.lax.dynamic_index_in_dim(d, i, 0, keepdims=False)
+        pp = jnp.pad(prev, 1, constant_values=_INF)
+        a = jax.lax.dynamic_index_in_dim(c_from, i, 0, keepdims=False)
+        b = jax.lax.dynamic_index_in_dim(c_diag_lo, i, 0, keepdims=False)
+        c = jax.lax.dynamic_index_in_dim(c_diag_hi, i, 0, keepdims=False)
+        cand = jnp.minimum(prev + a, jnp.minimum(pp[:-2] + b, pp[2:] + c))
+        better = cand < old - _TOL
+        return jax.lax.dynamic_update_index_in_dim(d, jnp.where(better, cand, old), i, 0), ch | jnp.any(better)
+
+    return jax.lax.fori_loop(1, h, body, (d, changed))
+
+
+def move_costs(traversable: Bool[Array, "gx gy"]):
+    """Per-cell costs (cells) of the 8 incoming moves, inf where forbidden: dict name -> [gx, gy]
+    where name is the neighbour's offset, e.g. "-1,0" is the move from (i-1, j) into (i, j)."""
+    tp = jnp.pad(traversable, 1)
+    at = lambda di, dj: tp[1 + di: tp.shape[0] - 1 + di, 1 + dj: tp.shape[1] - 1 + dj]
+    c = at(0, 0)
+    out = {}
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di == dj == 0:
+                continue
+            ok = c & at(di, dj)
+            if di and dj:
+                ok = ok & at(di, 0) & at(0, dj)
+            out[f"{di},{dj}"] = jnp.where(ok, jnp.float32(_SQRT2 if di and dj else 1.0), _INF)
+    return out
+
+
+def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"], cell_size,
+                      max_passes: int = 64):
+    """Geodesic distance (m) from cell `source` = (ix, iy) to every cell, inf where unreachable.
+
+    Returns (dist float32 [gx, gy], converged bool [], passes int32 []). A source outside the grid gives
+    inf everywhere (converged True). Pure; jit with `max_passes` static; vmap-able."""
+    trav = jnp.asarray(traversable, bool)
+    h, w = trav.shape
+    src = jnp.asarray(source, jnp.int32)
+    inb = (src[0] >= 0) & (src[0] < h) & (src[1] >= 0) & (src[1] < w)
+    ii, jj = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
+    is_src = (ii == src[0]) & (jj == src[1]) & inb
+    m = move_costs(trav | is_src)
+    # Column sweeps run as row sweeps of the transposed grid (contiguous rows: strided column access
+    # measured twice as slow). On a square grid the field stays transposed from the end of the up sweep
+    # to the end of the left sweep: two transposes per cycle instead of four.
+    mt = {k: v.T for k, v in m.items()}
+    square = h == w
+
+    plan = [((m["-1,0"], m["-1,-1"], m["-1,1"]), +1, False, False),                    # down
+            ((m["1,0"], m["1,-1"], m["1,1"]), -1, False, square),                     # up
+            ((mt["0,-1"], mt["-1,-1"], mt["1,-1"]), +1, not square, not square),      # right
+            ((mt["0,1"], mt["-1,1"], mt["1,1"]), -1, not square, True)]               # left
+
+    # A sweep is idempotent, so once the three sweeps after the last change changed nothing, every
+    # direction is at its fixed point. `idle` counts sweeps since the last change; the start counts as
+    # a change (idle = -1), so all four directions run at least once. Unbatched, `lax.cond` skips the
+    # sweeps of the last cycle once idle reaches 3 (a skipped sweep still keeps the layout); under vmap
+    # the cond becomes a select, and a cycle is simply four sweeps (no `lax.switch` over a batched
+    # index, which would run all four sweeps every step).
+    def body(s):
+        d, idle, n = s
+        for costs, step, enter, leave in plan:
+            def run(d, costs=costs, step=step, enter=enter, leave=leave):
+                d, ch = _rows(d.T if enter else d, *costs, step, jnp.bool_(False))
+                return (d.T if leave else d), ch
+
+            def skip(d, enter=enter, leave=leave):
+                return (d.T if enter != leave else d), jnp.bool_(False)
+
+            d, ch = jax.lax.cond(idle < 3, run, skip, d)
+            idle = jnp.where(ch, 0, idle + 1)
+        return d, idle, n + 1
+
+    d0 = jnp.where(is_src, 0.0, _INF).astype(jnp.float32)
+    d, idle, n = jax.lax.while_loop(lambda s: (s[1] < 3) & (s[2] < max_passes), body,
+                                    (d0, jnp.where(inb, -1, 3).astype(jnp.int32), jnp.int32(0)))
+    changed = idle < 3
+    return d * jnp.float32(cell_size), ~changed, n

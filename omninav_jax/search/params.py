@@ -1,0 +1,140 @@
+"""Parameters of the target-search factor (paper Section EE).
+
+`SearchConfig` holds static sizes (changing one recompiles); `SearchParams` holds float32 / bool leaves,
+so every ablation and baseline is a value and one compiled program vmaps over methods.
+The paper gives no numeric values for this section's constants; each default below is our documented
+choice.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jaxtyping import Array, Bool, Float
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchConfig:
+    """Static sizes (hashable: a jit static argument).
+
+    max_passes      cap on geodesic relaxation passes (each: four directional sweeps); a decision that
+                    hits it reports `converged = False`. 64 passes settle paths with ~64 turns.
+    max_label_iters cap on label-propagation rounds for DA-RPA components; None means N - 1 (exact).
+    max_subgraph    nodes of a candidate's local graph (the candidate plus its neighbours).
+    """
+
+    max_passes: int = 64
+    max_label_iters: int | None = None
+    max_subgraph: int = 8
+
+    def __post_init__(self):
+        if not isinstance(self.max_passes, int) or self.max_passes <= 0:
+            raise ValueError(f"SearchConfig.max_passes must be a positive int, got {self.max_passes!r}")
+        if self.max_label_iters is not None and (not isinstance(self.max_label_iters, int)
+                                                 or self.max_label_iters < 0):
+            raise ValueError("SearchConfig.max_label_iters must be None or an int >= 0")
+        if not isinstance(self.max_subgraph, int) or self.max_subgraph < 1:
+            raise ValueError("SearchConfig.max_subgraph must be an int >= 1")
+
+
+def _f32(x):
+    # float32 arrays from the start: weakly typed Python floats would retrace jitted kernels in sweeps.
+    return struct.field(default_factory=lambda: jnp.float32(x))
+
+
+def _bool(x):
+    return struct.field(default_factory=lambda: jnp.bool_(x))
+
+
+@struct.dataclass
+class SearchParams:
+    """Every number of the search factor (our choices; the paper states none).
+
+    Region prior / posterior (Eqs. object_target_evidence ... ee_posterior):
+      tau_dep          τ_dep: instances with ρ_ij > τ_dep are dependent. 0.5: they co-occur in more
+                       than half of the images of either one (desk/chair, bed/nightstand), i.e. they
+                       describe the same scene context.
+      use_dpa          False: every instance is its own group (the "w/o DA-RPA" ablation).
+      use_progress     False: η ≡ 0, posterior = prior (the "w/o exploration progress" ablation).
+    Frontier decision (Eqs. frontier_score, frontier_select):
+      lam              λ = 0.5: target belief and travel weighed equally.
+      d_max            d_max = 10 m: about a house's diameter; beyond it distance stops mattering.
+      background_prior posterior term of frontiers in no region: 0.05, below any region with evidence.
+    Fine-grained confirmation (Section FGTC):
+      n0               N0 = 5 observations: α(5) = 0.63, memory dominates after a handful of views.
+      tau_confirm      accept a candidate when S_confirm > 0.75.
+      beta             β = 0.3: at η_search = 0 a hypothesis needs S_best > τ_EE + 0.3 to be exploited.
+      tau_ee           τ_EE = 0.5.
+      neutral          satisfaction of an unavailable constraint, 0.5 (neither evidence for nor against).
+      low              satisfaction of an evaluable relation that is absent, 0.0.
+      de_max           colour: sat = 1 − min(ΔE00, de_max) / de_max; 40 (ΔE00 ≈ 2.3 is one JND; 40 is
+                       the distance between clearly different named colours, e.g. red vs orange ≈ 25).
+      use_vlm          False: α ≡ 1, memory evidence only (the "w/o egocentric VLM evidence" ablation).
+      use_ee           False: never exploit a hypothesis below τ_confirm (the "w/o E-E transition" one).
+    """
+
+    tau_dep: Float[Array, ""] = _f32(0.5)
+    use_dpa: Bool[Array, ""] = _bool(True)
+    use_progress: Bool[Array, ""] = _bool(True)
+    lam: Float[Array, ""] = _f32(0.5)
+    d_max: Float[Array, ""] = _f32(10.0)
+    background_prior: Float[Array, ""] = _f32(0.05)
+    n0: Float[Array, ""] = _f32(5.0)
+    tau_confirm: Float[Array, ""] = _f32(0.75)
+    beta: Float[Array, ""] = _f32(0.3)
+    tau_ee: Float[Array, ""] = _f32(0.5)
+    neutral: Float[Array, ""] = _f32(0.5)
+    low: Float[Array, ""] = _f32(0.0)
+    de_max: Float[Array, ""] = _f32(40.0)
+    use_vlm: Bool[Array, ""] = _bool(True)
+    use_ee: Bool[Array, ""] = _bool(True)
+
+    # ----- the methods of experiments 1 and 2, as values (DESIGN.md, Experiments)
+    @classmethod
+    def omninav(cls) -> "SearchParams":
+        return cls()
+
+    @classmethod
+    def without_progress(cls) -> "SearchParams":
+        return cls(use_progress=jnp.bool_(False))
+
+    @classmethod
+    def without_dpa(cls) -> "SearchParams":
+        return cls(use_dpa=jnp.bool_(False))
+
+    @classmethod
+    def semantic_prior_only(cls) -> "SearchParams":
+        """SG-Nav-like: the plain co-occurrence noisy-OR decides (λ = 1, no DA-RPA, no η); distance only
+        breaks ties (see frontier.select)."""
+        return cls(use_progress=jnp.bool_(False), use_dpa=jnp.bool_(False), lam=jnp.float32(1.0))
+
+    @classmethod
+    def nearest_frontier(cls) -> "SearchParams":
+        """CoW-like: λ = 0 and d_max large enough (10 km) that no clipping ties distant frontiers."""
+        return cls(lam=jnp.float32(0.0), d_max=jnp.float32(1e4))
+
+    @classmethod
+    def without_vlm(cls) -> "SearchParams":
+        return cls(use_vlm=jnp.bool_(False))
+
+    @classmethod
+    def without_ee(cls) -> "SearchParams":
+        return cls(use_ee=jnp.bool_(False))
+
+    def check(self) -> "SearchParams":
+        """Raise a clear error for values outside their domain (concrete params)."""
+        v = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}
+
+        def need(cond, msg):
+            if not np.all(cond):
+                raise ValueError(f"SearchParams: {msg}")
+        need((v["lam"] >= 0) & (v["lam"] <= 1), "lam must be in [0, 1]")
+        need(v["d_max"] > 0, "d_max must be > 0")
+        for k in ("tau_dep", "background_prior", "neutral", "low", "tau_confirm"):
+            need((v[k] >= 0) & (v[k] <= 1), f"{k} must be in [0, 1]")
+        need(v["n0"] > 0, "n0 must be > 0")
+        need(v["beta"] >= 0, "beta must be >= 0")
+        need(v["de_max"] > 0, "de_max must be > 0")
+        return self

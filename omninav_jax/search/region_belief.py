@@ -1,0 +1,128 @@
+"""Region-level target belief: the memory-conditioned prior (DA-RPA + noisy-OR) and the
+exploration-progress posterior (paper Section EE, Eqs. object_target_evidence, noisy_or, expl_prog,
+region_factorization, search_likelihood, ee_posterior).
+
+Inputs are padded instance arrays (N slots, `valid` mask), the scene graph's `region_of` [N] (-1: none)
+and `region_valid` [R], per-region cell counts (N_Explored^r, N_Observed^r) from
+`memory.progress_map.region_cell_counts`, the target category and a co-occurrence table q [K, K].
+Defined results for degenerate input (never NaN): invalid / unplaced instances and categories outside
+[0, K) carry no evidence and no dependency; an unknown target gives prior 0 everywhere; a region with no
+valid member has prior 0; a region with no Explored / Observed cell has η = 0 (no search evidence).
+Eq. region_factorization: the regions are independent, so the joint posterior is the product of the
+per-region posteriors returned here (`log_joint` gives its log for any assignment ξ).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from .params import SearchConfig, SearchParams
+
+
+def _known(cat, k):
+    return (cat >= 0) & (cat < k)
+
+
+def object_evidence(inst_valid: Bool[Array, "n"], inst_category: Int[Array, "n"], inst_belief: Float[Array, "n"],
+                    target: Int[Array, ""], q: Float[Array, "k k"]) -> Float[Array, "n"]:
+    """Eq. object_target_evidence: a_i = b_t^{γ_i} q(cat(γ_i), k_tgt); 0 for invalid slots or unknown
+    categories. q(k, k) = P(k | k) = 1, so a detected target instance is evidence b_t itself."""
+    k = q.shape[0]
+    ok = inst_valid & _known(inst_category, k) & _known(target, k)
+    qv = q[jnp.clip(inst_category, 0, k - 1), jnp.clip(target, 0, k - 1)]
+    return jnp.where(ok, jnp.clip(inst_belief, 0.0, 1.0) * qv, 0.0)
+
+
+def dependency_graph(inst_valid, inst_category, inst_region, region_valid, q, params: SearchParams
+                     ) -> Bool[Array, "n n"]:
+    """Edges of the per-region dependency graph: same valid region, both categories known, and
+    ρ_ij = max(q(c_i, c_j), q(c_j, c_i)) > τ_dep. With use_dpa False: no edges (every instance alone)."""
+    k, num_r = q.shape[0], region_valid.shape[0]
+    c = jnp.clip(inst_category, 0, k - 1)
+    qc = q[c][:, c]                                      # row then column gathers: contiguous
+    rho = jnp.maximum(qc, qc.T)
+    placed = inst_valid & _known(inst_category, k) & (inst_region >= 0) & (inst_region < num_r)
+    placed = placed & region_valid[jnp.clip(inst_region, 0, num_r - 1)]
+    same = (inst_region[:, None] == inst_region[None, :]) & placed[:, None] & placed[None, :]
+    n = inst_valid.shape[0]
+    return same & (rho > params.tau_dep) & ~jnp.eye(n, dtype=bool) & params.use_dpa
+
+
+def components(adj: Bool[Array, "n n"], max_iters: int | None = None):
+    """Connected components by min-label propagation with pointer jumping, in a `lax.while_loop` until
+    no label changes (exact; N - 1 rounds settle any graph, so the default cap N also detects it; or
+    `max_iters`). Returns (label [N] int32: the
+    smallest slot index of the component, converged bool)."""
+    n = adj.shape[0]
+    cap = n if max_iters is None else max_iters          # N - 1 rounds to settle, one to see it
+    adj = adj | adj.T
+
+    def body(s):
+        lab, _, it = s
+        nb = jnp.min(jnp.where(adj, lab[None, :], n), axis=1)
+        new = jnp.minimum(lab, nb)
+        new = new[new]                                    # pointer jumping: a label is a member's slot
+        return new, jnp.any(new != lab), it + 1
+
+    lab0 = jnp.arange(n, dtype=jnp.int32)
+    lab, changed, _ = jax.lax.while_loop(lambda s: s[1] & (s[2] < cap), body,
+                                         (lab0, jnp.bool_(n > 1), jnp.int32(0)))
+    return lab, ~changed
+
+
+def region_prior(inst_valid, inst_category, inst_belief, inst_region, region_valid, target, q,
+                 params: SearchParams, config: SearchConfig = SearchConfig()):
+    """Eq. noisy_or with DA-RPA: P(ξ_r | M_t, Q) = 1 − Π_m (1 − ã_m), ã_m = max_{i ∈ D_m} a_i over the
+    connected components D_m of region r's dependency graph. Returns (prior [R], aux dict with
+    evidence a [N], label [N], group_evidence [N] (ã of the component rooted at slot i, 0 elsewhere))."""
+    num_r = region_valid.shape[0]
+    n = inst_valid.shape[0]
+    q = jnp.asarray(q, jnp.float32)
+    a = object_evidence(inst_valid, inst_category, inst_belief, target, q)
+    adj = dependency_graph(inst_valid, inst_category, inst_region, region_valid, q, params)
+    label, converged = components(adj, config.max_label_iters)
+    group = jax.ops.segment_max(a, label, num_segments=n)          # ã per root slot
+    in_r = inst_valid & (inst_region >= 0) & (inst_region < num_r)
+    in_r = in_r & region_valid[jnp.clip(inst_region, 0, num_r - 1)]
+    root = in_r & (label == jnp.arange(n))
+    ga = jnp.where(root, jnp.maximum(group, 0.0), 0.0)
+    seg = jnp.where(root, inst_region, num_r)
+    keep = jax.ops.segment_prod(1.0 - ga, seg, num_segments=num_r + 1)[:num_r]
+    prior = jnp.where(region_valid, 1.0 - keep, 0.0)
+    return jnp.clip(prior, 0.0, 1.0), dict(evidence=a, label=label, group_evidence=ga,
+                                           converged=converged)
+
+
+def exploration_progress(n_explored: Int[Array, "r"], n_observed: Int[Array, "r"]) -> Float[Array, "r"]:
+    """Eq. expl_prog: η_r = N_E / (N_E + N_O); 0 where the region has neither (no search evidence)."""
+    e = jnp.asarray(n_explored, jnp.float32)
+    tot = e + jnp.asarray(n_observed, jnp.float32)
+    return jnp.where(tot > 0, e / jnp.maximum(tot, 1.0), 0.0)
+
+
+def posterior(prior: Float[Array, "r"], eta: Float[Array, "r"], params: SearchParams) -> Float[Array, "r"]:
+    """Eqs. search_likelihood + ee_posterior: P(ξ|U) = (1−η)P / ((1−η)P + 1 − P). η ≡ 0 when
+    use_progress is False. 0/0 (P = 1 and η = 1) is 0, the η = 1 boundary value."""
+    p = jnp.clip(prior, 0.0, 1.0)
+    eta = jnp.where(params.use_progress, jnp.clip(eta, 0.0, 1.0), 0.0)
+    num = (1.0 - eta) * p
+    den = num + (1.0 - p)
+    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
+
+
+def log_joint(post: Float[Array, "r"], xi: Bool[Array, "r"], region_valid: Bool[Array, "r"]) -> Float[Array, ""]:
+    """Eq. region_factorization: log P(ξ | ...) = Σ_r log P(ξ_r | U_r) over valid regions (clipped away
+    from 0 so the log is finite)."""
+    p = jnp.clip(jnp.where(xi, post, 1.0 - post), 1e-12, 1.0)
+    return jnp.sum(jnp.where(region_valid, jnp.log(p), 0.0))
+
+
+def region_posterior(inst_valid, inst_category, inst_belief, inst_region, region_valid, n_explored,
+                     n_observed, target, q, params: SearchParams, config: SearchConfig = SearchConfig()):
+    """Prior, η and posterior per region in one call. Returns dict(prior, eta, posterior) [R] each."""
+    prior, _ = region_prior(inst_valid, inst_category, inst_belief, inst_region, region_valid, target, q,
+                            params, config)
+    eta = exploration_progress(n_explored, n_observed)
+    post = posterior(prior, eta, params)
+    return dict(prior=prior, eta=eta, posterior=jnp.where(region_valid, post, 0.0))

@@ -1,0 +1,180 @@
+"""Geodesic distance and the frontier decision (paper Section EEDecision) against Dijkstra and a
+cell-by-cell reference of Eqs. frontier_score / frontier_select."""
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, strategies as st
+
+from omninav_jax.search import frontier as fr
+from omninav_jax.search import geodesic as geo
+from omninav_jax.search.params import SearchConfig, SearchParams
+from reference import search_region as ref
+
+H, W, R = 24, 20, 4
+CS = 0.25
+SEEDS = st.integers(0, 2**32 - 1)
+CFG = SearchConfig()
+
+GEO = jax.jit(chex.assert_max_traces(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes), n=1))
+GEO_SQUARE = jax.jit(chex.assert_max_traces(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes), n=1))
+GEO_CAPPED = jax.jit(lambda t, s: geo.geodesic_distance(t, s, CS, 1))
+DECIDE = jax.jit(chex.assert_max_traces(
+    lambda t, f, c, post, rv, rob, p: fr.decide(t, f, c, post, rv, rob, CS, p, CFG), n=1))
+
+
+def random_grid(rng):
+    t = rng.random((H, W)) > rng.uniform(0.0, 0.35)
+    for _ in range(rng.integers(0, 4)):                    # walls with a door
+        if rng.random() < 0.5:
+            k = rng.integers(1, H - 1); t[k, :] = False; d = rng.integers(0, W - 2); t[k, d:d + 2] = True
+        else:
+            k = rng.integers(1, W - 1); t[:, k] = False; d = rng.integers(0, H - 2); t[d:d + 2, k] = True
+    return t
+
+
+@given(SEEDS)
+def test_geodesic_matches_dijkstra(seed):
+    rng = np.random.default_rng(seed)
+    t = random_grid(rng)
+    src = (int(rng.integers(0, H)), int(rng.integers(0, W)))           # may sit on an obstacle
+    d, conv, _ = GEO(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    want = ref.geodesic(t, src, CS)
+    d = np.asarray(d)
+    assert bool(conv)
+    np.testing.assert_array_equal(np.isfinite(d), np.isfinite(want))
+    m = np.isfinite(want)
+    np.testing.assert_allclose(d[m], want[m], rtol=1e-5, atol=1e-4)
+    assert d[src] == 0.0
+
+
+@given(SEEDS)
+def test_geodesic_square_grid_matches_dijkstra(seed):
+    # Square grids keep the field transposed across the column sweeps: a separate code path.
+    rng = np.random.default_rng(seed)
+    t = random_grid(rng)[:W, :W]
+    src = (int(rng.integers(0, W)), int(rng.integers(0, W)))
+    d, conv, _ = GEO_SQUARE(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    want = ref.geodesic(t, src, CS)
+    d = np.asarray(d)
+    assert bool(conv)
+    np.testing.assert_array_equal(np.isfinite(d), np.isfinite(want))
+    m = np.isfinite(want)
+    np.testing.assert_allclose(d[m], want[m], rtol=1e-5, atol=1e-4)
+
+
+def test_geodesic_open_grid_and_corners():
+    t = np.ones((H, W), bool)
+    d = np.asarray(GEO(jnp.asarray(t), jnp.array([0, 0], jnp.int32))[0]) / CS
+    i, j = np.meshgrid(np.arange(H), np.arange(W), indexing="ij")
+    octile = np.maximum(i, j) + (np.sqrt(2) - 1) * np.minimum(i, j)    # closed form on an open grid
+    np.testing.assert_allclose(d, octile, rtol=1e-5)
+    t = np.ones((H, W), bool)
+    t[0, 1] = t[1, 0] = False                                            # diagonal squeeze is blocked
+    d = np.asarray(GEO(jnp.asarray(t), jnp.array([0, 0], jnp.int32))[0])
+    assert np.isinf(d[1, 1]) and np.isinf(d).sum() == H * W - 1
+    for grid, geo_fn in ((np.zeros((H, W), bool), GEO), (np.zeros((W, W), bool), GEO_SQUARE)):
+        grid[5, :6] = True                                               # the only exit faces the last sweep
+        d = np.asarray(geo_fn(jnp.asarray(grid), jnp.array([5, 5], jnp.int32))[0]) / CS
+        np.testing.assert_allclose(d[5, :6], [5, 4, 3, 2, 1, 0], atol=1e-5)
+
+
+def test_geodesic_off_grid_source_and_cap_flag():
+    t = np.ones((H, W), bool)
+    d, conv, _ = GEO(jnp.asarray(t), jnp.array([-1, 3], jnp.int32))
+    assert np.all(np.isinf(np.asarray(d))) and bool(conv)
+    maze = np.ones((H, W), bool)                                         # a serpentine needs many passes
+    for k in range(2, H - 1, 3):
+        maze[k, :] = False
+        maze[k, (W - 1) if (k // 3) % 2 == 0 else 0] = True
+    d1, conv1, n1 = GEO_CAPPED(jnp.asarray(maze), jnp.array([0, 0], jnp.int32))
+    d, conv, n = GEO(jnp.asarray(maze), jnp.array([0, 0], jnp.int32))
+    assert not bool(conv1) and int(n1) == 1 and bool(conv) and int(n) > 1
+    assert np.all(np.asarray(d1) >= np.asarray(d) - 1e-5)               # a capped answer is an upper bound
+
+
+DECIDE_BATCH = jax.jit(jax.vmap(lambda t, f, c, post, rv, rob, p: fr.decide(t, f, c, post, rv, rob, CS, p, CFG),
+                                in_axes=(None, None, None, None, None, 0, 0)))
+
+
+def test_decision_vmaps_over_robots_and_methods():
+    rng = np.random.default_rng(11)
+    t, front, cell_region, post, region_valid, _ = random_decision_inputs(rng)
+    robots = np.array([[1, 1], [20, 15], [-5, 0]], np.int32)            # the last one is off the grid
+    methods = [SearchParams(), SearchParams.nearest_frontier(), SearchParams(lam=jnp.float32(0.9))]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *methods)
+    out = DECIDE_BATCH(t, front, cell_region, post, region_valid, robots, stacked)
+    for i in range(3):
+        one = DECIDE(t, front, cell_region, post, region_valid, robots[i], methods[i])
+        np.testing.assert_array_equal(np.asarray(out.cell[i]), np.asarray(one.cell))
+        np.testing.assert_allclose(float(out.score[i]), float(one.score), atol=1e-6)
+        assert bool(out.exhausted[i]) == bool(one.exhausted)
+    assert bool(out.exhausted[2])
+
+
+def random_decision_inputs(rng):
+    t = random_grid(rng)
+    front = t & (rng.random((H, W)) < 0.1)
+    cell_region = rng.integers(-1, R, (H, W)).astype(np.int32)
+    post = rng.uniform(0, 1, R).astype(np.float32)
+    region_valid = rng.random(R) < 0.8
+    robot = np.array([rng.integers(0, H), rng.integers(0, W)], np.int32)
+    return t, front, cell_region, post, region_valid, robot
+
+
+@given(SEEDS, st.floats(0.0, 1.0), st.floats(0.5, 10.0), st.floats(0.0, 0.2))
+def test_decision_matches_reference(seed, lam, d_max, bg):
+    rng = np.random.default_rng(seed)
+    t, front, cell_region, post, region_valid, robot = random_decision_inputs(rng)
+    if rng.random() < 0.3:                         # equal posteriors: ties broken by distance
+        post[:] = post[0]
+    p = SearchParams(lam=jnp.float32(lam), d_max=jnp.float32(d_max), background_prior=jnp.float32(bg))
+    out = DECIDE(t, front, cell_region, post, region_valid, robot, p)
+    dist = ref.geodesic(t, tuple(robot), CS)
+    cell, score, _ = ref.frontier_decision(front, dist, cell_region, post, region_valid, np.float32(lam),
+                                           np.float32(d_max), np.float32(bg))
+    assert bool(out.exhausted) == (cell == (-1, -1))
+    if cell != (-1, -1):
+        got = tuple(int(c) for c in out.cell)
+        # The same f*, or (float32 vs float64 rounding) a cell whose reference score ties within 1e-5.
+        _, _, scores = ref.frontier_decision(front, dist, cell_region, post, region_valid, np.float32(lam),
+                                             np.float32(d_max), np.float32(bg))
+        assert got == cell or scores[got] >= score - 1e-5
+        np.testing.assert_allclose(float(out.score), score, atol=1e-5)
+
+
+def test_exhausted_when_no_reachable_frontier():
+    t = np.ones((H, W), bool)
+    t[:, 10] = False                                                     # frontier only behind a wall
+    front = np.zeros((H, W), bool)
+    front[5, 15] = True
+    args = (np.full((H, W), -1, np.int32), np.zeros(R, np.float32), np.zeros(R, bool))
+    out = DECIDE(t, front, *args, np.array([3, 3], np.int32), SearchParams())
+    assert bool(out.exhausted) and np.all(np.asarray(out.cell) == -1) and np.isinf(float(out.score))
+    out = DECIDE(t, np.zeros((H, W), bool), *args, np.array([3, 3], np.int32), SearchParams())
+    assert bool(out.exhausted)                                           # no frontier at all
+    t[:, 10] = True
+    out = DECIDE(t, front, *args, np.array([3, 3], np.int32), SearchParams())
+    assert not bool(out.exhausted) and tuple(np.asarray(out.cell)) == (5, 15)
+    # background prior only, λ = 0.5: score = 0.5 * 0.05 + 0.5 * (1 - d / 10)
+    want = 0.5 * 0.05 + 0.5 * (1 - float(out.distance) / 10.0)
+    np.testing.assert_allclose(float(out.score), want, rtol=1e-6)
+
+
+def test_normalised_distance():
+    d = jnp.array([0.0, 5.0, 10.0, 50.0, jnp.inf])
+    np.testing.assert_allclose(np.asarray(fr.normalised_distance(d, 10.0)), [0, 0.5, 1, 1, 1])
+
+
+def test_nearest_frontier_baseline_picks_closest():
+    t = np.ones((H, W), bool)
+    front = np.zeros((H, W), bool)
+    front[2, 2] = front[20, 18] = True
+    cell_region = np.zeros((H, W), np.int32)
+    cell_region[2, 2] = 1
+    post = np.array([0.9, 0.0, 0.0, 0.0], np.float32)                    # the far frontier is likely
+    rv = np.array([True, True, False, False])
+    robot = np.array([0, 0], np.int32)
+    near = DECIDE(t, front, cell_region, post, rv, robot, SearchParams.nearest_frontier())
+    omni = DECIDE(t, front, cell_region, post, rv, robot, SearchParams(lam=jnp.float32(0.9)))
+    assert tuple(np.asarray(near.cell)) == (2, 2) and tuple(np.asarray(omni.cell)) == (20, 18)
