@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     if a.cmd == "shell":
         from .interact import reachability
 
-        return int(reachability.main(a.rest) or 0)
+        return int(reachability.main([a.action, *a.rest]) or 0)
     return 2
 
 

@@ -1,0 +1,254 @@
+"""Online base-pose refinement (paper Section MR, Eqs. base_pose_distribution, base_objective, align,
+target_reach, shell_risk, reach, chassis) by two-stage coarse-to-fine PSO and an optional gradient polish.
+
+A base pose is x = [x, y, θ] in the world (θ counter-clockwise from world +x). The target and the
+obstacle points are world points; they are moved into the candidate base frame (origin on the floor
+under the base centre, x forward: the shell's frame) by p̃ = R(θ)ᵀ (p − [x, y, 0]).
+Obstacle points are padded [P, 3] with a validity mask; the means of Eqs. shell_risk and chassis run over
+valid points, and with no valid point they are 0 (nothing to clear): a defined result, flagged.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from .params import InteractConfig, InteractParams
+from .shell import Shell, d_in, d_out
+
+_EPS = 1e-9
+
+
+def to_base_frame(x: Float[Array, "3"], p: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """World points into the frame of base pose x = [x, y, θ]."""
+    c, s = jnp.cos(x[2]), jnp.sin(x[2])
+    d = p - jnp.stack([x[0], x[1], jnp.zeros_like(x[0])])
+    return jnp.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], -1)
+
+
+def _safe_norm(v, axis=-1):
+    sq = jnp.sum(v * v, axis=axis)
+    ok = sq > _EPS * _EPS
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+
+
+def j_align(x: Float[Array, "3"], target: Float[Array, "3"]) -> Float[Array, ""]:
+    """Eq. align: 1 − d̂_baseᵀ d̂_tgt with d̂_tgt the ground-plane unit vector from the base to the target.
+    With the target straight above the base centre the direction is undefined; J_align = 0 there."""
+    d = target[:2] - x[:2]
+    n = _safe_norm(d)
+    cos = (jnp.cos(x[2]) * d[0] + jnp.sin(x[2]) * d[1]) / jnp.where(n > 0, n, 1.0)
+    return jnp.where(n > 0, 1.0 - cos, 0.0)
+
+
+def j_target(shell: Shell, p_tilde: Float[Array, "3"]) -> Float[Array, ""]:
+    """Eq. target_reach: (d_out − 1)_+² + (1 − d_in)_+²."""
+    return jax.nn.relu(d_out(shell, p_tilde) - 1.0) ** 2 + jax.nn.relu(1.0 - d_in(shell, p_tilde)) ** 2
+
+
+def _masked_mean(v, mask):
+    # v is finite wherever it is computed (obstacles are sanitised by the caller), so a multiply masks.
+    w = mask.astype(v.dtype)
+    return jnp.sum(w * v) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+def j_shell(shell: Shell, obs_tilde: Float[Array, "p 3"], valid: Bool[Array, "p"]) -> Float[Array, ""]:
+    """Eq. shell_risk: mean over obstacle points of (1 − d_out)_+ · σ(d_in − 1)."""
+    v = jax.nn.relu(1.0 - d_out(shell, obs_tilde)) * jax.nn.sigmoid(d_in(shell, obs_tilde) - 1.0)
+    return _masked_mean(v, valid)
+
+
+def j_collision(obs_tilde: Float[Array, "p 3"], valid: Bool[Array, "p"], r_b, delta_safe) -> Float[Array, ""]:
+    """Eq. chassis: mean over obstacle points of softplus((r_b + δ_safe) − ‖p̃_xy‖)."""
+    # ‖p̃_xy‖ with a 1e-12 m² floor inside the root: finite gradient at the base centre, value error ≤ 1e-6 m.
+    r = jnp.sqrt(obs_tilde[:, 0] ** 2 + obs_tilde[:, 1] ** 2 + 1e-12)
+    v = jax.nn.softplus((r_b + delta_safe) - r)
+    return _masked_mean(v, valid)
+
+
+def energy_terms(x: Float[Array, "3"], target: Float[Array, "3"], obs: Float[Array, "p 3"],
+                 obs_valid: Bool[Array, "p"], shell: Shell, params: InteractParams) -> dict:
+    """Every term of Eq. base_objective at base pose x, and J itself ("total"). Obstacle points that are
+    invalid or non-finite are ignored (independent of x, so under vmap over poses this runs once)."""
+    obs_valid = obs_valid & jnp.all(jnp.isfinite(obs), axis=-1)
+    obs = jnp.where(obs_valid[:, None], obs, 0.0)
+    t_tilde = to_base_frame(x, target)
+    o_tilde = to_base_frame(x, obs)
+    ja = j_align(x, target)
+    jt = j_target(shell, t_tilde)
+    js = j_shell(shell, o_tilde, obs_valid)
+    jr = jt + params.lambda_shell * js                                   # Eq. reach
+    jc = j_collision(o_tilde, obs_valid, params.r_b, params.delta_safe)
+    wsum = params.w_align + params.w_reach + params.w_collision
+    total = (params.w_align * ja + params.w_reach * jr + params.w_collision * jc) / wsum
+    return dict(align=ja, target=jt, shell=js, reach=jr, collision=jc, total=total)
+
+
+def energy(x, target, obs, obs_valid, shell, params) -> Float[Array, ""]:
+    """J(x), Eq. base_objective with w_a + w_r + w_c normalised to 1."""
+    return energy_terms(x, target, obs, obs_valid, shell, params)["total"]
+
+
+# --- PSO ------------------------------------------------------------------------------------------
+
+def pso(key, f, lo: Float[Array, "d"], hi: Float[Array, "d"], n_particles: int, iters: int,
+        params: InteractParams, init: Float[Array, "d"] | None = None):
+    """Global-best PSO minimising f over the box [lo, hi]; f maps [n, d] -> [n].
+
+    x_i ← clip(x_i + v_i), v_i ← w v_i + c1 r1 (pbest_i − x_i) + c2 r2 (gbest − x_i), |v| ≤ vmax_frac·(hi − lo).
+    Particles start uniform in the box with zero velocity; `init`, if given, replaces particle 0 (so a
+    refinement stage starts from the previous best and never ends worse). Returns (best x, best f)."""
+    k0, key = jax.random.split(key)
+    x = lo + jax.random.uniform(k0, (n_particles, lo.shape[0])) * (hi - lo)
+    if init is not None:
+        x = x.at[0].set(jnp.clip(init, lo, hi))
+    v = jnp.zeros_like(x)
+    fx = f(x)
+    pbest, pval = x, fx
+    g = jnp.argmin(pval)
+    gbest, gval = pbest[g], pval[g]
+    vmax = params.vmax_frac * (hi - lo)
+
+    def body(carry, k):
+        x, v, pbest, pval, gbest, gval = carry
+        r1, r2 = jax.random.uniform(k, (2,) + x.shape)
+        v = params.inertia * v + params.cognitive * r1 * (pbest - x) + params.social * r2 * (gbest - x)
+        v = jnp.clip(v, -vmax, vmax)
+        x = jnp.clip(x + v, lo, hi)
+        fx = f(x)
+        better = fx < pval
+        pbest = jnp.where(better[:, None], x, pbest)
+        pval = jnp.where(better, fx, pval)
+        g = jnp.argmin(pval)
+        take = pval[g] < gval
+        gbest = jnp.where(take, pbest[g], gbest)
+        gval = jnp.where(take, pval[g], gval)
+        return (x, v, pbest, pval, gbest, gval), None
+
+    (x, v, pbest, pval, gbest, gval), _ = jax.lax.scan(body, (x, v, pbest, pval, gbest, gval),
+                                                       jax.random.split(key, iters))
+    return gbest, gval
+
+
+@struct.dataclass
+class BasePoseResult:
+    """pose [x, y, θ] (θ in (−π, π]); energy J; each term; flags:
+    reachable: J_target ≤ reach_tol (the target is inside the shell at the pose);
+    has_obstacles: at least one valid obstacle point (else J_shell = J_collision = 0 by definition);
+    clear: no valid obstacle point within the chassis radius r_b in the plane;
+    valid_input: the target was finite (otherwise the pose is the zero pose and every flag False)."""
+
+    pose: Float[Array, "3"]
+    energy: Float[Array, ""]
+    terms: dict
+    reachable: Bool[Array, ""]
+    has_obstacles: Bool[Array, ""]
+    clear: Bool[Array, ""]
+    valid_input: Bool[Array, ""]
+
+
+def optimize(key, target: Float[Array, "3"], obs: Float[Array, "p 3"], obs_valid: Bool[Array, "p"],
+             shell: Shell, params: InteractParams, config: InteractConfig = InteractConfig()) -> BasePoseResult:
+    """x* = argmin J(x) (Eq. base_pose_distribution) by two-stage PSO, then an optional Adam polish.
+
+    Stage 1: the box target_xy ± coarse_radius, θ ∈ [−π, π]. Stage 2: best ± (fine_radius, fine_yaw),
+    seeded with the stage-1 best. Polish: `config.polish_steps` Adam steps on J (the shell is smooth);
+    the best pose seen is kept, so each stage can only lower J."""
+    target = jnp.asarray(target, jnp.float32)
+    obs = jnp.asarray(obs, jnp.float32)
+    finite_t = jnp.all(jnp.isfinite(target))
+    target = jnp.where(finite_t, target, 0.0)
+    obs_ok = obs_valid & jnp.all(jnp.isfinite(obs), axis=-1)
+    obs = jnp.where(obs_ok[:, None], obs, 0.0)
+    e = lambda x: energy(x, target, obs, obs_ok, shell, params)
+    f = jax.vmap(e)
+    k1, k2 = jax.random.split(key)
+    r = params.coarse_radius
+    lo1 = jnp.stack([target[0] - r, target[1] - r, -jnp.pi])
+    hi1 = jnp.stack([target[0] + r, target[1] + r, jnp.pi])
+    x1, _ = pso(k1, f, lo1, hi1, config.particles, config.iters_coarse, params)
+    spread = jnp.stack([params.fine_radius, params.fine_radius, params.fine_yaw])
+    x2, v2 = pso(k2, f, x1 - spread, x1 + spread, config.particles, config.iters_fine, params, init=x1)
+    best, best_v = x2, v2
+    if config.polish_steps > 0:
+        opt = optax.adam(params.polish_lr)
+        grad = jax.value_and_grad(e)
+
+        def body(carry, _):
+            x, st, bx, bv = carry
+            val, g = grad(x)
+            g = jnp.where(jnp.isfinite(g), g, 0.0)
+            take = val < bv
+            bx, bv = jnp.where(take, x, bx), jnp.where(take, val, bv)
+            u, st = opt.update(g, st, x)
+            return (optax.apply_updates(x, u), st, bx, bv), None
+
+        (xf, _, bx, bv), _ = jax.lax.scan(body, (best, opt.init(best), best, best_v), None,
+                                          length=config.polish_steps)
+        vf = e(xf)
+        best = jnp.where(vf < bv, xf, bx)
+        best_v = jnp.minimum(vf, bv)
+    pose = best.at[2].set(jnp.arctan2(jnp.sin(best[2]), jnp.cos(best[2])))
+    terms = energy_terms(pose, target, obs, obs_ok, shell, params)
+    o_tilde = to_base_frame(pose, obs)
+    clear = ~jnp.any(obs_ok & (_safe_norm(o_tilde[:, :2]) < params.r_b))
+    pose = jnp.where(finite_t, pose, 0.0)
+    return BasePoseResult(pose=pose, energy=terms["total"], terms=terms,
+                          reachable=finite_t & (terms["target"] <= params.reach_tol),
+                          has_obstacles=jnp.any(obs_ok), clear=finite_t & clear, valid_input=finite_t)
+
+
+def optimize_batch(keys, targets: Float[Array, "b 3"], obs: Float[Array, "b p 3"], obs_valid: Bool[Array, "b p"],
+                   shell: Shell, params: InteractParams, config: InteractConfig = InteractConfig()) -> BasePoseResult:
+    """`optimize` vmapped over targets (each with its own obstacle set and key)."""
+    return jax.vmap(lambda k, t, o, m: optimize(k, t, o, m, shell, params, config))(keys, targets, obs, obs_valid)
+
+
+# --- OK-Robot's endpoint heuristic (the OK-Robot* baseline) ---------------------------------------
+
+def okrobot_endpoint(occupied: Bool[Array, "nx ny"], navigable: Bool[Array, "nx ny"], origin: Float[Array, "2"],
+                     cell_size, obj_xy: Float[Array, "2"], params: InteractParams,
+                     config: InteractConfig = InteractConfig()):
+    """OK-Robot's navigation endpoint (Liu et al. 2024, "OK-Robot: What Really Matters in Integrating
+    Open-Knowledge Models for Robotics"; `ok-robot-navigation/a_star/path_planner.py:get_end_xy`),
+    written from that description on our grid (cell [ix, iy], centre origin + (i + 0.5)·cell_size):
+
+      s(c) = d(c, o) + w_close · (k − min(d(c, o), k)) + max_{b occupied, |b − c|_∞ ≤ a} w_obs / max(d(c, b), 1)
+
+    with d in cells, o the object's cell, k = ideal distance in cells (0.4 m), a = `config.okrobot_avoid`;
+    cells outside the grid count as occupied. The endpoint is the navigable, free cell of least score;
+    its heading faces the object. `navigable` is the set reachable from the robot (the caller's flood fill).
+    Returns (pose [x, y, θ], found): found False (pose = 0) when no cell is navigable."""
+    nx, ny = occupied.shape
+    cs = jnp.asarray(cell_size, jnp.float32)
+    o = jnp.floor((obj_xy - origin) / cs).astype(jnp.int32)
+    ix, iy = jnp.meshgrid(jnp.arange(nx), jnp.arange(ny), indexing="ij")
+    d = jnp.sqrt((ix - o[0]) ** 2 + (iy - o[1]) ** 2).astype(jnp.float32)
+    k = params.okrobot_ideal / cs
+    s1 = d
+    s2 = params.okrobot_w_close * (k - jnp.minimum(d, k))
+    a = config.okrobot_avoid
+    padded = jnp.pad(occupied, a, constant_values=True)
+    s3 = jnp.zeros((nx, ny), jnp.float32)
+    for di in range(-a, a + 1):
+        for dj in range(-a, a + 1):
+            occ = jax.lax.dynamic_slice(padded, (a + di, a + dj), (nx, ny))
+            pen = params.okrobot_w_obs / max((di * di + dj * dj) ** 0.5, 1.0)
+            s3 = jnp.maximum(s3, jnp.where(occ, pen, 0.0))
+    cand = navigable & ~occupied
+    score = jnp.where(cand, s1 + s2 + s3, jnp.inf)
+    flat = jnp.argmin(score)
+    found = jnp.any(cand)
+    bi, bj = flat // ny, flat % ny
+    xy = origin + (jnp.stack([bi, bj]).astype(jnp.float32) + 0.5) * cs
+    theta = jnp.arctan2(obj_xy[1] - xy[1], obj_xy[0] - xy[0])
+    pose = jnp.where(found, jnp.concatenate([xy, theta[None]]), 0.0)
+    return pose, found
+
+
+def select_endpoint(params: InteractParams, refined: BasePoseResult, heuristic_pose: Float[Array, "3"]):
+    """The navigation endpoint a method uses: the refined pose, or (w/o base alignment, OK-Robot*) the
+    heuristic one. A value switch, so one program runs every method."""
+    return jnp.where(params.base_alignment, refined.pose, heuristic_pose)
