@@ -54,7 +54,7 @@ def record(section: str, text: str) -> None:
     if head in body:
         start = body.index(head)
         nxt = body.find("\n## ", start + len(head))
-        body = body[:start] + entry + (body[nxt + 1:] if nxt >= 0 else "")
+        body = body[:start] + entry + ("\n" + body[nxt + 1:] if nxt >= 0 else "")
     else:
         body = body.rstrip("\n") + "\n\n" + entry
     path.write_text(body)
