@@ -102,3 +102,13 @@ class Detections:
         return cls(mask=jnp.zeros((d, height, width), bool), category=jnp.zeros(d, jnp.int32),
                    embedding=jnp.zeros((d, embed_dim), jnp.float32),
                    attributes=jnp.zeros((d, num_attributes), jnp.float32), valid=jnp.zeros(d, bool))
+
+
+def f32_field(x):
+    """A float32 array default for a params pytree field. Python-float defaults are weakly typed: mixing
+    them with explicit arrays (a sweep's values) silently retraces every jitted kernel."""
+    return struct.field(default_factory=lambda: jnp.float32(x))
+
+
+def bool_field(x):
+    return struct.field(default_factory=lambda: jnp.bool_(x))

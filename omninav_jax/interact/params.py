@@ -11,6 +11,7 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
+from ..types import f32_field as _f32, bool_field as _bool
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
@@ -36,14 +37,6 @@ class InteractConfig:
                 raise ValueError(f"InteractConfig.{f} must be positive, got {getattr(self, f)!r}")
         if self.polish_steps < 0:
             raise ValueError("InteractConfig.polish_steps must be >= 0")
-
-
-def _f32(x):
-    return struct.field(default_factory=lambda: jnp.float32(x))
-
-
-def _bool(x):
-    return struct.field(default_factory=lambda: jnp.bool_(x))
 
 
 @struct.dataclass

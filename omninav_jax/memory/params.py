@@ -13,6 +13,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from ..text import lexicon, vocabulary
+from ..types import f32_field as _f32, bool_field as _bool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,16 +56,6 @@ class MemoryConfig:
     @property
     def grid_shape(self) -> tuple[int, int]:
         return tuple(int(np.ceil(e / self.cell_size)) for e in self.world_extent[:2])
-
-
-def _f32(x):
-    # Leaves are float32 arrays from the start: a Python float default is weakly typed, and mixing it
-    # with explicit arrays (a sweep's values) would silently retrace every jitted kernel.
-    return struct.field(default_factory=lambda: jnp.float32(x))
-
-
-def _bool(x):
-    return struct.field(default_factory=lambda: jnp.bool_(x))
 
 
 @struct.dataclass

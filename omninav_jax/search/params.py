@@ -11,6 +11,7 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
+from ..types import f32_field as _f32, bool_field as _bool
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
@@ -37,15 +38,6 @@ class SearchConfig:
             raise ValueError("SearchConfig.max_label_iters must be None or an int >= 0")
         if not isinstance(self.max_subgraph, int) or self.max_subgraph < 1:
             raise ValueError("SearchConfig.max_subgraph must be an int >= 1")
-
-
-def _f32(x):
-    # float32 arrays from the start: weakly typed Python floats would retrace jitted kernels in sweeps.
-    return struct.field(default_factory=lambda: jnp.float32(x))
-
-
-def _bool(x):
-    return struct.field(default_factory=lambda: jnp.bool_(x))
 
 
 @struct.dataclass

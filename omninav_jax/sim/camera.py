@@ -26,16 +26,12 @@ from jaxtyping import Array, Float, Int
 from mujoco import mjx
 
 from .. import geometry
-from ..types import Camera, DepthFrame, Pose
+from ..types import Camera, DepthFrame, Pose, f32_field as _f32
 from . import world
 from .houses import House
 
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0]).astype(np.float32)
 _SUN = np.array([0.3, 0.5, 0.81], np.float32) / np.linalg.norm([0.3, 0.5, 0.81])   # towards the light
-
-
-def _f32(x):
-    return struct.field(default_factory=lambda: jnp.float32(x))
 
 
 @struct.dataclass

@@ -34,10 +34,7 @@ from .. import geometry
 from . import camera as cam
 from . import events, houses, world
 from .houses import House
-
-
-def _f32(x):
-    return struct.field(default_factory=lambda: jnp.float32(x))
+from ..types import f32_field as _f32
 
 
 @dataclasses.dataclass(frozen=True)
