@@ -33,18 +33,24 @@ def random_grid(rng):
     return t
 
 
-@given(SEEDS)
-def test_geodesic_matches_dijkstra(seed):
-    rng = np.random.default_rng(seed)
-    t = random_grid(rng)
-    src = (int(rng.integers(0, H)), int(rng.integers(0, W)))           # may sit on an obstacle
-    d, conv, _ = GEO(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+def _check_geodesic(geo, t, src):
+    """The kernel's distances equal the reference's (same reachable set, same values); returns them."""
+    d, conv, _ = geo(jnp.asarray(t), jnp.asarray(src, jnp.int32))
     want = ref.geodesic(t, src, CS)
     d = np.asarray(d)
     assert bool(conv)
     np.testing.assert_array_equal(np.isfinite(d), np.isfinite(want))
     m = np.isfinite(want)
     np.testing.assert_allclose(d[m], want[m], rtol=1e-5, atol=1e-4)
+    return d
+
+
+@given(SEEDS)
+def test_geodesic_matches_dijkstra(seed):
+    rng = np.random.default_rng(seed)
+    t = random_grid(rng)
+    src = (int(rng.integers(0, H)), int(rng.integers(0, W)))           # may sit on an obstacle
+    d = _check_geodesic(GEO, t, src)
     assert d[src] == 0.0
 
 
@@ -54,13 +60,7 @@ def test_geodesic_square_grid_matches_dijkstra(seed):
     rng = np.random.default_rng(seed)
     t = random_grid(rng)[:W, :W]
     src = (int(rng.integers(0, W)), int(rng.integers(0, W)))
-    d, conv, _ = GEO_SQUARE(jnp.asarray(t), jnp.asarray(src, jnp.int32))
-    want = ref.geodesic(t, src, CS)
-    d = np.asarray(d)
-    assert bool(conv)
-    np.testing.assert_array_equal(np.isfinite(d), np.isfinite(want))
-    m = np.isfinite(want)
-    np.testing.assert_allclose(d[m], want[m], rtol=1e-5, atol=1e-4)
+    d = _check_geodesic(GEO_SQUARE, t, src)
 
 
 def test_geodesic_open_grid_and_corners():
