@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -74,11 +75,13 @@ def ciede2000(lab1, lab2):
 def palette_lab() -> np.ndarray:
     """[num colours, 3] Lab of the lexicon's colour words, in lexicon.COLOURS order."""
     rgb = np.array([CSS_RGB[c] for c in lexicon.COLOURS], np.float32) / 255.0
-    return np.asarray(srgb_to_lab(rgb))
+    with jax.ensure_compile_time_eval():        # a constant, also when first asked for inside a jit trace
+        return np.asarray(srgb_to_lab(rgb))
 
 
 @functools.lru_cache(maxsize=1)
 def palette_distance() -> np.ndarray:
     """[C, C] ΔE00 between the lexicon's colour words (symmetric, 0 on the diagonal)."""
     lab = palette_lab()
-    return np.asarray(ciede2000(lab[:, None], lab[None, :]), np.float32)
+    with jax.ensure_compile_time_eval():
+        return np.asarray(ciede2000(lab[:, None], lab[None, :]), np.float32)

@@ -172,20 +172,36 @@ class WorldEnv(brax_base.Env):
 
     # ---- reset / step
     def reset(self, rng: jax.Array) -> brax_base.State:
-        tpl = self.template
-        k_house, k_start, k_yaw, k_obs, k_next = jax.random.split(rng, 5)
+        """A random episode: house, start cell and yaw drawn from `rng`."""
+        k_house, k_start, k_yaw, k_rest = jax.random.split(rng, 4)
         i = jax.random.randint(k_house, (), 0, self.num_houses)
-        house = jax.tree.map(lambda x: x[i], self._bank)
         xy = self._starts[i, jax.random.randint(k_start, (), 0, self.config.starts_per_house)]
         yaw = jax.random.uniform(k_yaw, minval=-jnp.pi, maxval=jnp.pi)
+        return self.reset_to(k_rest, i, jnp.concatenate([xy, yaw[None]]))
+
+    def reset_to(self, rng: jax.Array, house_index, start: Float[Array, "3"], obj_pos=None,
+                 schedule: events.Schedule | None = None) -> brax_base.State:
+        """A given episode: house `house_index` of the bank, base at `start` = (x, y, yaw); optionally the
+        objects at `obj_pos` [O, 3] instead of the house's placement, and a scene-event schedule (its
+        capacity must be `config.max_events`). Pure and vmap-able over all arguments."""
+        tpl = self.template
+        k_obs, k_next = jax.random.split(rng)
+        i = jnp.asarray(house_index, jnp.int32)
+        house = jax.tree.map(lambda x: x[i], self._bank)
+        start = jnp.asarray(start, jnp.float32)
+        xy, yaw = start[:2], start[2]
+        if obj_pos is not None:
+            house = house.replace(obj_pos=jnp.asarray(obj_pos, jnp.float32))
+        if schedule is None:
+            schedule = events.Schedule.empty(self.config.max_events)
         fields, obj_mocap = world.episode_fields(tpl, house)
         d = self._data0
         qpos = d.qpos.at[jnp.asarray(tpl.qpos_base)].set(jnp.array([xy[0], xy[1], yaw]))
         ctrl = jnp.zeros_like(d.ctrl).at[3:9].set(qpos[jnp.asarray(tpl.qpos_arm)])
         mocap = d.mocap_pos.at[jnp.asarray(tpl.object_mocap)].set(obj_mocap)
         ws = WorldState(house=house, fields=fields, present=house.obj_mask, held=jnp.int32(-1),
-                        held_offset=jnp.zeros(3), schedule=events.Schedule.empty(self.config.max_events),
-                        subtask=jnp.int32(0), target=jnp.int32(-1), house_index=i.astype(jnp.int32),
+                        held_offset=jnp.zeros(3), schedule=schedule,
+                        subtask=jnp.int32(0), target=jnp.int32(-1), house_index=i,
                         t=jnp.int32(0), params=self.params)
         ws = ws.replace(fields=world.house_proxies(tpl, fields, house, xy))
         d = mjx.forward(self.model(ws), d.replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap))

@@ -174,7 +174,7 @@ def test_relocated_object_renders_at_new_place_and_not_at_old():
     s1 = run(s1, [STILL, STILL])[-1]
     assert bool(ws(s1).schedule.fired[0])
     np.testing.assert_allclose(np.asarray(ENV.object_positions(s1.pipeline_state))[slot], ahead, atol=1e-6)
-    seen = np.asarray(s1.obs["instance"]) == inst
+    seen = (np.asarray(s1.obs["instance"]) == inst) & (np.asarray(s1.obs["depth"]) > 0)   # not dropped out
     assert seen.sum() >= 1
     assert (np.abs(np.asarray(s1.obs["depth"])[seen] - 1.3 + 0.335) < 0.35).all()
     # Moved behind the robot: gone from the view.
