@@ -1,0 +1,27 @@
+"""Evaluation: experiment configs, the batched rollout, a resumable result store, metrics, reports, wandb.
+
+Host-side modules (NumPy only, except where noted):
+  config    YAML experiment configs with `key=value` overrides, validated against a schema
+  store     ResultStore: manifest + atomically written result chunks (resume after a crash)
+  metrics   results-table SCHEMA, SPL, SR, step-wise SR, recovery rate with 95% intervals
+  report    Markdown / CSV tables and matplotlib figures in the paper's form
+  logging   wandb logging (offline by default)
+
+Submodules load on first attribute access (`omninav_jax.eval.metrics`), so importing the package pulls
+in neither jax, matplotlib nor wandb.
+"""
+import importlib
+
+__all__ = ["config", "store", "metrics", "report", "logging"]
+
+
+def __getattr__(name):
+    # lazy submodule import (PEP 562); any submodule, including the rollout's, resolves this way
+    if name.startswith("_"):
+        raise AttributeError(name)
+    try:
+        return importlib.import_module(f"{__name__}.{name}")
+    except ModuleNotFoundError as e:
+        if e.name == f"{__name__}.{name}":
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+        raise

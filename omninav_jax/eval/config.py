@@ -1,0 +1,269 @@
+"""Experiment configs: YAML files plus `key=value` command-line overrides, validated against a schema.
+
+    cfg = load("configs/objectnav.yaml", ["episodes=8", "params.search.lam=0.3",
+                                           "methods=[omninav,nearest_frontier]"])
+
+Files are read with yaml.safe_load (no code runs); an override's right-hand side is parsed the same way,
+so `8` is an int, `0.3` a float, `[a,b]` a list, `null` None. The result is a plain nested dict with every
+default of `DEFAULTS` filled in. Unknown keys and wrong types are errors naming the dotted key and file.
+
+Sections that name a factor's fields are checked against the dataclass itself (`dataclasses.fields`):
+  memory           omninav_jax.memory.params.MemoryConfig (static sizes: changing one recompiles)
+  params.memory    omninav_jax.memory.params.MemoryParams
+  params.search    omninav_jax.search.params.SearchParams
+  params.interact  omninav_jax.interact.params.InteractParams
+`agent` and `params.agent` are free-form mappings (the agent validates them).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import numbers
+from pathlib import Path
+
+import yaml
+
+from .metrics import LEVELS, TASKS
+
+class _Marker:
+    def __init__(self, name):
+        self.name = name
+
+    def __repr__(self):
+        return f"<{self.name}>"
+
+
+_REQUIRED = _Marker("required")
+_FREE = _Marker("free-form mapping")  # a mapping whose keys are not checked here
+
+# Defaults, our choices: 500 steps per subtask is the ObjectNav budget (DESIGN.md, Experiments); 64 x 48
+# head depth the closed-loop benchmark's size; 64-row chunks keep one compiled batch a few minutes on CPU.
+DEFAULTS: dict = {
+    "name": None,  # the file stem
+    "task": _REQUIRED,
+    "methods": ["omninav"],
+    "episodes": 64,
+    "max_steps": 500,
+    "chunk_size": 64,
+    "seed": 0,
+    "houses": {"count": 16, "seed": 0, "min_rooms": 3, "max_rooms": 8},
+    "world": {"head": [64, 48]},
+    "memory": {},
+    "agent": _FREE,
+    "params": {"memory": {}, "search": {}, "interact": {}, "agent": _FREE},
+    "levels": list(LEVELS),
+    "out": None,  # outputs/<name>
+    "wandb": {"mode": "offline", "project": "omninav-jax", "group": None},
+    "progress": True,
+}
+
+# dataclass-backed sections: dotted key -> (module, class)
+_DATACLASS_SECTIONS = {
+    "memory": ("omninav_jax.memory.params", "MemoryConfig"),
+    "params.memory": ("omninav_jax.memory.params", "MemoryParams"),
+    "params.search": ("omninav_jax.search.params", "SearchParams"),
+    "params.interact": ("omninav_jax.interact.params", "InteractParams"),
+}
+
+
+def _is_int(v):
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _is_num(v):
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def _pos_int(v):
+    return _is_int(v) and v > 0
+
+
+def _str_list(v):
+    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, str) and x for x in v)
+
+
+def _head(v):
+    return isinstance(v, list) and len(v) == 2 and all(_pos_int(x) for x in v)
+
+
+def _levels(v):
+    return isinstance(v, list) and len(v) > 0 and all(_is_int(x) and x in LEVELS for x in v) \
+        and len(set(v)) == len(v)
+
+
+# leaf key -> (check, description of the expected type)
+_LEAVES = {
+    "name": (lambda v: isinstance(v, str) and v != "", "a non-empty string"),
+    "task": (lambda v: v in TASKS, "one of " + "|".join(TASKS)),
+    "methods": (lambda v: _str_list(v) and len(set(v)) == len(v), "a non-empty list of distinct strings"),
+    "episodes": (_pos_int, "an int > 0"),
+    "max_steps": (_pos_int, "an int > 0"),
+    "chunk_size": (_pos_int, "an int > 0"),
+    "seed": (_is_int, "an int"),
+    "houses.count": (_pos_int, "an int > 0"),
+    "houses.seed": (_is_int, "an int"),
+    "houses.min_rooms": (_pos_int, "an int > 0"),
+    "houses.max_rooms": (_pos_int, "an int > 0"),
+    "world.head": (_head, "[width, height], two ints > 0"),
+    "levels": (_levels, f"a non-empty list of distinct ints in {list(LEVELS)}"),
+    "out": (lambda v: isinstance(v, str) and v != "", "a non-empty string (a folder)"),
+    "wandb.mode": (lambda v: v in ("offline", "online", "disabled"), "one of offline|online|disabled"),
+    "wandb.project": (lambda v: isinstance(v, str) and v != "", "a non-empty string"),
+    "wandb.group": (lambda v: v is None or isinstance(v, str), "a string or null"),
+    "progress": (lambda v: isinstance(v, bool), "a bool"),
+}
+
+
+@functools.cache
+def _fields(section: str) -> dict[str, str]:
+    """Field name -> annotation string of a dataclass section (imported on first use: it pulls in jax)."""
+    import importlib
+
+    mod, cls = _DATACLASS_SECTIONS[section]
+    return {f.name: str(f.type) for f in dataclasses.fields(getattr(importlib.import_module(mod), cls))}
+
+
+def _nested_nums(v):
+    if isinstance(v, list):
+        return len(v) > 0 and all(_nested_nums(x) for x in v)
+    return _is_num(v) or isinstance(v, bool)
+
+
+def _field_check(annotation: str):
+    """(check, description) from a field's annotation: the kinds of value YAML can give it."""
+    a = annotation.replace(" ", "")
+    if a.startswith("Bool[Array,\"\"]") or a.startswith("Bool[Array,''"):
+        return (lambda v: isinstance(v, bool)), "a bool"
+    if a.startswith(("Float[Array,\"\"]", "Float[Array,''", "Int[Array,\"\"]", "Int[Array,''")):
+        return _is_num, "a number"
+    if a.startswith(("Bool[", "Float[", "Int[")):
+        return _nested_nums, "a (nested) list of numbers / bools"
+    if a == "int":
+        return _is_int, "an int"
+    if a == "float":
+        return _is_num, "a number"
+    if a == "bool":
+        return (lambda v: isinstance(v, bool)), "a bool"
+    if a.startswith("tuple[") and a.endswith("]"):
+        parts = a[len("tuple["):-1].split(",")
+        if "..." not in parts:
+            return (lambda v: isinstance(v, list) and len(v) == len(parts) and all(_is_num(x) for x in v)), \
+                f"a list of {len(parts)} numbers"
+    return (lambda v: True), annotation  # an annotation we do not model: the dataclass checks it
+
+
+def _fail(where: str, msg: str):
+    raise ValueError(f"{where}: {msg}")
+
+
+def _validate(d, schema, where: str, prefix: str = ""):
+    if not isinstance(d, dict):
+        _fail(where, f"{prefix.rstrip('.') or 'the config'} must be a mapping, got {d!r}")
+    for k, v in d.items():
+        key = prefix + str(k)
+        if not isinstance(k, str):
+            _fail(where, f"key {key!r} must be a string")
+        if k not in schema:
+            _fail(where, f"unknown key {key!r}")
+        sub = schema[k]
+        if key in _DATACLASS_SECTIONS:
+            if not isinstance(v, dict):
+                _fail(where, f"{key} must be a mapping of field: value, got {v!r}")
+            fields = _fields(key)
+            for fk, fv in v.items():
+                if fk not in fields:
+                    _fail(where, f"unknown key '{key}.{fk}' (not a field of {_DATACLASS_SECTIONS[key][1]})")
+                check, want = _field_check(fields[fk])
+                if not check(fv):
+                    _fail(where, f"{key}.{fk} must be {want}, got {fv!r}")
+        elif sub is _FREE:
+            if not isinstance(v, dict):
+                _fail(where, f"{key} must be a mapping, got {v!r}")
+        elif isinstance(sub, dict):
+            _validate(v, sub, where, key + ".")
+        else:
+            check, want = _LEAVES[key]
+            if not check(v):
+                _fail(where, f"{key} must be {want}, got {v!r}")
+
+
+def _fill(d: dict, defaults: dict) -> dict:
+    out = {}
+    for k, dv in defaults.items():
+        if k in d:
+            out[k] = _fill(d[k], dv) if isinstance(dv, dict) and dv and isinstance(d[k], dict) else d[k]
+        elif dv is _FREE:
+            out[k] = {}
+        elif isinstance(dv, dict):
+            out[k] = _fill({}, dv)
+        else:
+            out[k] = copy.deepcopy(dv)
+    return out
+
+
+def apply_overrides(d: dict, overrides=()) -> dict:
+    """A copy of `d` with each "dotted.key=value" set (value parsed by yaml.safe_load); intermediate
+    mappings are created as needed. Keys are validated later, by `validate`."""
+    out = copy.deepcopy(d)
+    for item in overrides:
+        key, sep, text = str(item).partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"override {item!r}: expected key=value, e.g. episodes=8")
+        try:
+            value = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError as e:
+            raise ValueError(f"override {item!r}: value is not valid YAML ({e})") from e
+        node = out
+        parts = key.strip().split(".")
+        for i, p in enumerate(parts[:-1]):
+            nxt = node.get(p)
+            if nxt is None:
+                nxt = node[p] = {}
+            elif not isinstance(nxt, dict):
+                raise ValueError(f"override {item!r}: {'.'.join(parts[:i + 1])} is not a mapping")
+            node = nxt
+        node[parts[-1]] = value
+    return out
+
+
+def validate(d: dict, where: str = "config") -> dict:
+    """Check keys and types of a raw config (before defaults), fill defaults, check cross-field rules.
+    `where` names the source in errors (the file and overrides)."""
+    _validate(d, DEFAULTS, where)
+    if "task" not in d:
+        _fail(where, "missing required key 'task' (" + "|".join(TASKS) + ")")
+    if "levels" in d and d["task"] != "pickplace":
+        _fail(where, f"levels applies to task pickplace only (task is {d['task']})")
+    cfg = _fill(d, DEFAULTS)
+    if cfg["name"] is None:
+        _fail(where, "missing 'name' (load() takes it from the file name)")
+    h = cfg["houses"]
+    if h["min_rooms"] > h["max_rooms"]:
+        _fail(where, f"houses.min_rooms ({h['min_rooms']}) > houses.max_rooms ({h['max_rooms']})")
+    if cfg["out"] is None:
+        cfg["out"] = f"outputs/{cfg['name']}"
+    return cfg
+
+
+def load(path, overrides=()) -> dict:
+    """Read a YAML config, apply `overrides` (["key=value", ...]), validate and fill defaults.
+    `name` defaults to the file's stem and `out` to outputs/<name>."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read config ({e.strerror or e})") from e
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: YAML syntax error: {e}") from e
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: a config must be a YAML mapping (key: value), got {type(raw).__name__}")
+    overrides = list(overrides)
+    where = str(path) + (f" (with overrides {' '.join(overrides)})" if overrides else "")
+    raw = apply_overrides(raw, overrides)
+    raw.setdefault("name", path.stem)
+    return validate(raw, where)

@@ -1,0 +1,203 @@
+"""Episode metrics of the paper's experiments, computed on the host from a results table (NumPy only).
+
+Results table: a dict of NumPy arrays, one row per (method, episode) pair, S = `MAX_SUBTASKS` subtask
+slots per row (`SCHEMA` lists the fields; entries s >= num_subtasks are padding).
+
+Formulas (d0, path length in metres):
+  SPL_s   = S_s · d0_s / max(d0_s, p_s)                         (habitat-lab `SPL`, Anderson et al. 2018)
+            d0_s = 0 with success gives 1.0 whatever p_s: the start already satisfies the goal, so the
+            subtask counts as solved optimally. (habitat-lab's code evaluates the formula as written
+            there: 0 / 0 = NaN for p_s = 0 and 0 for p_s > 0.)
+  SR, SPL = mean over all real subtasks of all episodes of the method (and per subtask index s).
+  SSR     = aligned / align_reached, grasped / grasp_reached, placed / place_reached: each stage's success
+            among the trials that reached it.
+  PP SR   = placed / pick-and-place trials (per level 1..3 and overall).
+  RR      = Σ resolved / Σ anomalies, pooled over the method's episodes.
+
+Intervals (95%):
+  proportions (SR, SSR, PP SR, RR): Wilson score interval, z = 1.959964;
+  SPL (a mean of values in [0, 1], not a proportion): mean ± z · s / √n with the sample standard deviation
+  s (ddof = 1), clipped to [0, 1].
+  No data (n = 0) gives point 0 and interval [0, 1]; SPL with n = 1 has no spread estimate: [0, 1].
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+MAX_SUBTASKS = 4
+Z95 = 1.959964  # two-sided 95% normal quantile
+TASKS = ("objectnav", "instancenav", "dynamic", "pickplace")
+LEVELS = (1, 2, 3)
+STAGES = (("align", "align_reached", "aligned"), ("grasp", "grasp_reached", "grasped"),
+          ("place", "place_reached", "placed"))
+
+_S = MAX_SUBTASKS
+# name -> (dtype, trailing shape); the leading axis is rows
+SCHEMA: dict[str, tuple[np.dtype, tuple[int, ...]]] = {
+    "method": (np.dtype(np.int32), ()),
+    "episode": (np.dtype(np.int32), ()),
+    "task": (np.dtype(np.int32), ()),
+    "level": (np.dtype(np.int32), ()),
+    "num_subtasks": (np.dtype(np.int32), ()),
+    "success": (np.dtype(np.bool_), (_S,)),
+    "d0": (np.dtype(np.float32), (_S,)),
+    "path_length": (np.dtype(np.float32), (_S,)),
+    "steps": (np.dtype(np.int32), (_S,)),
+    "align_reached": (np.dtype(np.bool_), ()),
+    "aligned": (np.dtype(np.bool_), ()),
+    "grasp_reached": (np.dtype(np.bool_), ()),
+    "grasped": (np.dtype(np.bool_), ()),
+    "place_reached": (np.dtype(np.bool_), ()),
+    "placed": (np.dtype(np.bool_), ()),
+    "anomalies": (np.dtype(np.float32), ()),
+    "resolved": (np.dtype(np.float32), ()),
+    "overflow": (np.dtype(np.bool_), ()),
+}
+
+
+def validate(results, num_methods: int | None = None) -> dict:
+    """Check a results table against `SCHEMA` and its invariants; return it unchanged.
+
+    Raises ValueError naming the field for: a missing field, a dtype of the wrong kind (bool / int /
+    float; widths are not checked), a wrong trailing shape or row count, num_subtasks outside 1..S, a
+    success in a padding slot, a negative or non-finite d0 / path length of a real subtask, a stage
+    reached-flag below its success flag, anomalies < 0 or resolved outside [0, anomalies], a method
+    index outside 0..num_methods-1. Extra fields are allowed (and not checked).
+    """
+    if not isinstance(results, dict):
+        raise ValueError(f"results must be a dict of arrays, got {type(results).__name__}")
+    rows = None
+    for name, (dtype, trail) in SCHEMA.items():
+        if name not in results:
+            raise ValueError(f"results: missing field {name!r}")
+        a = np.asarray(results[name])
+        if a.dtype.kind != dtype.kind:
+            raise ValueError(f"results[{name!r}]: dtype {a.dtype} is not of kind {dtype.kind!r} ({dtype})")
+        if a.ndim != 1 + len(trail) or a.shape[1:] != trail:
+            raise ValueError(f"results[{name!r}]: shape {a.shape}, expected (rows, *{trail})")
+        if rows is None:
+            rows = a.shape[0]
+        elif a.shape[0] != rows:
+            raise ValueError(f"results[{name!r}]: {a.shape[0]} rows, but 'method' has {rows}")
+    r = {k: np.asarray(results[k]) for k in SCHEMA}
+    ns = r["num_subtasks"]
+    if np.any((ns < 1) | (ns > _S)):
+        raise ValueError(f"results['num_subtasks']: values must be in 1..{_S}, got {np.unique(ns).tolist()}")
+    real = np.arange(_S)[None, :] < ns[:, None]
+    if np.any(r["success"] & ~real):
+        raise ValueError("results['success']: True in a padding slot (s >= num_subtasks)")
+    for f in ("d0", "path_length"):
+        v = r[f][real]
+        if not np.all(np.isfinite(v) & (v >= 0)):
+            raise ValueError(f"results[{f!r}]: real subtasks need finite values >= 0 (m)")
+    if np.any((r["task"] < 0) | (r["task"] >= len(TASKS))):
+        raise ValueError(f"results['task']: values must be in 0..{len(TASKS) - 1}")
+    if np.any(r["method"] < 0):
+        raise ValueError("results['method']: negative method index")
+    if num_methods is not None and np.any(r["method"] >= num_methods):
+        raise ValueError(f"results['method']: index {int(r['method'].max())} but only {num_methods} method "
+                         "name(s)")
+    for _, reached, ok in STAGES:
+        if np.any(r[ok] & ~r[reached]):
+            raise ValueError(f"results[{ok!r}]: True where {reached!r} is False")
+    an, rs = r["anomalies"], r["resolved"]
+    if not (np.all(np.isfinite(an) & (an >= 0)) and np.all(np.isfinite(rs) & (rs >= 0) & (rs <= an))):
+        raise ValueError("results['resolved']: counts need 0 <= resolved <= anomalies (finite)")
+    return results
+
+
+def spl(success, d0, path_length):
+    """Per-subtask SPL = S · d0 / max(d0, p), elementwise (d0, p in m); d0 = 0 with success gives 1.0."""
+    s = np.asarray(success, bool)
+    d0 = np.asarray(d0, np.float64)
+    p = np.asarray(path_length, np.float64)
+    denom = np.maximum(d0, p)
+    # d0 = 0: the formula is 0 / 0 or 0 / p; our convention (module docstring) makes it 1 for a success
+    ratio = np.where(d0 > 0, d0 / np.where(d0 > 0, denom, 1.0), 1.0)
+    return np.where(s, ratio, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A point estimate with its 95% interval [lo, hi] and the number n of values it is made of."""
+
+    point: float
+    lo: float
+    hi: float
+    n: float
+
+    def __post_init__(self):
+        for f in ("point", "lo", "hi", "n"):  # plain floats: exact repr in CSV, JSON-serialisable for wandb
+            object.__setattr__(self, f, float(getattr(self, f)))
+
+
+def wilson(k, n, z: float = Z95) -> Estimate:
+    """Proportion k / n with the Wilson score interval:
+    centre = (p̂ + z²/2n) / (1 + z²/n), half-width = z / (1 + z²/n) · √(p̂(1 − p̂)/n + z²/4n²).
+    n = 0 gives point 0 and [0, 1] (no information). k and n may be non-integer (pooled counts)."""
+    k, n = float(k), float(n)
+    if n < 0 or k < 0 or k > n:
+        raise ValueError(f"wilson needs 0 <= k <= n, got k={k}, n={n}")
+    if n == 0:
+        return Estimate(0.0, 0.0, 1.0, 0.0)
+    p = k / n
+    d = 1.0 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z / d * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    # clip only floating-point spill: the Wilson interval lies in [0, 1] and contains p
+    return Estimate(p, float(max(0.0, min(p, c - h))), float(min(1.0, max(p, c + h))), n)
+
+
+def mean_interval(values, z: float = Z95) -> Estimate:
+    """Mean of values in [0, 1] with mean ± z · std(ddof=1) / √n, clipped to [0, 1].
+    n = 0 gives point 0, [0, 1]; n = 1 gives the value and [0, 1] (no spread estimate)."""
+    v = np.asarray(values, np.float64).ravel()
+    n = v.size
+    if n == 0:
+        return Estimate(0.0, 0.0, 1.0, 0.0)
+    m = float(v.mean())
+    if n == 1:
+        return Estimate(m, 0.0, 1.0, 1.0)
+    h = z * float(v.std(ddof=1)) / np.sqrt(n)
+    return Estimate(m, max(0.0, m - h), min(1.0, m + h), float(n))
+
+
+def _proportion(flags) -> Estimate:
+    f = np.asarray(flags, bool).ravel()
+    return wilson(f.sum(), f.size)
+
+
+def method_metrics(results: dict, method: int) -> dict:
+    """Metrics of one method's rows (method index `method`). Keys:
+
+    episodes (int), overflow (int: episodes with a capacity overflow),
+    SR, SPL (over all real subtasks), SR@s, SPL@s for s = 1..S (over episodes with a subtask s),
+    PP_SR (placed / pick-and-place trials), PP_SR@L1..L3, SSR_align, SSR_grasp, SSR_place, RR:
+    each an `Estimate`.
+    """
+    m = np.asarray(results["method"]) == method
+    r = {k: np.asarray(results[k])[m] for k in SCHEMA}
+    real = np.arange(_S)[None, :] < r["num_subtasks"][:, None]
+    spl_v = spl(r["success"], r["d0"], r["path_length"])
+    out = {"episodes": int(m.sum()), "overflow": int(r["overflow"].sum()),
+           "SR": _proportion(r["success"][real]), "SPL": mean_interval(spl_v[real])}
+    for s in range(_S):
+        out[f"SR@{s + 1}"] = _proportion(r["success"][real[:, s], s])
+        out[f"SPL@{s + 1}"] = mean_interval(spl_v[real[:, s], s])
+    pp = r["task"] == TASKS.index("pickplace")
+    out["PP_SR"] = _proportion(r["placed"][pp])
+    for lv in LEVELS:
+        out[f"PP_SR@L{lv}"] = _proportion(r["placed"][pp & (r["level"] == lv)])
+    for stage, reached, ok in STAGES:
+        out[f"SSR_{stage}"] = _proportion(r[ok][r[reached]])
+    out["RR"] = wilson(r["resolved"].sum(dtype=np.float64), r["anomalies"].sum(dtype=np.float64))
+    return out
+
+
+def summarize(results: dict, method_names) -> dict[str, dict]:
+    """`method_metrics` for every method, keyed by name in `method_names` order (validates first)."""
+    names = list(method_names)
+    validate(results, num_methods=len(names))
+    return {name: method_metrics(results, i) for i, name in enumerate(names)}

@@ -1,0 +1,177 @@
+"""The paper's tables and figures from a results table: Markdown, CSV and PNG.
+
+Rows are methods, columns metrics (metrics.py has the formulas). A Markdown cell reads
+"point [lo, hi]" with the 95% interval (Wilson for SR / SSR / RR, mean ± 1.96·s/√n clipped to [0, 1] for
+SPL); the `n` column counts episodes, and a cell whose metric counts something else (subtasks, trials that
+reached a stage, anomalies) adds "(n=K)". The CSV holds the same numbers unrounded: for each metric
+`<key>`, `<key>_lo`, `<key>_hi`, `<key>_n`.
+
+Columns by task:
+  objectnav, instancenav  SR, SPL
+  dynamic                 SR, SPL, then SR and SPL of subtask 1..4 (the paper's per-subtask bars)
+  pickplace               SR per level, SR, SSR alignment / grasp / place, RR
+and always `overflow` (episodes where a capacity ran out: their numbers are suspect).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+
+_FIG_SIZE = (8.0, 3.5)  # inches; at _DPI: 800 x 350 px
+_DPI = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class Tables:
+    """md_columns / md_rows: the Markdown table (strings); csv_columns / csv_rows: the CSV (method name,
+    then numbers); summary: metrics.summarize's output; metrics: [(key, label)] of the metric columns."""
+
+    task: str
+    metrics: list
+    md_columns: list
+    md_rows: list
+    csv_columns: list
+    csv_rows: list
+    summary: dict
+
+
+def metric_columns(task: str, levels=metrics.LEVELS) -> list[tuple[str, str]]:
+    """[(summary key, column label)] of a task's table."""
+    if task == "pickplace":
+        cols = [(f"PP_SR@L{lv}", f"SR L{lv}") for lv in levels]
+        return cols + [("PP_SR", "SR"), ("SSR_align", "SSR align"), ("SSR_grasp", "SSR grasp"),
+                       ("SSR_place", "SSR place"), ("RR", "RR")]
+    cols = [("SR", "SR"), ("SPL", "SPL")]
+    if task == "dynamic":
+        for s in range(1, metrics.MAX_SUBTASKS + 1):
+            cols += [(f"SR@{s}", f"SR {s}"), (f"SPL@{s}", f"SPL {s}")]
+    return cols
+
+
+def _count(n: float) -> str:
+    return str(int(n)) if float(n).is_integer() else f"{n:g}"
+
+
+def cell(e: metrics.Estimate, episodes: int) -> str:
+    """"0.625 [0.31, 0.86]"; "(n=K)" appended when K differs from the episode count; "–" without data."""
+    if e.n == 0:
+        return "– (n=0)"
+    text = f"{e.point:.3f} [{e.lo:.2f}, {e.hi:.2f}]"
+    return text if e.n == episodes else f"{text} (n={_count(e.n)})"
+
+
+def tables(results: dict, method_names, config: dict) -> Tables:
+    """Markdown and CSV rows, one per method in `method_names` order, for config["task"]."""
+    task = config.get("task")
+    if task not in metrics.TASKS:
+        raise ValueError(f"config['task'] must be one of {'|'.join(metrics.TASKS)}, got {task!r}")
+    summary = metrics.summarize(results, method_names)
+    cols = metric_columns(task, config.get("levels", metrics.LEVELS) if task == "pickplace" else ())
+    md_columns = ["method", "n"] + [label for _, label in cols] + ["overflow"]
+    csv_columns = ["method", "n"] + [f"{k}{suf}" for k, _ in cols for suf in ("", "_lo", "_hi", "_n")] \
+        + ["overflow"]
+    md_rows, csv_rows = [], []
+    for name, m in summary.items():
+        n = m["episodes"]
+        md_rows.append([name, str(n)] + [cell(m[k], n) for k, _ in cols] + [str(m["overflow"])])
+        csv_rows.append([name, n] + [x for k, _ in cols for x in (m[k].point, m[k].lo, m[k].hi, m[k].n)]
+                        + [m["overflow"]])
+    return Tables(task, cols, md_columns, md_rows, csv_columns, csv_rows, summary)
+
+
+def markdown(t: Tables, title: str = "") -> str:
+    """The table as GitHub Markdown, with a title line and the notes that say how to read it."""
+    lines = [f"# {title}", ""] if title else []
+    lines.append("| " + " | ".join(t.md_columns) + " |")
+    lines.append("|" + "|".join(["---"] + ["---:"] * (len(t.md_columns) - 1)) + "|")
+    lines += ["| " + " | ".join(r) + " |" for r in t.md_rows]
+    lines += ["", "n: episodes per method; (n=K): what that cell averages when it differs (subtasks, trials "
+              "that reached the stage, anomalies). Cells: point [95% interval]. SR, SSR, RR: Wilson score "
+              "interval; SPL: mean ± 1.96·s/√n clipped to [0, 1]. SPL = S · d0 / max(d0, path length) "
+              "(habitat-lab). overflow: episodes in which a static capacity ran out."]
+    bad = sum(m["overflow"] for m in t.summary.values())
+    if bad:
+        lines += ["", f"**Warning:** {bad} episode(s) overflowed a capacity; raise the capacity "
+                  "(config section `memory`) and re-run."]
+    return "\n".join(lines) + "\n"
+
+
+def _bars(ax, groups, names, est, title, xlabel=""):
+    """Grouped bars: one group per entry of `groups`, one bar per method, asymmetric interval errors.
+    est[method][group] is an Estimate."""
+    x = np.arange(len(groups))
+    width = 0.8 / max(1, len(names))
+    for i, name in enumerate(names):
+        pts = np.array([e.point for e in est[name]])
+        err = np.array([[e.point - e.lo for e in est[name]], [e.hi - e.point for e in est[name]]])
+        ax.bar(x + (i - (len(names) - 1) / 2) * width, pts, width, yerr=err, capsize=3, label=name,
+               color=f"C{i % 10}")
+    ax.set_xticks(x, groups)
+    ax.set_ylim(0.0, 1.05)
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def _figure():
+    from matplotlib.figure import Figure  # no pyplot: no global backend or figure state
+
+    fig = Figure(figsize=_FIG_SIZE, dpi=_DPI, layout="constrained")  # constrained keeps the pixel size
+    return fig, fig.subplots(1, 2)
+
+
+def _save(fig, path) -> Path:
+    # one legend for both panels, below them, so that it never hides a bar
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 6), fontsize="small")
+    fig.savefig(path, dpi=_DPI)
+    return Path(path)
+
+
+def plot_per_subtask(t: Tables, results: dict, path) -> Path:
+    """SR and SPL per subtask index (1 group for single-subtask tasks), bars per method, 95% errors."""
+    s_max = int(np.max(results["num_subtasks"])) if len(results["num_subtasks"]) else 1
+    groups = [str(s) for s in range(1, s_max + 1)]
+    names = list(t.summary)
+    fig, (a, b) = _figure()
+    for ax, key in ((a, "SR"), (b, "SPL")):
+        est = {n: [t.summary[n][f"{key}@{s}"] for s in range(1, s_max + 1)] for n in names}
+        _bars(ax, groups, names, est, f"{key} (95% interval)", "subtask")
+    return _save(fig, path)
+
+
+def plot_pickplace(t: Tables, levels, path) -> Path:
+    """Pick-and-place: SR per level (left); step-wise SR and recovery rate (right); 95% errors."""
+    names = list(t.summary)
+    fig, (a, b) = _figure()
+    _bars(a, [f"L{lv}" for lv in levels], names,
+          {n: [t.summary[n][f"PP_SR@L{lv}"] for lv in levels] for n in names}, "SR (95% interval)", "level")
+    keys = ["SSR_align", "SSR_grasp", "SSR_place", "RR"]
+    _bars(b, ["align", "grasp", "place", "RR"], names, {n: [t.summary[n][k] for k in keys] for n in names},
+          "step-wise SR, recovery rate")
+    return _save(fig, path)
+
+
+def write(out_dir, results: dict, method_names, config: dict) -> list[Path]:
+    """Write results.md, results.csv, per_subtask.png (and success_by_level.png for pickplace) into
+    out_dir; return their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = tables(results, method_names, config)
+    md = out / "results.md"
+    md.write_text(markdown(t, f"{config.get('name', 'results')} ({t.task})"))
+    csv_path = out / "results.csv"
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(t.csv_columns)
+        # repr of a float round-trips exactly
+        w.writerows([[x if isinstance(x, str) else repr(x) for x in r] for r in t.csv_rows])
+    paths = [md, csv_path, plot_per_subtask(t, results, out / "per_subtask.png")]
+    if t.task == "pickplace":
+        paths.append(plot_pickplace(t, config.get("levels", metrics.LEVELS), out / "success_by_level.png"))
+    return paths

@@ -1,0 +1,107 @@
+import pytest
+
+from omninav_jax.eval import config
+
+
+def _write(tmp_path, text, name="exp.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_defaults_filled_and_name_from_file(tmp_path):
+    cfg = config.load(_write(tmp_path, "task: objectnav\n", "my_exp.yaml"))
+    assert cfg["name"] == "my_exp" and cfg["out"] == "outputs/my_exp"
+    assert cfg["methods"] == ["omninav"] and cfg["levels"] == [1, 2, 3]
+    assert cfg["houses"] == config.DEFAULTS["houses"] and cfg["houses"] is not config.DEFAULTS["houses"]
+    assert cfg["params"] == {"memory": {}, "search": {}, "interact": {}, "agent": {}}
+    assert cfg["wandb"] == {"mode": "offline", "project": "omninav-jax", "group": None}
+    assert set(cfg) == set(config.DEFAULTS)
+
+
+def test_file_values_and_overrides(tmp_path):
+    p = _write(tmp_path, """
+name: sweep
+task: pickplace
+episodes: 4
+houses: {count: 2}
+memory: {max_instances: 32, world_origin: [-5.0, -5.0, -0.5]}
+params:
+  search: {lam: 0.5, use_dpa: false}
+  agent: {anything: [1, 2]}
+agent: {policy: greedy}
+levels: [2]
+""")
+    cfg = config.load(p, ["episodes=8", "params.search.lam=0.3", "methods=[omninav,okrobot]",
+                          "houses.seed=7", "wandb.group=null", "params.interact.recovery=false"])
+    assert cfg["episodes"] == 8 and cfg["methods"] == ["omninav", "okrobot"]
+    assert cfg["params"]["search"] == {"lam": 0.3, "use_dpa": False}
+    assert cfg["params"]["interact"] == {"recovery": False}
+    assert cfg["houses"] == {"count": 2, "seed": 7, "min_rooms": 3, "max_rooms": 8}
+    assert cfg["memory"]["max_instances"] == 32 and cfg["agent"] == {"policy": "greedy"}
+    assert cfg["params"]["agent"] == {"anything": [1, 2]} and cfg["levels"] == [2]
+    assert cfg["name"] == "sweep" and cfg["out"] == "outputs/sweep"
+
+
+@pytest.mark.parametrize("text, overrides, msg", [
+    ("task: objectnav\nepisods: 3\n", (), r"exp.yaml.*unknown key 'episods'"),
+    ("task: objectnav\nhouses: {cnt: 3}\n", (), r"unknown key 'houses.cnt'"),
+    ("task: objectnav\nparams: {search: {lamda: 1}}\n", (),
+     r"unknown key 'params.search.lamda'.*SearchParams"),
+    ("task: objectnav\nmemory: {max_inst: 1}\n", (), r"unknown key 'memory.max_inst'.*MemoryConfig"),
+    ("task: objectnav\n", ["params.interact.bogus=1"], r"overrides.*params.interact.bogus"),
+    ("task: objectnav\nepisodes: '8'\n", (), r"episodes must be an int > 0, got '8'"),
+    ("task: objectnav\nepisodes: 0\n", (), r"episodes must be an int > 0, got 0"),
+    ("task: objectnav\nepisodes: true\n", (), r"episodes must be an int > 0, got True"),
+    ("task: flying\n", (), r"task must be one of objectnav\|instancenav\|dynamic\|pickplace, got 'flying'"),
+    ("episodes: 3\n", (), r"missing required key 'task'"),
+    ("task: objectnav\nmethods: omninav\n", (), r"methods must be a non-empty list"),
+    ("task: objectnav\nworld: {head: [64]}\n", (), r"world.head must be \[width, height\]"),
+    ("task: objectnav\nparams: {search: {use_dpa: 1}}\n", (), r"params.search.use_dpa must be a bool"),
+    ("task: objectnav\nparams: {search: {lam: yes}}\n", (), r"params.search.lam must be a number, got True"),
+    ("task: objectnav\nmemory: {max_points: 2.5}\n", (), r"memory.max_points must be an int"),
+    ("task: objectnav\nmemory: {world_origin: [1, 2]}\n", (), r"memory.world_origin must be a list of 3"),
+    ("task: objectnav\nagent: [1]\n", (), r"agent must be a mapping"),
+    ("task: objectnav\nlevels: [1]\n", (), r"levels applies to task pickplace only"),
+    ("task: pickplace\nlevels: [4]\n", (),
+     r"levels must be a non-empty list of distinct ints in \[1, 2, 3\]"),
+    ("task: objectnav\nwandb: {mode: cloud}\n", (), r"wandb.mode must be one of offline\|online\|disabled"),
+    ("task: objectnav\nhouses: {min_rooms: 5, max_rooms: 4}\n", (), r"min_rooms \(5\) > houses.max_rooms"),
+    ("task: objectnav\nprogress: 1\n", (), r"progress must be a bool"),
+    ("- task\n", (), r"must be a YAML mapping"),
+])
+def test_bad_configs_name_key_and_file(tmp_path, text, overrides, msg):
+    with pytest.raises(ValueError, match=msg) as e:
+        config.load(_write(tmp_path, text), overrides)
+    assert "exp.yaml" in str(e.value)
+
+
+def test_missing_file_and_yaml_syntax_error(tmp_path):
+    with pytest.raises(ValueError, match=r"nope.yaml: cannot read config"):
+        config.load(tmp_path / "nope.yaml")
+    with pytest.raises(ValueError, match=r"exp.yaml: YAML syntax error"):
+        config.load(_write(tmp_path, "task: [objectnav\n"))
+
+
+def test_apply_overrides_parses_values_and_rejects_malformed():
+    d = config.apply_overrides({"a": {"b": 1}}, ["a.b=2.5", "a.c=[x, 1]", "d.e=null", "f=hello"])
+    assert d == {"a": {"b": 2.5, "c": ["x", 1]}, "d": {"e": None}, "f": "hello"}
+    src = {"a": {"b": 1}}
+    config.apply_overrides(src, ["a.b=3"])
+    assert src == {"a": {"b": 1}}  # the input is not modified
+    with pytest.raises(ValueError, match="expected key=value"):
+        config.apply_overrides({}, ["episodes"])
+    with pytest.raises(ValueError, match="a.b is not a mapping"):
+        config.apply_overrides({"a": {"b": 1}}, ["a.b.c=1"])
+    with pytest.raises(ValueError, match="not valid YAML"):
+        config.apply_overrides({}, ["x=[1"])
+
+
+def test_package_import_is_light():
+    import subprocess
+    import sys
+
+    code = ("import sys, omninav_jax.eval as e; e.metrics, e.store, e.report, e.config; "
+            "print(sorted(m for m in ('jax', 'matplotlib', 'wandb') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -1,0 +1,141 @@
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from omninav_jax.eval import metrics
+from reference import eval_metrics as ref
+
+prob = st.floats(0.0, 50.0, allow_nan=False)
+
+
+def test_spl_matches_reference_on_random_inputs():
+    rng = np.random.default_rng(0)
+    n = 500
+    s = rng.random(n) < 0.6
+    d0 = rng.uniform(0, 10, n) * (rng.random(n) > 0.1)  # some d0 = 0
+    p = rng.uniform(0, 20, n) * (rng.random(n) > 0.1)
+    np.testing.assert_allclose(metrics.spl(s, d0, p), ref.spl(s, d0, p), rtol=1e-12)
+
+
+def test_spl_known_values():
+    # d0 = 2, path 4 -> 0.5; path below d0 (noise) -> 1; failure -> 0; d0 = 0 with success -> 1 (any path)
+    np.testing.assert_allclose(metrics.spl([True, True, False, True, True], [2, 2, 2, 0, 0], [4, 1, 2, 0, 3]),
+                               [0.5, 1.0, 0.0, 1.0, 1.0])
+
+
+@given(d0=prob, p=prob, extra=st.floats(0.0, 50.0), s=st.booleans())
+def test_spl_properties(d0, p, extra, s):
+    v = float(metrics.spl(s, d0, p))
+    assert 0.0 <= v <= 1.0
+    assert float(metrics.spl(s, d0, d0)) == float(s)
+    assert float(metrics.spl(s, d0, p + extra)) <= v + 1e-12  # non-increasing in path length
+    if not s:
+        assert v == 0.0
+
+
+def test_wilson_matches_reference():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        n = int(rng.integers(1, 300))
+        k = int(rng.integers(0, n + 1))
+        e = metrics.wilson(k, n)
+        np.testing.assert_allclose([e.point, e.lo, e.hi], ref.wilson(k, n), rtol=1e-12, atol=1e-15)
+        assert e.n == n
+
+
+def test_wilson_known_value_and_empty():
+    # 5 / 8: the textbook Wilson interval is [0.306, 0.863]
+    e = metrics.wilson(5, 8)
+    assert (round(e.point, 3), round(e.lo, 3), round(e.hi, 3)) == (0.625, 0.306, 0.863)
+    assert metrics.wilson(0, 0) == metrics.Estimate(0.0, 0.0, 1.0, 0.0)
+    with pytest.raises(ValueError, match="k <= n"):
+        metrics.wilson(3, 2)
+
+
+@given(n=st.integers(1, 2000), frac=st.floats(0.0, 1.0))
+def test_wilson_properties(n, frac):
+    k = int(round(frac * n))
+    e = metrics.wilson(k, n)
+    assert 0.0 <= e.lo <= e.point <= e.hi <= 1.0
+    bigger = metrics.wilson(4 * k, 4 * n)  # same proportion, four times the data
+    assert bigger.hi - bigger.lo < e.hi - e.lo
+
+
+def test_mean_interval_matches_reference():
+    rng = np.random.default_rng(2)
+    for n in (0, 1, 2, 5, 50):
+        v = rng.random(n) * (rng.random(n) < 0.7)
+        e = metrics.mean_interval(v)
+        np.testing.assert_allclose([e.point, e.lo, e.hi], ref.mean_interval(list(v)), rtol=1e-12, atol=1e-15)
+    e = metrics.mean_interval([1.0, 1.0, 1.0, 0.9])  # the upper bound clips at 1
+    assert e.hi == 1.0 and e.lo < e.point
+
+
+def _table(rng, **kw):
+    return ref.random_results(rng, **kw)
+
+
+def test_method_metrics_against_loops():
+    rng = np.random.default_rng(3)
+    r = _table(rng, methods=3, episodes=30, task=2, subtasks=(2, 4))
+    out = metrics.summarize(r, ["a", "b", "c"])
+    for mi, name in enumerate(["a", "b", "c"]):
+        succ, spls, per = [], [], {s: [] for s in range(4)}
+        for row in range(len(r["method"])):
+            if r["method"][row] != mi:
+                continue
+            for s in range(int(r["num_subtasks"][row])):
+                v = ref.spl([r["success"][row, s]], [r["d0"][row, s]], [r["path_length"][row, s]])[0]
+                succ.append(bool(r["success"][row, s]))
+                spls.append(v)
+                per[s].append(bool(r["success"][row, s]))
+        m = out[name]
+        assert m["episodes"] == 30
+        np.testing.assert_allclose([m["SR"].point, m["SR"].lo, m["SR"].hi], ref.wilson(sum(succ), len(succ)))
+        np.testing.assert_allclose([m["SPL"].point, m["SPL"].lo, m["SPL"].hi], ref.mean_interval(spls),
+                                   rtol=1e-6)
+        for s in range(4):
+            assert m[f"SR@{s + 1}"].n == len(per[s])
+            np.testing.assert_allclose(m[f"SR@{s + 1}"].point, ref.wilson(sum(per[s]), len(per[s]))[0])
+
+
+def test_pickplace_metrics_against_loops():
+    rng = np.random.default_rng(4)
+    r = _table(rng, methods=2, episodes=60, task=3)
+    m = metrics.summarize(r, ["x", "y"])["y"]
+    sel = r["method"] == 1
+    for stage, reached, ok in metrics.STAGES:
+        k = sum(bool(a) and bool(b) for a, b in zip(r[reached][sel], r[ok][sel]))
+        n = int(r[reached][sel].sum())
+        assert m[f"SSR_{stage}"].n == n and m[f"SSR_{stage}"].point == pytest.approx(k / n)
+    for lv in (1, 2, 3):
+        rows = [i for i in np.nonzero(sel)[0] if r["level"][i] == lv]
+        assert m[f"PP_SR@L{lv}"].point == pytest.approx(sum(r["placed"][i] for i in rows) / len(rows))
+    assert m["PP_SR"].point == pytest.approx(r["placed"][sel].mean())
+    assert m["RR"].point == pytest.approx(r["resolved"][sel].sum() / r["anomalies"][sel].sum())
+    assert m["overflow"] == int(r["overflow"][sel].sum())
+
+
+def test_validate_names_the_bad_field():
+    rng = np.random.default_rng(5)
+    good = _table(rng)
+    metrics.validate(good)
+    cases = [
+        ("success", lambda r: r.pop("success"), "missing field 'success'"),
+        ("d0", lambda r: r.__setitem__("d0", r["d0"].astype(np.int32)), r"results\['d0'\]: dtype"),
+        ("steps", lambda r: r.__setitem__("steps", r["steps"][:, :3]), r"results\['steps'\]: shape"),
+        ("level", lambda r: r.__setitem__("level", r["level"][:-1]), r"results\['level'\]: 19 rows"),
+        ("num_subtasks", lambda r: r["num_subtasks"].__setitem__(0, 5), "num_subtasks"),
+        ("padding", lambda r: r["success"].__setitem__((0, 3), True), "padding slot"),
+        ("path", lambda r: r["path_length"].__setitem__((0, 0), np.nan), "path_length"),
+        ("stage", lambda r: (r["grasped"].__setitem__(0, True), r["grasp_reached"].__setitem__(0, False)),
+         "grasped"),
+        ("resolved", lambda r: r["resolved"].__setitem__(0, r["anomalies"][0] + 1), "resolved"),
+    ]
+    for _, mutate, msg in cases:
+        r = {k: v.copy() for k, v in good.items()}
+        mutate(r)
+        with pytest.raises(ValueError, match=msg):
+            metrics.validate(r)
+    with pytest.raises(ValueError, match="method"):
+        metrics.summarize(good, ["only_one"])  # two methods' rows, one name

@@ -1,0 +1,200 @@
+import csv
+
+import numpy as np
+import pytest
+from matplotlib import image
+
+from omninav_jax.eval import metrics, report
+from reference import eval_metrics as ref
+
+
+def _rows(n, task=0, num_subtasks=1):
+    S = metrics.MAX_SUBTASKS
+    z = np.zeros(n, bool)
+    return {"method": np.zeros(n, np.int32), "episode": np.arange(n, dtype=np.int32),
+            "task": np.full(n, task, np.int32), "level": np.zeros(n, np.int32),
+            "num_subtasks": np.full(n, num_subtasks, np.int32), "success": np.zeros((n, S), bool),
+            "d0": np.zeros((n, S), np.float32), "path_length": np.zeros((n, S), np.float32),
+            "steps": np.zeros((n, S), np.int32), "align_reached": z.copy(), "aligned": z.copy(),
+            "grasp_reached": z.copy(), "grasped": z.copy(), "place_reached": z.copy(), "placed": z.copy(),
+            "anomalies": np.zeros(n, np.float32), "resolved": np.zeros(n, np.float32), "overflow": z.copy()}
+
+
+def _cat(*tables):
+    return {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
+
+
+def _objectnav():
+    """Method a: 5 / 8 successes, SPL values [1, 1, 1, .5, .5, 0, 0, 0];
+    method b: 2 / 8, SPL [1, 1, 0 x 6]."""
+    a, b = _rows(8), _rows(8)
+    b["method"][:] = 1
+    a["d0"][:, 0] = b["d0"][:, 0] = 2.0
+    a["success"][:5, 0] = True
+    a["path_length"][:, 0] = [2, 2, 2, 4, 4, 3, 3, 3]
+    b["success"][:2, 0] = True
+    b["path_length"][:, 0] = 2.0
+    a["overflow"][3] = True
+    return _cat(a, b)
+
+
+def test_objectnav_markdown_has_the_hand_computed_numbers():
+    t = report.tables(_objectnav(), ["a", "b"], {"task": "objectnav", "name": "on"})
+    md = report.markdown(t)
+    # SR a: Wilson(5, 8) = [0.306, 0.863]. SPL a: mean 0.5, s = sqrt(1.5 / 7) = 0.4629,
+    # 1.959964 * 0.4629 / sqrt(8) = 0.3208 -> [0.18, 0.82]. SR b: Wilson(2, 8) = [0.071, 0.591];
+    # SPL b: mean 0.25, same s -> [0.25 - 0.32 clipped to 0, 0.57].
+    assert "| method | n | SR | SPL | overflow |" in md
+    assert "| a | 8 | 0.625 [0.31, 0.86] | 0.500 [0.18, 0.82] | 1 |" in md
+    assert "| b | 8 | 0.250 [0.07, 0.59] | 0.250 [0.00, 0.57] | 0 |" in md
+    assert "Wilson" in md and "1.96" in md and "Warning:** 1 episode" in md
+
+
+def test_csv_parses_back_to_the_summary_numbers(tmp_path):
+    r = _objectnav()
+    paths = report.write(tmp_path, r, ["a", "b"], {"task": "objectnav", "name": "on"})
+    assert [p.name for p in paths] == ["results.md", "results.csv", "per_subtask.png"]
+    summary = metrics.summarize(r, ["a", "b"])
+    with open(tmp_path / "results.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["method"] for row in rows] == ["a", "b"]
+    for row in rows:
+        m = summary[row["method"]]
+        assert int(row["n"]) == 8 and int(row["overflow"]) == m["overflow"]
+        for k in ("SR", "SPL"):
+            assert [float(row[k + suf]) for suf in ("", "_lo", "_hi", "_n")] == \
+                [m[k].point, m[k].lo, m[k].hi, m[k].n]
+    assert float(rows[0]["SR"]) == 0.625 and float(rows[1]["SPL"]) == 0.25
+
+
+def test_dynamic_adds_per_subtask_columns():
+    rng = np.random.default_rng(0)
+    r = ref.random_results(rng, methods=2, episodes=12, task=2, subtasks=(4, 4))
+    t = report.tables(r, ["omninav", "omninav*"], {"task": "dynamic"})
+    assert t.md_columns == ["method", "n", "SR", "SPL", "SR 1", "SPL 1", "SR 2", "SPL 2", "SR 3", "SPL 3",
+                            "SR 4", "SPL 4", "overflow"]
+    row = t.md_rows[1]
+    sel = r["method"] == 1
+    p, lo, hi = ref.wilson(int(r["success"][sel, 2].sum()), 12)
+    assert row[t.md_columns.index("SR 3")] == f"{p:.3f} [{lo:.2f}, {hi:.2f}]"
+    k = int(r["success"][sel].sum())
+    p, lo, hi = ref.wilson(k, 48)
+    assert row[2] == f"{p:.3f} [{lo:.2f}, {hi:.2f}] (n=48)"  # pooled over 4 subtasks x 12 episodes
+
+
+def test_pickplace_columns_and_numbers():
+    r = _rows(6, task=3)
+    r["level"][:] = [1, 1, 2, 2, 3, 3]
+    r["align_reached"][:] = True
+    r["aligned"][:] = [1, 1, 1, 1, 1, 0]
+    r["grasp_reached"][:] = r["aligned"]
+    r["grasped"][:] = [1, 1, 1, 0, 1, 0]
+    r["place_reached"][:] = r["grasped"]
+    r["placed"][:] = [1, 1, 0, 0, 1, 0]
+    r["anomalies"][:] = [0, 2, 1, 1, 0, 0]
+    r["resolved"][:] = [0, 2, 1, 0, 0, 0]
+    t = report.tables(r, ["omninav"], {"task": "pickplace", "levels": [1, 2, 3]})
+    assert t.md_columns == ["method", "n", "SR L1", "SR L2", "SR L3", "SR", "SSR align", "SSR grasp",
+                            "SSR place", "RR", "overflow"]
+
+    def w(k, n, tag=True):
+        p, lo, hi = ref.wilson(k, n)
+        return f"{p:.3f} [{lo:.2f}, {hi:.2f}]" + (f" (n={n})" if tag else "")
+
+    assert t.md_rows[0] == ["omninav", "6", w(2, 2), w(0, 2), w(1, 2), w(3, 6, False), w(5, 6, False),
+                            w(4, 5), w(3, 4), w(3, 4), "0"]
+    assert t.md_rows[0][2] == "1.000 [0.34, 1.00] (n=2)"
+
+
+def test_empty_method_and_levels_subset():
+    r = _objectnav()
+    t = report.tables(r, ["a", "b", "never_ran"], {"task": "objectnav"})
+    assert t.md_rows[2] == ["never_ran", "0", "– (n=0)", "– (n=0)", "0"]
+    r = _rows(4, task=3)
+    r["level"][:] = 2
+    t = report.tables(r, ["x"], {"task": "pickplace", "levels": [2]})
+    assert t.md_columns[2:4] == ["SR L2", "SR"]
+    with pytest.raises(ValueError, match=r"config\['task'\] must be one of"):
+        report.tables(r, ["x"], {"task": "nav"})
+
+
+def _check_png(path):
+    img = image.imread(path)
+    assert img.shape[:2] == (350, 800)  # report._FIG_SIZE at report._DPI
+    assert float(img[..., :3].var()) > 0.0  # not blank
+    # bars in the default colour cycle: C0 (#1f77b4) and C1 (#ff7f0e) pixels are present
+    rgb = (img[..., :3] * 255).round().astype(int).reshape(-1, 3)
+    for colour in ([0x1f, 0x77, 0xb4], [0xff, 0x7f, 0x0e]):
+        assert (np.abs(rgb - colour).sum(axis=1) <= 6).sum() > 200, colour
+
+
+@pytest.mark.parametrize("task", ["objectnav", "dynamic", "pickplace"])
+def test_plots_are_images_with_bars(tmp_path, task):
+    rng = np.random.default_rng(1)
+    tid = metrics.TASKS.index(task)
+    subtasks = (4, 4) if task == "dynamic" else (1, 1)
+    r = ref.random_results(rng, methods=2, episodes=10, task=tid, subtasks=subtasks)
+    cfg = {"task": task, "name": task, "levels": [1, 2, 3]}
+    paths = report.write(tmp_path, r, ["omninav", "base"], cfg)
+    names = [p.name for p in paths]
+    assert names[:3] == ["results.md", "results.csv", "per_subtask.png"]
+    assert ("success_by_level.png" in names) == (task == "pickplace")
+    for p in paths:
+        assert p.stat().st_size > 0
+        if p.suffix == ".png":
+            _check_png(p)
+
+
+def _wandb_records(path):
+    """Records of a .wandb file (LevelDB log format: 32 KiB blocks of crc32c(4) length(2) type(1) data;
+    types 1 full, 2 first, 3 middle, 4 last), parsed as wandb Record protobufs."""
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    data = path.read_bytes()
+    assert data[:4] == b":W&B"
+    block, pos, buf, out = 32768, 7, b"", []
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:  # a block's tail too short for a header is zero padding
+            pos += block - pos % block
+            continue
+        length, kind = int.from_bytes(data[pos + 4:pos + 6], "little"), data[pos + 6]
+        buf += data[pos + 7:pos + 7 + length]
+        pos += 7 + length
+        if kind in (1, 4):
+            rec = pb.Record()
+            rec.ParseFromString(buf)
+            out.append(rec)
+            buf = b""
+    return out
+
+
+def test_wandb_offline_run_holds_summary_and_table(tmp_path):
+    import json
+
+    from omninav_jax.eval import logging as eval_logging
+
+    r = _objectnav()
+    cfg = {"task": "objectnav", "name": "on", "wandb": {"mode": "offline", "project": "p", "group": None}}
+    t = report.tables(r, ["a", "b"], cfg)
+    run_dir = eval_logging.log_run(cfg, r, ["a", "b"], t, tmp_path)
+    assert run_dir.parent == tmp_path / "wandb" and run_dir.name.startswith("offline-run-")
+    (wandb_file,) = run_dir.glob("run-*.wandb")
+    summary, run = {}, None
+    for rec in _wandb_records(wandb_file):
+        kind = rec.WhichOneof("record_type")
+        if kind == "summary":
+            summary.update({i.key: json.loads(i.value_json) for i in rec.summary.update})
+        elif kind == "run":
+            run = rec.run
+    assert run.run_group == "on" and run.display_name == "on" and run.project == "p"
+    assert summary["a/SR"] == 0.625 and summary["a/SR_n"] == 8 and summary["b/SPL"] == 0.25
+    assert summary["rows"] == 16
+    assert summary["a/SR_lo"] == pytest.approx(ref.wilson(5, 8)[1]) and summary["a/overflow"] == 1
+    (table,) = run_dir.glob("files/media/table/results_*.table.json")
+    logged = json.loads(table.read_text())
+    assert logged["columns"] == t.csv_columns and logged["data"][0][:3] == ["a", 8, 0.625]
+    off = {**cfg, "wandb": {"mode": "disabled"}}
+    assert eval_logging.log_run(off, r, ["a", "b"], t, tmp_path / "d") is None
+    assert not (tmp_path / "d").exists()
+    with pytest.raises(ValueError, match="tables are for methods"):
+        eval_logging.log_run(cfg, r, ["a", "c"], t, tmp_path / "e")

@@ -1,0 +1,75 @@
+"""Plain Python reference of the evaluation metrics, loop by loop from their formulas.
+
+SPL (Anderson et al. 2018, habitat-lab `SPL`): S · l / max(l, p); l = 0 with success counts as 1 (any p).
+Wilson score interval (Wilson 1927): (p̂ + z²/2n ± z √(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n).
+Mean interval: mean ± z · s / √n, s the sample standard deviation, clipped to [0, 1].
+"""
+from __future__ import annotations
+
+import math
+
+Z = 1.959964
+
+
+def spl(success, d0, path_length):
+    out = []
+    for s, l, p in zip(success, d0, path_length):
+        s, l, p = bool(s), float(l), float(p)
+        if not s:
+            out.append(0.0)
+        elif l == 0.0:  # start already at the goal: counted as optimal whatever the path
+            out.append(1.0)
+        else:
+            out.append(l / max(l, p))
+    return out
+
+
+def wilson(k, n, z=Z):
+    """(point, lo, hi); n = 0 -> (0, 0, 1)."""
+    if n == 0:
+        return 0.0, 0.0, 1.0
+    p = k / n
+    denom = 1 + z ** 2 / n
+    centre = (p + z ** 2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z ** 2 / (4 * n ** 2)) / denom
+    return p, centre - half, centre + half
+
+
+def mean_interval(values, z=Z):
+    n = len(values)
+    if n == 0:
+        return 0.0, 0.0, 1.0
+    m = sum(values) / n
+    if n == 1:
+        return m, 0.0, 1.0
+    var = sum((v - m) ** 2 for v in values) / (n - 1)
+    h = z * math.sqrt(var) / math.sqrt(n)
+    return m, max(0.0, m - h), min(1.0, m + h)
+
+
+def random_results(rng, methods=2, episodes=10, task=0, subtasks=(1, 1)):
+    """A valid random results table (NumPy; the schema of omninav_jax.eval.metrics) for tests.
+    subtasks: inclusive range of num_subtasks; task 3 also draws levels 1..3 and consistent stages."""
+    import numpy as np
+
+    rows, S = methods * episodes, 4
+    ns = rng.integers(subtasks[0], subtasks[1] + 1, rows).astype(np.int32)
+    real = np.arange(S)[None, :] < ns[:, None]
+    d0 = np.where(real, rng.uniform(0.0, 8.0, (rows, S)), 0.0).astype(np.float32)
+    path = np.where(real, d0 * rng.uniform(1.0, 3.0, (rows, S)), 0.0).astype(np.float32)
+    r = {"method": np.repeat(np.arange(methods), episodes).astype(np.int32),
+         "episode": np.tile(np.arange(episodes), methods).astype(np.int32),
+         "task": np.full(rows, task, np.int32),
+         "level": (rng.integers(1, 4, rows) if task == 3 else np.zeros(rows)).astype(np.int32),
+         "num_subtasks": ns, "success": real & (rng.random((rows, S)) < 0.6), "d0": d0, "path_length": path,
+         "steps": np.where(real, rng.integers(1, 500, (rows, S)), 0).astype(np.int32)}
+    reach = rng.random(rows) < (0.9 if task == 3 else 0.0)
+    stages = (("align_reached", "aligned"), ("grasp_reached", "grasped"), ("place_reached", "placed"))
+    for reached, ok in stages:
+        r[reached] = reach
+        r[ok] = reach & (rng.random(rows) < 0.8)
+        reach = r[ok].copy()
+    r["anomalies"] = rng.integers(0, 4, rows).astype(np.float32)
+    r["resolved"] = np.floor(r["anomalies"] * rng.random(rows)).astype(np.float32)
+    r["overflow"] = rng.random(rows) < 0.1
+    return r
