@@ -1,0 +1,578 @@
+"""The manipulation skill (paper Section MR, "Reachability-aware Base Alignment" and "Robust Hierarchical
+Closed-Loop Recovery") as a pure per-control-step state machine, jit- and vmap-able.
+
+The agent calls `start` once its target is confirmed and the robot is near it, then `step` once per
+control step (10 Hz) until the phase is DONE or FAILED:
+
+  ALIGN      drive the base to the endpoint pose (turn toward, drive, turn to the final heading); on
+             arrival solve IK for the target from the current base pose → REACH_PRE (IK failed: REACH_FAIL;
+             timeout: REACH_FAIL).
+  REACH_PRE  arm to the pre-grasp / pre-place pose, `pre_dist` back along the approach.
+  REACH      arm to the grasp / place point (gripper open for a pick, closed for a place).
+  CLOSE      (pick) close; success iff obs["held"] is the expected slot (or any, slot < 0) → LIFT, else
+             MANIP_FAIL.
+  LIFT       (pick) lift it `lift_height` straight up; still held → DONE (OK), else MANIP_FAIL (slip).
+  OPEN       (place) open → RETRACT.
+  RETRACT    (place) `lift_height` straight up; released within `place_tol` of the place point → DONE
+             (OK); still held → MANIP_FAIL; released elsewhere → TASK_FAIL (the object must be re-found).
+
+The endpoint is computed both ways — `refine` (OmniNav: the paper's energy `base_pose.energy`, minimised by
+the two-stage `base_pose.pso` over poses whose chassis footprint is free on the occupancy grid, against the
+shell shrunk by `shell_margin`; see there why) and `base_pose.okrobot_endpoint` (w/o base alignment,
+OK-Robot*) — and picked by `base_pose.select_endpoint`: a value switch, so one program runs every method. Every failure goes through `recovery.step`: RETRY_MANIP re-solves IK from the current
+(re-perceived) target that the caller passes each step and retries from REACH_PRE; REOPT_BASE re-runs the
+endpoint search for the current target and drives there; REPLAN_TASK / TERMINATE end the skill (FAILED) and
+are left in `ManipState.action` for the agent (which invalidates the stale memory instance and re-enters
+search). With params.recovery False (w/o recovery, OK-Robot*) any failure terminates.
+
+A non-finite target (lost from view, or bad input to `start`) is a task-level failure (TASK_FAIL); actions
+are finite in every case.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from ..interact import base_pose, reachability, recovery
+from ..interact.params import InteractConfig, InteractParams
+from ..interact.robot import ArmChain, ee_pose
+from ..interact.shell import Shell
+from ..sim.world import BUMPER_HALF, BUMPER_POS
+
+# phases
+ALIGN, REACH_PRE, REACH, CLOSE, OPEN, LIFT, RETRACT, DONE, FAILED = range(9)
+PHASE_NAMES = ("align", "reach_pre", "reach", "close", "open", "lift", "retract", "done", "failed")
+# kinds
+PICK, PLACE = 0, 1
+# events (recovery's, plus "none yet")
+NONE = -1
+OK, MANIP_FAIL, REACH_FAIL, TASK_FAIL = recovery.OK, recovery.MANIP_FAIL, recovery.REACH_FAIL, recovery.TASK_FAIL
+
+# The robot file (sim/assets/go2_x5.xml): the fingers sit 0.115 m along link 6's x and the "ee" site
+# 0.145 m, so the point between the fingers (the env's grasp point) is 0.03 m behind the site along the
+# approach axis (the EE x axis).
+EE_TO_GRASP = 0.145 - 0.115
+
+
+@dataclasses.dataclass(frozen=True)
+class ManipConfig:
+    """Static settings of the skill (hashable: a jit static argument). Times in control steps (10 Hz).
+
+    Budgets: align_steps 200 (20 s: a few metres at v_max), reach_pre_steps / reach_steps 40 / 30 (the
+      arm's kp 100, kv 5 servos settle a 1 rad move in about 1 s; the rest is margin), close_steps /
+      open_steps 5 (the finger servo, kp 200 over a 0.044 m stroke, closes in ~0.2 s), lift_steps /
+      retract_steps 20.
+    Base drive (a go-to-pose controller): k_lin (1/s), k_ang (1/s) proportional gains; v_max 0.5 m/s and
+      w_max 1.0 rad/s: half the env's actuator ranges (±1 m/s, ±2 rad/s, sim/assets/go2_x5.xml), slow
+      enough to stop within a control step or two in a 0.6 m lane; turn_gate (rad): turn in place before driving while the
+      goal direction is off by more than this; near (m): inside this distance the base translates
+      holonomically (no turning toward the goal, which is ill-defined close to it); pos_tol 0.03 m and
+      yaw_tol 0.05 rad: arrival.
+    Arm: arm_tol (rad): a phase ends early once every joint is within this of its goal (after
+      min_arm_steps); k_bias: gain of the integral correction of the position servos' gravity sag
+      (DESIGN.md: ~0.05 rad at joint 3), bias_max (rad) its clamp.
+    IK: ik_iters DLS iterations, ik_seeds restarts per approach orientation (restart 0 turns joint 1
+      toward the goal, restart 1 starts from the measured joints, the rest are uniform), ik_pos_tol (m) /
+      ik_rot_tol (rad): a solution counts within these (the env grasps within 0.06 m, so 1 cm is ample);
+      damping / rot_weight as `reachability.ShellConfig`. Approaches, in order of preference: top-down,
+      45° down toward the target, horizontal toward the target (the parallel gripper's fingers close
+      across the approach direction, kept horizontal).
+    pre_dist (m): pre-grasp / pre-place offset back along the approach; lift_height (m): the lift after a
+      grasp and the retreat after a release, straight up; place_tol (m): a release within
+      this of the place point (xy) counts as placed; reach_tol (m): the arm "reached" the point when the
+      grasp point (by FK of the measured joints) is within this of it.
+    shell_margin: the endpoint search plans against the shell with its outer semi-axes scaled by
+      (1 − shell_margin). The energy's squared hinge on d_out is flat at the boundary while the collision
+      and shell-clearance terms keep pulling the base away, so the optimum sits where J_target is small but
+      positive (d_out ≈ 1.1 for a target on a table with default weights, measured); the margin moves that
+      optimum inside the fitted shell, where IK succeeds. 0 plans against the shell as fitted.
+    footprint_penalty: energy added per occupied cell under the chassis (`refine`); 10 is 50x the
+      energies of feasible poses (~0.2), so any free pose beats any colliding one.
+    interact: the PSO sizes of `base_pose.optimize` (its gradient polish is not used) and the OK-Robot
+      window.
+    """
+
+    align_steps: int = 200
+    reach_pre_steps: int = 40
+    reach_steps: int = 30
+    close_steps: int = 5
+    open_steps: int = 5
+    lift_steps: int = 20
+    retract_steps: int = 20
+    k_lin: float = 1.0
+    k_ang: float = 1.5
+    v_max: float = 0.5
+    w_max: float = 1.0
+    turn_gate: float = 0.3
+    near: float = 0.15
+    pos_tol: float = 0.03
+    yaw_tol: float = 0.05
+    arm_tol: float = 0.02
+    min_arm_steps: int = 5
+    k_bias: float = 0.3
+    bias_max: float = 0.15
+    ik_iters: int = 40
+    ik_seeds: int = 4
+    ik_pos_tol: float = 0.01
+    ik_rot_tol: float = 0.1
+    ik_damping: float = 0.005
+    ik_rot_weight: float = 0.3
+    pre_dist: float = 0.10
+    lift_height: float = 0.10
+    place_tol: float = 0.05
+    reach_tol: float = 0.03
+    shell_margin: float = 0.15
+    footprint_penalty: float = 10.0
+    interact: InteractConfig = InteractConfig()
+
+    def __post_init__(self):
+        for f in ("align_steps", "reach_pre_steps", "reach_steps", "close_steps", "open_steps", "lift_steps",
+                  "retract_steps", "ik_iters", "ik_seeds"):
+            if int(getattr(self, f)) <= 0:
+                raise ValueError(f"ManipConfig.{f} must be positive, got {getattr(self, f)!r}")
+        if self.ik_seeds < 2:
+            raise ValueError("ManipConfig.ik_seeds must be >= 2 (the turned seed and the measured joints)")
+        if not 0.0 <= self.shell_margin < 1.0:
+            raise ValueError("ManipConfig.shell_margin must be in [0, 1)")
+        for f in ("k_lin", "k_ang", "v_max", "w_max", "pos_tol", "yaw_tol", "arm_tol", "ik_pos_tol", "ik_rot_tol",
+                  "place_tol", "reach_tol"):
+            if not getattr(self, f) > 0:
+                raise ValueError(f"ManipConfig.{f} must be > 0")
+
+
+@struct.dataclass
+class ManipState:
+    """The skill's state (one episode; vmap for a batch).
+
+    phase / t: the phase and the steps spent in it; steps: steps since `start`. kind: PICK / PLACE;
+    slot: the expected object slot (-1 any). endpoint: the base goal (x, y, θ); energy: J at the
+    OmniNav endpoint (metrics); endpoint_ok: the endpoint search found a pose (OmniNav: reachable by the
+    shell; OK-Robot: a navigable cell). q_hold: arm target while driving; q_pre / q_goal / q_lift: the IK
+    solutions (pre pose, grasp / place pose, lift / retreat pose); approach: the approach used (0 top-down,
+    1 45° down, 2 horizontal); bias: integral servo correction; ik_ok / ik_err: the last IK solve.
+    action: the recovery action of the last failure (recovery.CONTINUE / RETRY_MANIP / REOPT_BASE /
+    REPLAN_TASK / TERMINATE; IDLE until one); rec: the task's `recovery.RecoveryState` (thread it from
+    the pick's final state into the place's `start`). Stage flags for the step-wise success rates. The
+    obstacle points and grids given to `start` are kept for REOPT_BASE. bad_input: `start` got a
+    non-finite target."""
+
+    phase: Int[Array, ""]
+    t: Int[Array, ""]
+    steps: Int[Array, ""]
+    kind: Int[Array, ""]
+    slot: Int[Array, ""]
+    endpoint: Float[Array, "3"]
+    energy: Float[Array, ""]
+    endpoint_ok: Bool[Array, ""]
+    q_hold: Float[Array, "6"]
+    q_pre: Float[Array, "6"]
+    q_goal: Float[Array, "6"]
+    q_lift: Float[Array, "6"]
+    approach: Int[Array, ""]
+    bias: Float[Array, "6"]
+    ik_ok: Bool[Array, ""]
+    ik_err: Float[Array, ""]
+    action: Int[Array, ""]
+    rec: recovery.RecoveryState
+    align_reached: Bool[Array, ""]
+    aligned: Bool[Array, ""]
+    grasp_reached: Bool[Array, ""]
+    grasped: Bool[Array, ""]
+    place_reached: Bool[Array, ""]
+    placed: Bool[Array, ""]
+    bad_input: Bool[Array, ""]
+    align_timeouts: Int[Array, ""]
+    ik_failures: Int[Array, ""]
+    obstacle_pts: Float[Array, "p 3"]
+    obstacle_mask: Bool[Array, "p"]
+    occupied: Bool[Array, "nx ny"]
+    navigable: Bool[Array, "nx ny"]
+    origin: Float[Array, "2"]
+    cell_size: Float[Array, ""]
+
+    @property
+    def anomalies(self):
+        return self.rec.anomalies
+
+    @property
+    def resolved(self):
+        return self.rec.resolved
+
+    @property
+    def finished(self):
+        return self.phase >= DONE
+
+
+# ------------------------------------------------------------------------------------------- helpers
+
+def _wrap(a):
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def _sel(c, a, b):
+    """jnp.where over two pytrees of the same structure."""
+    return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+def _empty_result() -> base_pose.BasePoseResult:
+    z, f = jnp.float32(0.0), jnp.bool_(False)
+    terms = {k: z for k in ("align", "target", "shell", "reach", "collision", "total")}
+    return base_pose.BasePoseResult(pose=jnp.zeros(3), energy=z, terms=terms, reachable=f, has_obstacles=f,
+                                    clear=f, valid_input=f)
+
+
+def planning_shell(shell: Shell, config: ManipConfig) -> Shell:
+    """The shell with its outer semi-axes scaled by (1 − shell_margin) (see ManipConfig.shell_margin)."""
+    return shell.replace(E_out=shell.E_out / (1.0 - config.shell_margin) ** 2)
+
+
+def goto_pose(base: Float[Array, "3"], goal: Float[Array, "3"], config: ManipConfig = ManipConfig()):
+    """Go-to-pose controller for the holonomic base: (vx, vy, wz) in the base frame and `arrived`.
+
+    Far from the goal (> near): turn toward it, and once the heading is within turn_gate drive forward
+    while steering. Near: translate holonomically toward it while turning to the final heading. Speeds
+    are proportional to the error and clipped to v_max / w_max. Arrived within pos_tol and yaw_tol."""
+    d = goal[:2] - base[:2]
+    dist = jnp.sqrt(jnp.sum(d * d) + 1e-12)
+    c, s = jnp.cos(base[2]), jnp.sin(base[2])
+    d_base = jnp.stack([c * d[0] + s * d[1], -s * d[0] + c * d[1]])       # goal offset in the base frame
+    e_path = _wrap(jnp.arctan2(d[1], d[0]) - base[2])
+    e_fin = _wrap(goal[2] - base[2])
+    far = dist > config.near
+    # far: forward speed fades with the heading error (cos, floored at 0), zero beyond the gate
+    fwd = jnp.clip(config.k_lin * dist, 0.0, config.v_max) * jnp.maximum(jnp.cos(e_path), 0.0)
+    fwd = jnp.where(jnp.abs(e_path) > config.turn_gate, 0.0, fwd)
+    v_far = jnp.stack([fwd, 0.0])
+    w_far = config.k_ang * e_path
+    v_near = config.k_lin * d_base
+    n = jnp.sqrt(jnp.sum(v_near * v_near) + 1e-12)
+    v_near = v_near * jnp.minimum(1.0, config.v_max / n)
+    w_near = config.k_ang * e_fin
+    v = jnp.where(far, v_far, v_near)
+    w = jnp.clip(jnp.where(far, w_far, w_near), -config.w_max, config.w_max)
+    arrived = (dist <= config.pos_tol) & (jnp.abs(e_fin) <= config.yaw_tol)
+    v = jnp.where(arrived, 0.0, v)
+    w = jnp.where(arrived, 0.0, w)
+    ok = jnp.all(jnp.isfinite(base)) & jnp.all(jnp.isfinite(goal))
+    return jnp.where(ok, v[0], 0.0), jnp.where(ok, v[1], 0.0), jnp.where(ok, w, 0.0), ok & arrived
+
+
+def approach_rotations(p_base: Float[Array, "3"], chain: ArmChain) -> Float[Array, "3 3 3"]:
+    """EE rotations (columns: x = approach, y = finger axis, z) in the base frame for the three
+    approaches to p: top-down, 45° down toward p, horizontal toward p (directions taken from the arm's
+    mount, in the plane); the finger axis is horizontal and across the approach."""
+    mount = chain.offset_pos[0]
+    u = p_base[:2] - mount[:2]
+    nu = jnp.sqrt(jnp.sum(u * u))
+    u = jnp.where(nu > 1e-6, u / jnp.maximum(nu, 1e-6), jnp.array([1.0, 0.0]))
+    u3 = jnp.array([u[0], u[1], 0.0])
+    side = jnp.array([-u[1], u[0], 0.0])                     # horizontal, across the approach
+    ez = jnp.array([0.0, 0.0, 1.0])
+    rots = []
+    for a in (-ez, (u3 - ez) / jnp.sqrt(2.0), u3):
+        rots.append(jnp.stack([a, side, jnp.cross(a, side)], -1))
+    return jnp.stack(rots)
+
+
+def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"], q_now: Float[Array, "6"], key,
+              config: ManipConfig = ManipConfig()):
+    """IK for the grasp / place point `target` (world) from base pose `base`: the point between the
+    fingers at the target, one of the three approaches (`approach_rotations`, first valid in order), with
+    `ik_seeds` restarts; and the pre pose `pre_dist` back along the same approach, seeded from it.
+    and the lift pose, the point `lift_height` straight up with the same orientation (both seeded from it).
+    Valid: within ik_pos_tol / ik_rot_tol, inside the joint limits, no self-collision
+    (`reachability.self_collision_distance` ≥ 0). Returns (ok, q_pre [6], q_goal [6], q_lift [6], pos_err,
+    approach index); a pre / lift pose without a valid solution falls back to the grasp joints."""
+    p = base_pose.to_base_frame(base, target)
+    rots = approach_rotations(p, chain)                                   # [3, 3, 3]
+    n_o, n_s = 3, config.ik_seeds
+    a = rots[:, :, 0]                                                     # approach axes [3, 3]
+    ee_goal = p[None] + EE_TO_GRASP * a                                   # EE site goal per approach
+    pg = jnp.repeat(ee_goal, n_s, 0)                                      # [3 S, 3], orientation-major
+    rg = jnp.repeat(rots, n_s, 0)
+    ks = jnp.tile(jnp.arange(n_s), n_o)
+    q_turn = reachability.seed_configs(chain, key, pg, jnp.int32(0))
+    q_rand = reachability.seed_configs(chain, key, pg, jnp.int32(1))
+    q0 = jnp.where((ks == 0)[:, None], q_turn, jnp.where((ks == 1)[:, None], q_now[None], q_rand))
+    q0 = jnp.clip(q0, chain.lower, chain.upper)
+    args = (config.ik_iters, config.ik_damping, config.ik_rot_weight, 1.0, True)
+    q, pe, re_ = reachability.solve_ik(chain, pg, rg, q0, *args)
+
+    def valid(q, pe, re_):
+        clear = jax.vmap(lambda x: reachability.self_collision_distance(chain, x))(q)
+        lim = jnp.all((q >= chain.lower - 1e-6) & (q <= chain.upper + 1e-6), -1)
+        return (pe <= config.ik_pos_tol) & (re_ <= config.ik_rot_tol) & lim & (clear >= 0.0)
+
+    ok = valid(q, pe, re_)
+    # first valid approach in preference order, least error within it
+    rank = jnp.where(ok, (jnp.arange(n_o * n_s) // n_s) + pe, jnp.inf)
+    i = jnp.argmin(rank)
+    ok_g = ok[i]
+    o = i // n_s
+    pre_goal = ee_goal[o] - config.pre_dist * a[o]
+    lift_goal = ee_goal[o] + jnp.array([0.0, 0.0, config.lift_height])
+    qp, pep, rep = reachability.solve_ik(chain, jnp.stack([pre_goal, lift_goal]), jnp.stack([rots[o], rots[o]]),
+                                         jnp.stack([q[i], q[i]]), *args)
+    ok_p = valid(qp, pep, rep)
+    q_pre = jnp.where(ok_p[0], qp[0], q[i])              # no pre pose: approach straight
+    q_lift = jnp.where(ok_p[1], qp[1], q[i])
+    ok_all = ok_g & jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(base))
+    q_goal = jnp.where(ok_all, q[i], q_now)
+    q_pre = jnp.where(ok_all, q_pre, q_now)
+    q_lift = jnp.where(ok_all, q_lift, q_now)
+    return ok_all, q_pre, q_goal, q_lift, jnp.where(jnp.isfinite(pe[i]), pe[i], jnp.inf), o.astype(jnp.int32)
+
+
+def grasp_point(chain: ArmChain, base: Float[Array, "3"], q: Float[Array, "6"]) -> Float[Array, "3"]:
+    """World position of the point between the fingers for measured joints q (FK in the base frame)."""
+    p, r = ee_pose(chain, q)
+    g = p - EE_TO_GRASP * r[:, 0]
+    c, s = jnp.cos(base[2]), jnp.sin(base[2])
+    return jnp.stack([base[0] + c * g[0] - s * g[1], base[1] + s * g[0] + c * g[1], g[2]])
+
+
+def footprint_hits(pose: Float[Array, "3"], occupied: Bool[Array, "nx ny"], origin: Float[Array, "2"], cell_size,
+                   margin: float = 0.03) -> Int[Array, ""]:
+    """Occupied cells under the chassis at base pose (x, y, θ): the bumper box of the robot file
+    (sim/world.py: x −0.385…0.33, y ±0.162 m) grown by `margin`, sampled on a 8 x 4 lattice; cells
+    outside the grid count as occupied (unknown)."""
+    cx, cy = BUMPER_POS[0], BUMPER_POS[1]
+    hx, hy = BUMPER_HALF[0] + margin, BUMPER_HALF[1] + margin
+    u = jnp.linspace(-1.0, 1.0, 8)
+    v = jnp.linspace(-1.0, 1.0, 4)
+    px = (cx + hx * u)[:, None] + 0.0 * v[None, :]
+    py = (cy + hy * v)[None, :] + 0.0 * u[:, None]
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    wx = pose[0] + c * px - s * py
+    wy = pose[1] + s * px + c * py
+    cs = jnp.asarray(cell_size, jnp.float32)
+    i = jnp.floor((wx - origin[0]) / cs).astype(jnp.int32)
+    j = jnp.floor((wy - origin[1]) / cs).astype(jnp.int32)
+    nx, ny = occupied.shape
+    inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+    occ = occupied[jnp.clip(i, 0, nx - 1), jnp.clip(j, 0, ny - 1)]
+    return jnp.sum(~inside | occ)
+
+
+def refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size, shell: Shell,
+           params: InteractParams, config: ManipConfig) -> base_pose.BasePoseResult:
+    """x* = argmin J(x) (Eq. base_pose_distribution, `base_pose.energy` unchanged) over base poses whose
+    chassis footprint is free on the occupancy grid, by the two-stage PSO of `base_pose.optimize`.
+
+    Why the constraint: J_collision (Eq. chassis) is a mean of softplus terms, which stays O(1) even with
+    the base centre inside a table (measured here: the unconstrained optimum stood inside a counter in
+    a cluttered scene), while the paper requires collision safety of the endpoint. A pose with
+    footprint hits costs `footprint_penalty` per hit, so the swarm stays in the free space."""
+    t = jnp.where(jnp.isfinite(target), target, 0.0)
+    obs = jnp.asarray(obstacle_pts, jnp.float32)
+    ok_o = obstacle_mask & jnp.all(jnp.isfinite(obs), axis=-1)
+    obs = jnp.where(ok_o[:, None], obs, 0.0)
+    sh = planning_shell(shell, config)
+    ic = config.interact
+
+    def f1(x):
+        e = base_pose.energy(x, t, obs, ok_o, sh, params)
+        return e + config.footprint_penalty * footprint_hits(x, occupied, origin, cell_size)
+
+    f = jax.vmap(f1)
+    k1, k2 = jax.random.split(key)
+    r = params.coarse_radius
+    lo1 = jnp.stack([t[0] - r, t[1] - r, -jnp.pi])
+    hi1 = jnp.stack([t[0] + r, t[1] + r, jnp.pi])
+    x1, _ = base_pose.pso(k1, f, lo1, hi1, ic.particles, ic.iters_coarse, params)
+    spread = jnp.stack([params.fine_radius, params.fine_radius, params.fine_yaw])
+    x2, _ = base_pose.pso(k2, f, x1 - spread, x1 + spread, ic.particles, ic.iters_fine, params, init=x1)
+    pose = x2.at[2].set(_wrap(x2[2]))
+    terms = base_pose.energy_terms(pose, t, obs, ok_o, sh, params)
+    finite = jnp.all(jnp.isfinite(target))
+    clear = footprint_hits(pose, occupied, origin, cell_size) == 0
+    return base_pose.BasePoseResult(
+        pose=jnp.where(finite, pose, 0.0), energy=terms["total"], terms=terms,
+        reachable=finite & clear & (terms["target"] <= params.reach_tol), has_obstacles=jnp.any(ok_o),
+        clear=finite & clear, valid_input=finite)
+
+
+def endpoint(key, target, obstacle_pts, obstacle_mask, occupied, navigable, origin, cell_size, shell: Shell,
+             params: InteractParams, config: ManipConfig):
+    """Both endpoint searches (`refine`, OmniNav; `base_pose.okrobot_endpoint`, OK-Robot's heuristic) and
+    the method's choice by `base_pose.select_endpoint`. Returns (pose [3], found, result, feasible):
+    found: a pose exists (finite target; OK-Robot: a navigable cell); feasible: it is expected to reach
+    (OmniNav: reachable on the planning shell with a free footprint; OK-Robot: found)."""
+    t = jnp.where(jnp.isfinite(target), target, 0.0)
+    refined = refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size, shell, params, config)
+    heur, found = base_pose.okrobot_endpoint(occupied, navigable, origin, cell_size, t[:2], params, config.interact)
+    pose = base_pose.select_endpoint(params, refined, heur)
+    ok = jnp.where(params.base_alignment, refined.valid_input, found) & jnp.all(jnp.isfinite(target))
+    feasible = ok & jnp.where(params.base_alignment, refined.reachable, found)
+    return jnp.where(ok, pose, 0.0), ok, refined, feasible
+
+
+# ------------------------------------------------------------------------------------------- start
+
+def start(kind, target_xyz: Float[Array, "3"], obstacle_pts: Float[Array, "p 3"], obstacle_mask: Bool[Array, "p"],
+          occupied: Bool[Array, "nx ny"], navigable: Bool[Array, "nx ny"], origin: Float[Array, "2"], cell_size,
+          key, shell: Shell, params: InteractParams, config: ManipConfig = ManipConfig(), slot=-1,
+          rec: recovery.RecoveryState | None = None) -> ManipState:
+    """Begin a pick (kind PICK: target_xyz = the object's centre; slot = its slot or -1 for any) or a
+    place (PLACE: target_xyz = where the held object's centre should be released). Obstacle points
+    (world, padded with a mask) feed the OmniNav energy; the grids (occupied, navigable: cells [ix, iy]
+    of `cell_size` from `origin`) feed OK-Robot's heuristic. `rec`: the task's recovery state (default
+    fresh). A non-finite target or no endpoint goes through recovery as TASK_FAIL / REACH_FAIL at once."""
+    target = jnp.asarray(target_xyz, jnp.float32)
+    finite = jnp.all(jnp.isfinite(target))
+    pose, found, refined, _ = endpoint(key, target, jnp.asarray(obstacle_pts, jnp.float32), jnp.asarray(obstacle_mask),
+                                   jnp.asarray(occupied), jnp.asarray(navigable), jnp.asarray(origin, jnp.float32),
+                                   cell_size, shell, params, config)
+    rec = recovery.RecoveryState.init() if rec is None else rec
+    # Bad input: the target is lost (task level); no endpoint: the reachability level, with no pose.
+    ev = jnp.where(finite, REACH_FAIL, TASK_FAIL)
+    rec_f, act_f = recovery.step(rec, ev, jnp.bool_(False), jnp.bool_(True), params)
+    fail = ~found
+    z6 = jnp.zeros(6)
+    z = jnp.bool_(False)
+    return ManipState(
+        phase=jnp.where(fail, FAILED, ALIGN).astype(jnp.int32), t=jnp.int32(0), steps=jnp.int32(0),
+        kind=jnp.asarray(kind, jnp.int32), slot=jnp.asarray(slot, jnp.int32), endpoint=pose,
+        energy=jnp.where(finite, refined.energy, 0.0), endpoint_ok=found, q_hold=z6, q_pre=z6, q_goal=z6, q_lift=z6,
+        approach=jnp.int32(-1), bias=z6,
+        ik_ok=z, ik_err=jnp.float32(0.0), action=jnp.where(fail, act_f, recovery.IDLE).astype(jnp.int32),
+        rec=_sel(fail, rec_f, rec), align_reached=z, aligned=z, grasp_reached=z, grasped=z, place_reached=z,
+        placed=z, bad_input=~finite, align_timeouts=jnp.int32(0), ik_failures=jnp.int32(0),
+        obstacle_pts=jnp.asarray(obstacle_pts, jnp.float32), obstacle_mask=jnp.asarray(obstacle_mask),
+        occupied=jnp.asarray(occupied), navigable=jnp.asarray(navigable),
+        origin=jnp.asarray(origin, jnp.float32), cell_size=jnp.asarray(cell_size, jnp.float32))
+
+
+# ------------------------------------------------------------------------------------------- step
+
+def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: ArmChain, shell: Shell,
+         params: InteractParams, config: ManipConfig = ManipConfig()):
+    """One control step. obs: the env's observation ("base", "arm_qpos", "held"); target_xyz: the target
+    as perceived now (non-finite = lost). Returns (ms, action [10], event): event is the raw event
+    detected this step (NONE, OK, MANIP_FAIL, REACH_FAIL, TASK_FAIL); a failure's recovery answer is
+    `ms.action`, and the skill ends in DONE (after OK) or FAILED (REPLAN_TASK / TERMINATE)."""
+    base = jnp.asarray(obs["base"], jnp.float32)
+    q_meas = jnp.asarray(obs["arm_qpos"], jnp.float32)
+    held = jnp.asarray(obs["held"], jnp.int32)
+    target = jnp.asarray(target_xyz, jnp.float32)
+    finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(base)) & jnp.all(jnp.isfinite(q_meas))
+    k_ik, k_pso = jax.random.split(key)
+    ph, t = ms.phase, ms.t
+    pick = ms.kind == PICK
+    active = ph < DONE
+
+    # --- ALIGN: drive; on arrival solve IK (lax.cond: the solve runs only on that step unbatched)
+    vx, vy, wz, arrived = goto_pose(base, ms.endpoint, config)
+    in_align = ph == ALIGN
+    arrive = in_align & arrived & finite
+    timeout = in_align & ~arrived & (t + 1 >= config.align_steps)
+    z6 = jnp.zeros(6)
+    ik_ok, q_pre, q_goal, q_lift, ik_err, appr = jax.lax.cond(
+        arrive, lambda: solve_arm(chain, base, target, q_meas, k_ik, config),
+        lambda: (jnp.bool_(False), z6, z6, z6, jnp.float32(0.0), jnp.int32(-1)))
+
+    # --- arm phases: the goal of the phase and whether it has settled
+    goal = jnp.select([ph == REACH_PRE, ph == REACH, ph == LIFT, ph == RETRACT, ph == CLOSE, ph == OPEN],
+                      [ms.q_pre, ms.q_goal, ms.q_lift, ms.q_lift, ms.q_goal, ms.q_goal], ms.q_hold)
+    settled = (jnp.max(jnp.abs(goal - q_meas)) <= config.arm_tol) & (t + 1 >= config.min_arm_steps)
+    budget = jnp.select([ph == REACH_PRE, ph == REACH, ph == LIFT, ph == RETRACT, ph == CLOSE, ph == OPEN],
+                        [config.reach_pre_steps, config.reach_steps, config.lift_steps, config.retract_steps,
+                         config.close_steps, config.open_steps], config.align_steps)
+    over = t + 1 >= budget
+    moving_arm = (ph == REACH_PRE) | (ph == REACH) | (ph == LIFT) | (ph == RETRACT)
+    done_arm = moving_arm & (settled | over)
+    gp = grasp_point(chain, base, q_meas)
+    at_point = jnp.sqrt(jnp.sum((gp - target) ** 2)) <= config.reach_tol
+    got = jnp.where(ms.slot >= 0, held == ms.slot, held >= 0)
+    released = held < 0
+    near_place = jnp.sqrt(jnp.sum((gp[:2] - target[:2]) ** 2)) <= config.place_tol
+
+    # --- raw event and the next phase on success paths
+    ev = jnp.int32(NONE)
+    nxt = ph
+    ev = jnp.where(arrive & ~ik_ok, REACH_FAIL, ev)
+    ev = jnp.where(timeout, REACH_FAIL, ev)
+    nxt = jnp.where(arrive & ik_ok, REACH_PRE, nxt)
+    nxt = jnp.where((ph == REACH_PRE) & done_arm, REACH, nxt)
+    nxt = jnp.where((ph == REACH) & done_arm, jnp.where(pick, CLOSE, OPEN), nxt)
+    close_end = (ph == CLOSE) & over
+    ev = jnp.where(close_end & ~got, MANIP_FAIL, ev)
+    nxt = jnp.where(close_end & got, LIFT, nxt)
+    lift_end = (ph == LIFT) & done_arm
+    ev = jnp.where(lift_end, jnp.where(got, OK, MANIP_FAIL), ev)
+    nxt = jnp.where((ph == OPEN) & over, RETRACT, nxt)
+    retract_end = (ph == RETRACT) & done_arm
+    ev = jnp.where(retract_end, jnp.where(~released, MANIP_FAIL, jnp.where(ms.placed, OK, TASK_FAIL)), ev)
+    # the target lost from view during the skill: task level
+    ev = jnp.where(active & ~finite, TASK_FAIL, ev)
+    ev = jnp.where(active, ev, NONE)
+
+    # stage flags
+    align_reached = ms.align_reached | arrive
+    aligned = ms.aligned | (arrive & ik_ok)
+    grasp_reached = ms.grasp_reached | ((ph == REACH) & done_arm & pick & at_point)
+    grasped = ms.grasped | (close_end & got)
+    place_reached = ms.place_reached | ((ph == REACH) & done_arm & ~pick & at_point)
+    placed_now = (ph == OPEN) & over & released & near_place
+    placed = jnp.where((ph == OPEN) & over, placed_now, ms.placed)
+
+    # --- failures through recovery; REACH_FAIL re-runs the endpoint search first (its feasibility gates
+    # REOPT_BASE), only on that step (lax.cond)
+    failed_ev = (ev == MANIP_FAIL) | (ev == REACH_FAIL) | (ev == TASK_FAIL)
+    need_pose = ev == REACH_FAIL
+    new_pose, _, _, new_feasible = jax.lax.cond(
+        need_pose, lambda: endpoint(k_pso, target, ms.obstacle_pts, ms.obstacle_mask, ms.occupied, ms.navigable,
+                                    ms.origin, ms.cell_size, shell, params, config),
+        lambda: (ms.endpoint, jnp.bool_(False), _empty_result(), jnp.bool_(False)))
+    rec_ev = jnp.where(ev == NONE, OK, ev)
+    rec2, act = recovery.step(ms.rec, rec_ev, new_feasible, jnp.bool_(True), params)
+    report = ev != NONE                                   # only events reach the recovery machine
+    rec = _sel(report, rec2, ms.rec)
+    action = jnp.where(failed_ev, act, ms.action)
+
+    # apply the recovery action
+    retry = failed_ev & (act == recovery.RETRY_MANIP)
+    reopt = failed_ev & (act == recovery.REOPT_BASE)
+    stop = failed_ev & ((act == recovery.REPLAN_TASK) | (act == recovery.TERMINATE) | (act == recovery.IDLE))
+    nxt = jnp.where(ev == OK, DONE, nxt)
+    nxt = jnp.where(retry | reopt, ALIGN, nxt)           # retry: ALIGN at the same pose arrives at once
+    nxt = jnp.where(stop, FAILED, nxt)
+    endpoint_pose = jnp.where(reopt, new_pose, ms.endpoint)
+    # arm target while (re)aligning: retry lifts to the pre pose, a new base pose stows the arm
+    # (after a pick, DONE holds the object at the lift pose; a retry lifts clear first)
+    q_hold = jnp.where(retry | (ev == OK), ms.q_lift, jnp.where(reopt, jnp.zeros(6), ms.q_hold))
+    new_q_pre = jnp.where(arrive & ik_ok, q_pre, ms.q_pre)
+    new_q_goal = jnp.where(arrive & ik_ok, q_goal, ms.q_goal)
+    new_q_lift = jnp.where(arrive & ik_ok, q_lift, ms.q_lift)
+
+    # --- the env action for this step (the current phase's command)
+    grip_pick = jnp.where((ph == CLOSE) | (ph == LIFT) | (ph == DONE), 1.0, 0.0)
+    grip_place = jnp.where((ph == OPEN) | (ph == RETRACT), 0.0, jnp.where(ph == DONE, 0.0, 1.0))
+    grip = jnp.where(pick, grip_pick, grip_place)
+    grip = jnp.where(ph == FAILED, jnp.where(pick, 0.0, 1.0), grip)
+    # integral correction of the servo sag while the arm tracks a goal
+    bias = jnp.where(moving_arm | (ph == CLOSE) | (ph == OPEN),
+                     jnp.clip(ms.bias + config.k_bias * (goal - q_meas), -config.bias_max, config.bias_max), ms.bias)
+    bias = jnp.where(jnp.isfinite(bias), bias, 0.0)
+    q_cmd = jnp.clip(goal + jnp.where(in_align, 0.0, bias), chain.lower, chain.upper)
+    drive = in_align & finite
+    v = jnp.where(drive, jnp.stack([vx, vy, wz]), 0.0)
+    act_env = jnp.concatenate([v, q_cmd, jnp.reshape(grip, (1,))])
+    act_env = jnp.where(jnp.isfinite(act_env), act_env, 0.0)
+
+    changed = nxt != ph
+    new = ms.replace(
+        phase=nxt.astype(jnp.int32), t=jnp.where(changed, 0, t + 1).astype(jnp.int32), steps=ms.steps + 1,
+        endpoint=endpoint_pose, q_hold=q_hold, q_pre=new_q_pre, q_goal=new_q_goal, q_lift=new_q_lift,
+        approach=jnp.where(arrive & ik_ok, appr, ms.approach), bias=bias,
+        ik_ok=jnp.where(arrive, ik_ok, ms.ik_ok), ik_err=jnp.where(arrive, ik_err, ms.ik_err),
+        action=action.astype(jnp.int32), rec=rec, align_reached=align_reached, aligned=aligned,
+        grasp_reached=grasp_reached, grasped=grasped, place_reached=place_reached, placed=placed,
+        align_timeouts=ms.align_timeouts + timeout.astype(jnp.int32),
+        ik_failures=ms.ik_failures + (arrive & ~ik_ok).astype(jnp.int32))
+    new = _sel(active, new, ms.replace(steps=ms.steps + 1))
+    return new, act_env, ev
