@@ -153,9 +153,20 @@ def optimize(key, target: Float[Array, "3"], obs: Float[Array, "p 3"], obs_valid
              shell: Shell, params: InteractParams, config: InteractConfig = InteractConfig()) -> BasePoseResult:
     """x* = argmin J(x) (Eq. base_pose_distribution) by two-stage PSO, then an optional Adam polish.
 
-    Stage 1: the box target_xy ± coarse_radius, θ ∈ [−π, π]. Stage 2: best ± (fine_radius, fine_yaw),
-    seeded with the stage-1 best. Polish: `config.polish_steps` Adam steps on J (the shell is smooth);
-    the best pose seen is kept, so each stage can only lower J."""
+    J is Eq. base_objective: w_a J_align + w_r (J_target + λ_shell J_shell) + w_c J_collision (Eqs. align,
+    target_reach, shell_risk, reach, chassis), weights normalised to sum 1 (defaults 0.2, 0.5, 0.3;
+    λ_shell = 1; r_b = 0.39 m, δ_safe = 0.10 m: `InteractParams`).
+
+    Args: key, a PRNG key; target [3] float (world, m); obs [P, 3] float (world, m) with obs_valid [P]
+    bool (padding, and non-finite points, are ignored); shell, the `Shell` in the base frame
+    (`reachability.get_shell()`, or one written by hand); params `InteractParams`; config
+    `InteractConfig` (static: 64 particles, 40 + 20 iterations, 20 polish steps).
+    Stage 1: the box target_xy ± coarse_radius (1.2 m), θ ∈ [−π, π]. Stage 2: best ± (fine_radius
+    0.2 m, fine_yaw 0.5 rad), seeded with the stage-1 best. Polish: `config.polish_steps` Adam steps on
+    J (the shell is smooth); the best pose seen is kept, so each stage can only lower J.
+    Returns a `BasePoseResult`: pose [3] = [x, y, θ] (m, m, rad, θ in (−π, π]), energy, terms, and the
+    flags reachable (J_target ≤ reach_tol = 0.01), has_obstacles, clear, valid_input. Pure: jit with
+    `config` static; vmap over targets (`optimize_batch`); `energy` is differentiable in x."""
     target = jnp.asarray(target, jnp.float32)
     obs = jnp.asarray(obs, jnp.float32)
     finite_t = jnp.all(jnp.isfinite(target))

@@ -115,16 +115,25 @@ def scheduled(category: Int[Array, "n"], last_check: Int[Array, "n"], t, params:
 def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Array, "n p 3"],
            point_valid: Bool[Array, "n p"], category: Int[Array, "n"], last_check: Int[Array, "n"], t,
            frame: DepthFrame, params: MemoryParams):
-    """The persistence step for all instances of one map: counts, gated filter update, death rule.
+    """The persistence step for all instances of one map (Eqs. obs_model, persistence_prediction,
+    filter_update, death_rule): depth-consistency counts, gated filter update, death rule.
 
-    Args:
-      belief: b_{t-1} per instance slot; active: the slot holds an instance of Γ_{t-1}.
-      points / point_valid: surface points S^γ (world frame, m) with their padding mask.
-      category: cat(γ) (id in the vocabulary); last_check: frame index of γ's last filter update.
-      t: the current frame index; frame: the posed depth frame; params: `MemoryParams`.
-    Returns a dict with `belief` (b_t), `checked` (the filter ran), `died` (b_t < τ_death, so γ leaves
-    Γ_t: Eq. death_rule), `counts` [n, 3] and `last_check`. Inactive slots are never updated or killed.
-    With params.dynamic False, no belief changes (the OmniNav* ablation).
+    Args (N instance slots, P surface points per slot, both padded):
+      belief: [N] float, b_{t-1} per instance slot; active: [N] bool, the slot holds an instance of Γ_{t-1}.
+      points / point_valid: [N, P, 3] float (world frame, m) / [N, P] bool, surface points S^γ and their
+        padding mask.
+      category: [N] int, cat(γ) (vocabulary id; ids outside the table are treated as movable);
+      last_check: [N] int, frame index of γ's last filter update.
+      t: the current frame index (int scalar); frame: the posed `DepthFrame` (`DepthFrame.create`);
+      params: `MemoryParams`. Defaults used here: τ_d = τ0 + κ d̂² with τ0 = 0.05 m, κ = 0.01 /m;
+        φ_s⁺ = 0.6, φ_s⁻ = 0.05, φ_o = 0.25; ε = 0.01; τ_death = 0.1; min_points = 10 informative
+        (support + empty) points; structural categories checked every K = 10 frames, movable ones every
+        frame.
+    Returns a dict with `belief` [N] (b_t), `checked` [N] (the filter ran), `died` [N] (b_t < τ_death,
+    so γ leaves Γ_t: Eq. death_rule), `counts` [N, 3] float (n_s, n_e, n_o) and `last_check` [N]
+    (t where checked). Inactive slots are never updated or killed. With params.dynamic False, no belief
+    changes (the OmniNav* ablation). Pure: jit / vmap over maps and frames; differentiable in the φ's
+    and ε (the counts are piecewise constant in the geometry).
     """
     if points.shape[:-1] != point_valid.shape or points.shape[0] != belief.shape[0]:
         raise ValueError(f"points {points.shape}, point_valid {point_valid.shape} and belief "

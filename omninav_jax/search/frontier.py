@@ -67,8 +67,20 @@ def select(score: Float[Array, "gx gy"], dist: Float[Array, "gx gy"]):
 def decide(traversable: Bool[Array, "gx gy"], frontier: Bool[Array, "gx gy"], cell_region: Int[Array, "gx gy"],
            post: Float[Array, "r"], region_valid: Bool[Array, "r"], robot_cell: Int[Array, "2"], cell_size,
            params: SearchParams, config: SearchConfig = SearchConfig()) -> FrontierDecision:
-    """One frontier decision: geodesic distance from the robot's cell, scores, f*. Pure, jit with
-    `config` static; vmap over episodes and params."""
+    """One frontier decision (Eqs. frontier_score, frontier_select): geodesic distance from the robot's
+    cell, scores, f*.
+
+    Args (a gx x gy grid of square cells, `cell_size` m on a side, indexed (ix, iy)):
+      traversable [gx, gy] bool (the robot's own cell counts as traversable); frontier [gx, gy] bool;
+      cell_region [gx, gy] int, the region slot of each cell (-1: none); post [R] float, P(ξ_r | U_r)
+      (`region_belief.region_posterior`); region_valid [R] bool; robot_cell [2] int (ix, iy);
+      cell_size: m per cell (scalar); params: `SearchParams` (λ = 0.5, d_max = 10 m,
+      background_prior = 0.05 for frontiers in no valid region; `SearchParams.nearest_frontier()` etc.
+      are the baselines as values); config: `SearchConfig` (static: `max_passes` = 64 geodesic passes).
+    Returns a `FrontierDecision`: cell [2] (ix, iy), score, distance (m), exhausted (no reachable
+    frontier: cell (-1, -1), score -inf, distance inf), converged. Pure: jit with `config` static; vmap
+    over episodes and params. Inside a jit or vmap, pass NumPy arrays as arguments or convert closed-over
+    ones with `jnp.asarray` (`post` and `region_valid` are indexed by traced indices)."""
     dist, converged, _ = geodesic.geodesic_distance(traversable, robot_cell, cell_size, config.max_passes)
     s = scores(frontier, dist, cell_region, post, region_valid, params)
     cell, sc, d, ex = select(s, dist)

@@ -120,7 +120,22 @@ def log_joint(post: Float[Array, "r"], xi: Bool[Array, "r"], region_valid: Bool[
 
 def region_posterior(inst_valid, inst_category, inst_belief, inst_region, region_valid, n_explored,
                      n_observed, target, q, params: SearchParams, config: SearchConfig = SearchConfig()):
-    """Prior, η and posterior per region in one call. Returns dict(prior, eta, posterior) [R] each."""
+    """Prior, η and posterior per region in one call (Eqs. object_target_evidence, noisy_or with DA-RPA,
+    expl_prog, search_likelihood, ee_posterior).
+
+    Args (N instance slots, R region slots, K categories):
+      inst_valid [N] bool, inst_category [N] int (vocabulary id), inst_belief [N] float (persistence
+        belief b_t, clipped to [0, 1]), inst_region [N] int (region slot, -1: none);
+      region_valid [R] bool; n_explored, n_observed [R] int: the region's cells in state Explored /
+        Observed (`memory.progress_map.region_cell_counts`), η_r = N_E / (N_E + N_O);
+      target: int scalar, k_tgt; q: [K, K] float, q[i, j] = P(k_j | k_i)
+        (`cooccurrence.default_table()`); params: `SearchParams` (τ_dep = 0.5; use_dpa, use_progress
+        switch the two ablations); config: `SearchConfig` (static; label-propagation cap).
+    Returns dict(prior, eta, posterior), float [R] each, all in [0, 1] and 0 for invalid regions.
+    Pure: jit / vmap over targets, episodes or params. NumPy arrays are accepted; inside a jit or vmap,
+    pass them as arguments or convert closed-over ones with `jnp.asarray` (they are indexed by traced
+    indices). Differentiable in the prior / η step only: the noisy-OR uses `segment_prod`, which has no
+    JAX gradient."""
     prior, _ = region_prior(inst_valid, inst_category, inst_belief, inst_region, region_valid, target, q,
                             params, config)
     eta = exploration_progress(n_explored, n_observed)
