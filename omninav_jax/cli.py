@@ -18,6 +18,13 @@ def main(argv=None) -> int:
     sh = sub.add_parser("shell", help="the offline reachability shell of the arm")
     sh.add_argument("action", choices=["build"])
     sh.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of `shell build` (see --help)")
+    sub.add_parser("run", help="run an experiment config: tables, plots, wandb (resumable); "
+                   "`omninav run --help` for its arguments")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["run"]:                     # its own parser, so `run --help` and overrides pass through
+        from .eval import run as run_mod
+
+        return int(run_mod.main(argv[1:]) or 0)
     a = ap.parse_args(argv)
     if a.cmd == "demo":
         from . import demo as demo_mod

@@ -34,3 +34,17 @@ def encode(captions: list[str]) -> np.ndarray:
         return np.zeros((0, EMBED_DIM), np.float32)
     out = model().encode(list(captions), normalize_embeddings=True, show_progress_bar=False)
     return np.asarray(out, np.float32)
+
+
+def hash_encode(captions: list[str], dim: int = EMBED_DIM) -> np.ndarray:
+    """A stand-in encoder: each text -> a fixed pseudo-random unit vector (a SHA-256 hash of the text).
+    Consistent (equal texts, equal vectors) but meaningless; for tests and throughput benchmarks, where
+    loading the sentence model would only cost time."""
+    import hashlib
+
+    out = np.zeros((len(captions), dim), np.float32)
+    for i, c in enumerate(captions):
+        raw = (hashlib.sha256(c.encode()).digest() * (dim // 32 + 1))[:dim]
+        v = np.frombuffer(raw, np.uint8).astype(np.float32) - 127.5
+        out[i] = v / np.linalg.norm(v)
+    return out

@@ -2,7 +2,6 @@
 confusion, false positives, masks, captions and their embeddings (one test with the real MiniLM model),
 the VLM's local graph in the search factor's schema, and that Detections feed memory.update."""
 import functools
-import hashlib
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +12,7 @@ from omninav_jax.search.confirm import LocalGraph
 from omninav_jax.sim import camera, houses, perception as P
 from omninav_jax.text import lexicon, vocabulary
 from omninav_jax.types import Pose
+import stand_ins
 from reference import sim_perception as ref
 
 H, W = 24, 32
@@ -24,12 +24,7 @@ EMBED = 16
 
 
 def fake_encode(captions):
-    """Deterministic stand-in for the sentence encoder: a hash of the text -> a unit vector."""
-    out = []
-    for c in captions:
-        v = np.frombuffer(hashlib.sha256(c.encode()).digest()[:EMBED], np.uint8).astype(np.float32) - 127.5
-        out.append(v / np.linalg.norm(v))
-    return np.stack(out)
+    return stand_ins.fake_encode(captions, EMBED)   # a 16-d stand-in keeps the table small
 
 
 TABLE = P.CaptionTable.build(fake_encode)

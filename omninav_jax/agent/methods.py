@@ -1,0 +1,63 @@
+"""The paper's methods, baselines and ablations as values of `AgentParams` (DESIGN.md, "Experiments").
+
+No method is a code path: each one is OmniNav's params with a few leaves changed, so a batch of methods
+is a stacked params pytree and one compiled rollout runs them all.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .params import AgentParams
+
+_T, _F = jnp.bool_(True), jnp.bool_(False)
+
+
+def _search(**kw):
+    return lambda p: p.replace(search=p.search.replace(**{k: jnp.asarray(v) for k, v in kw.items()}))
+
+
+def _interact(**kw):
+    return lambda p: p.replace(interact=p.interact.replace(**{k: jnp.asarray(v) for k, v in kw.items()}))
+
+
+def _omninav_star(p: AgentParams) -> AgentParams:
+    """OmniNav*: no dynamic memory update (the persistence filter is off, stale instances stay) and a
+    retrieved candidate is trusted on arrival (paper, Dynamic Long-Horizon Object Navigation)."""
+    return p.replace(memory=p.memory.replace(dynamic=_F), nav=p.nav.replace(trust_memory=_T))
+
+
+# Each method is a change of the base params (OmniNav's, or a config's), so a config's overrides apply to
+# every method and no override can undo what makes a method that method. The search and interaction
+# switches are the factors' own presets (SearchParams / InteractParams classmethods).
+METHODS = {
+    "omninav": lambda p: p,
+    # ObjectNav: exploration-progress and DA-RPA ablations, two baselines
+    "without_progress": _search(use_progress=False),
+    "without_dpa": _search(use_dpa=False),
+    "nearest_frontier": _search(lam=0.0, d_max=1e4),                                  # CoW-like
+    "semantic_prior_only": _search(use_progress=False, use_dpa=False, lam=1.0),       # SG-Nav-like
+    # InstanceNav: confirmation ablations (w/o VLM evidence is the memory-only variant)
+    "without_vlm": _search(use_vlm=False),
+    "without_ee": _search(use_ee=False),
+    # Dynamic long-horizon
+    "omninav_star": _omninav_star,
+    # Pick-and-place
+    "okrobot_star": _interact(base_alignment=False, recovery=False),
+    "without_base_alignment": _interact(base_alignment=False),
+    "without_recovery": _interact(recovery=False),
+}
+
+
+def get(name: str, base: AgentParams | None = None) -> AgentParams:
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; expected one of {', '.join(METHODS)}")
+    return METHODS[name](AgentParams() if base is None else base)
+
+
+def stack(names, base: AgentParams | None = None) -> AgentParams:
+    """Params of several methods stacked on a leading axis [M]."""
+    if not names:
+        raise ValueError("no methods given")
+    ps = [get(n, base) for n in names]
+    return jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *ps)

@@ -1,0 +1,127 @@
+"""Grid navigation for the agent: planning map, path extraction and a path-following controller.
+
+One geodesic field per step, from the robot (`search.geodesic`), serves both the frontier decision
+(Eq. frontier_score needs d_f from the robot) and the motion: the path to any goal cell is recovered by
+walking from the goal down the field (steepest descent over the 8 neighbours) until the walk is within
+`lookahead_cells` of the robot; that cell is the waypoint the controller drives at.
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from ..memory import progress_map
+
+_NB = jnp.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], jnp.int32)
+
+
+def dilate(mask: Bool[Array, "gx gy"], r: int) -> Bool[Array, "gx gy"]:
+    """Binary dilation by a (2r + 1)² square (separable max filter)."""
+    if r <= 0:
+        return mask
+    m = mask.astype(jnp.int8)
+    win = (2 * r + 1, 1)
+    m = jax.lax.reduce_window(m, jnp.int8(0), jax.lax.max, win, (1, 1), "SAME")
+    m = jax.lax.reduce_window(m, jnp.int8(0), jax.lax.max, win[::-1], (1, 1), "SAME")
+    return m > 0
+
+
+def disk(shape, centre: Int[Array, "2"], r: int) -> Bool[Array, "gx gy"]:
+    ii, jj = jnp.meshgrid(jnp.arange(shape[0]), jnp.arange(shape[1]), indexing="ij")
+    return (ii - centre[0]) ** 2 + (jj - centre[1]) ** 2 <= r * r
+
+
+def planning_map(traversable: Bool[Array, "gx gy"], occupied: Bool[Array, "gx gy"], robot_cell: Int[Array, "2"],
+                 inflate: int) -> Bool[Array, "gx gy"]:
+    """Cells the planner may use: seen traversable and at least `inflate` cells from any obstacle. The
+    robot's own neighbourhood (radius `inflate`) stays usable, so a robot that has come close to an
+    obstacle (or starts on unseen floor) can always move away."""
+    free = traversable & ~dilate(occupied, inflate)
+    return free | (disk(traversable.shape, robot_cell, inflate) & ~occupied)
+
+
+def waypoint(dist: Float[Array, "gx gy"], goal: Int[Array, "2"], lookahead: float, max_steps: int):
+    """Walk from `goal` down the geodesic field `dist` (m, from the robot) until a cell with
+    dist <= lookahead (m). Returns (cell [2], ok): ok False when the goal is unreachable (inf)."""
+    gx, gy = dist.shape
+    pad = jnp.pad(dist, 1, constant_values=jnp.inf)
+
+    def cond(s):
+        c, k = s
+        return (pad[c[0] + 1, c[1] + 1] > lookahead) & (k < max_steps)
+
+    def body(s):
+        c, k = s
+        nb = c[None, :] + _NB
+        d = pad[nb[:, 0] + 1, nb[:, 1] + 1]
+        best = jnp.argmin(d)
+        better = d[best] < pad[c[0] + 1, c[1] + 1]
+        return jnp.where(better, nb[best], c), jnp.where(better, k + 1, max_steps)
+
+    goal = jnp.clip(goal, 0, jnp.array([gx - 1, gy - 1]))
+    ok = jnp.isfinite(dist[goal[0], goal[1]])
+    c, _ = jax.lax.while_loop(cond, body, (goal, jnp.where(ok, 0, max_steps)))
+    return c, ok
+
+
+def frontier_cells(state: Int[Array, "gx gy"], frontier: Bool[Array, "gx gy"], traversable: Bool[Array, "gx gy"],
+                   unknown_edges) -> Bool[Array, "gx gy"]:
+    """The paper's frontiers (traversable cells on the Explored / Observed boundary,
+    `memory.progress_map.frontier`), plus, when `unknown_edges`, traversable known cells with an Unknown
+    4-neighbour. Why the addition: floor seen head-on through a doorway is Explored up to where the view
+    ends, so the paper's definition alone puts no frontier there and the robot would never leave the first
+    room it maps; the classic known/unknown frontier fills exactly that gap."""
+    unk = jnp.pad(state == progress_map.UNKNOWN, 1, constant_values=True)
+    nb = unk[:-2, 1:-1] | unk[2:, 1:-1] | unk[1:-1, :-2] | unk[1:-1, 2:]
+    return frontier | (unknown_edges & traversable & nb)
+
+
+def box_count(mask: Bool[Array, "gx gy"], r: int) -> Int[Array, "gx gy"]:
+    """Number of True cells in the (2r + 1)² window around every cell (separable box sum)."""
+    m = mask.astype(jnp.int32)
+    win = (2 * r + 1, 1)
+    m = jax.lax.reduce_window(m, 0, jax.lax.add, win, (1, 1), "SAME")
+    return jax.lax.reduce_window(m, 0, jax.lax.add, win[::-1], (1, 1), "SAME")
+
+
+def wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def drive(base: Float[Array, "3"], target_xy: Float[Array, "2"], v_max, w_max, k_turn):
+    """(vx, wz) towards a point: turn with wz = k_turn · error (clipped); drive forward only when the
+    error is small (cos² falloff, zero beyond 60°), so the body does not swing into obstacles."""
+    d = target_xy - base[:2]
+    err = wrap(jnp.arctan2(d[1], d[0]) - base[2])
+    wz = jnp.clip(k_turn * err, -w_max, w_max)
+    c = jnp.cos(err)
+    vx = jnp.where(jnp.abs(err) < math.pi / 3, v_max * c * c, 0.0)
+    vx = jnp.minimum(vx, jnp.linalg.norm(d) / 0.1)          # do not overshoot within one 0.1 s step
+    return vx, wz
+
+
+def face(base: Float[Array, "3"], point_xy: Float[Array, "2"], w_max, k_turn):
+    """(wz, |error|) turning in place to face a point."""
+    d = point_xy - base[:2]
+    err = wrap(jnp.arctan2(d[1], d[0]) - base[2])
+    return jnp.clip(k_turn * err, -w_max, w_max), jnp.abs(err)
+
+
+def box_distance(xy: Float[Array, "... 2"], lo: Float[Array, "2"], hi: Float[Array, "2"]) -> Float[Array, "..."]:
+    """xy distance from points to an axis-aligned box (0 inside)."""
+    d = jnp.maximum(jnp.maximum(lo - xy, xy - hi), 0.0)
+    return jnp.sqrt(jnp.sum(d * d, -1))
+
+
+def approach_cell(dist: Float[Array, "gx gy"], centres: Float[Array, "gx gy 2"], lo: Float[Array, "2"],
+                  hi: Float[Array, "2"], radius):
+    """The reachable cell (finite dist) within `radius` of the box [lo, hi] nearest the robot along the
+    grid. Returns (cell [2], found)."""
+    near = box_distance(centres, lo, hi) <= radius
+    d = jnp.where(near, dist, jnp.inf)
+    idx = jnp.argmin(d)
+    gy = dist.shape[1]
+    return jnp.stack([idx // gy, idx % gy]).astype(jnp.int32), jnp.isfinite(d.ravel()[idx])

@@ -1,0 +1,245 @@
+"""`omninav run CONFIG [key=value ...]`: one experiment from a YAML config to tables, plots and wandb.
+
+  config -> houses (seeded) -> WorldEnv -> episodes (`tasks.sample`) -> method params stacked [M]
+         -> rows = every (episode, method) pair, episode-major, so each chunk holds every method
+         -> per chunk: the compiled, vmapped, sharded rollout; d0 and the results table on the host;
+            the chunk is written atomically to the store (an interrupted run resumes at the next chunk)
+         -> results.md / results.csv / plots, wandb (offline by default)
+
+Every row of a chunk is computed independently (vmap), and the last chunk is padded with copies of its
+first row, so the table does not depend on how rows fall into chunks.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..agent import methods as agent_methods
+from ..agent import policy
+from ..agent.params import AgentConfig, AgentParams, NavParams
+from ..memory.params import MemoryConfig
+from ..search import cooccurrence
+from ..sim import env as wenv
+from ..sim import houses, perception as per, world
+from . import config as cfg_mod
+from . import logging as wb
+from . import report, store, tasks
+from .rollout import Rollout
+
+S = tasks.MAX_SUBTASKS
+SUBTASKS = {"objectnav": 1, "instancenav": 1, "dynamic": 4, "pickplace": 2}
+
+
+def _replace(obj, fields: dict, where: str):
+    """obj.replace(**fields) with float32 / bool arrays (params leaves must keep their dtype)."""
+    out = {}
+    for k, v in fields.items():
+        cur = getattr(obj, k)
+        out[k] = jnp.asarray(v, dtype=jnp.asarray(cur).dtype)
+        if out[k].shape != jnp.shape(cur):
+            raise ValueError(f"{where}.{k}: expected shape {jnp.shape(cur)}, got {out[k].shape}")
+    return obj.replace(**out)
+
+
+def base_params(config: dict) -> AgentParams:
+    """OmniNav's params with the config's `params` section applied (methods are changes of these)."""
+    p = AgentParams()
+    sec = config.get("params", {}) or {}
+    p = p.replace(memory=_replace(p.memory, sec.get("memory", {}) or {}, "params.memory"),
+                  search=_replace(p.search, sec.get("search", {}) or {}, "params.search"),
+                  interact=_replace(p.interact, sec.get("interact", {}) or {}, "params.interact"))
+    agent = sec.get("agent", {}) or {}
+    unknown = set(agent) - set(NavParams.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"params.agent: unknown keys {sorted(unknown)}; known: {sorted(NavParams.__dataclass_fields__)}")
+    return p.replace(nav=_replace(p.nav, agent, "params.agent"))
+
+
+def agent_config(config: dict) -> AgentConfig:
+    mem = MemoryConfig(**(config.get("memory") or {}))
+    extra = dict(config.get("agent") or {})
+    known = {f.name for f in dataclasses.fields(AgentConfig)} - {"memory", "search", "interact"}
+    unknown = set(extra) - known
+    if unknown:
+        raise ValueError(f"agent: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+    return AgentConfig(memory=mem, **extra)
+
+
+def caption_table(cache_dir: Path | None = None) -> per.CaptionTable:
+    """Every caption of the vocabulary embedded once by MiniLM and cached on disk (keyed by the caption
+    list, so a changed vocabulary or lexicon rebuilds it)."""
+    from ..text import embedding
+
+    captions = [per.caption_text(k, c, m) for k in range(len(per.vocabulary.CATEGORIES))
+                for c in range(-1, len(per.lexicon.COLOURS)) for m in range(-1, len(per.lexicon.MATERIALS))]
+    key = hashlib.sha256("\n".join(captions).encode()).hexdigest()[:16]
+    cache = Path(cache_dir or os.environ.get("OMNINAV_CACHE", Path.home() / ".cache" / "omninav_jax"))
+    path = cache / f"captions-{key}.npz"
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as f:
+            return per.CaptionTable(embedding=jnp.asarray(f["embedding"]))
+    table = per.CaptionTable.build(embedding.encode)
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, embedding=np.asarray(table.embedding))
+    os.replace(tmp, path)
+    return table
+
+
+@dataclasses.dataclass
+class Experiment:
+    config: dict
+    rollout: Rollout
+    episodes: tasks.Episode
+    infos: list
+    methods: list[str]
+    params: AgentParams           # [M]
+    house_config: houses.HouseConfig
+    bank: houses.House
+
+    @property
+    def num_rows(self) -> int:
+        return len(self.infos) * len(self.methods)
+
+    def rows(self, idx: np.ndarray):
+        """(episodes, params, keys) of rows `idx` (episode-major: row r = episode r // M, method r % M)."""
+        m = len(self.methods)
+        e, k = idx // m, idx % m
+        ep = jax.tree.map(lambda x: x[e], self.episodes)
+        pr = jax.tree.map(lambda x: x[k], self.params)
+        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(self.config["seed"]), i))(jnp.asarray(e))
+        return ep, pr, keys, e, k
+
+
+def build(config: dict, captions: per.CaptionTable | None = None) -> Experiment:
+    task = config["task"]
+    if task == "pickplace":
+        raise NotImplementedError("pick-and-place rollouts need the manipulation agent (issue 5, in progress)")
+    h = config["houses"]
+    hc = houses.HouseConfig(min_rooms=h["min_rooms"], max_rooms=h["max_rooms"])
+    bank, _ = houses.generate_batch(list(range(h["seed"], h["seed"] + h["count"])), hc)
+    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=tuple(config["world"]["head"]),
+                                             rgb=False, starts_per_house=32))
+    eps, infos = tasks.sample(task, bank, np.asarray(env._starts), config["episodes"], config["seed"],
+                              config.get("levels") or (1, 2, 3), hc)
+    acfg = agent_config(config)
+    ctx = policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
+                         arm_home=env._data0.qpos[jnp.asarray(env.template.qpos_arm)])
+    n_steps = config["max_steps"] * SUBTASKS[task]
+    ro = Rollout(env=env, config=acfg, ctx=ctx, perception=per.PerceptionParams(),
+                 captions=captions if captions is not None else caption_table(), max_steps=config["max_steps"],
+                 num_steps=n_steps)
+    names = list(config["methods"])
+    params = agent_methods.stack(names, base_params(config))
+    return Experiment(config=config, rollout=ro, episodes=eps, infos=infos, methods=names, params=params,
+                      house_config=hc, bank=bank)
+
+
+def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
+    """The store's results table (eval.metrics.SCHEMA) for rows of one chunk: d0 from where each subtask
+    started, on the true occupancy grid (tasks.start_distance)."""
+    rec = jax.tree.map(np.asarray, rec)
+    n = len(e_idx)
+    eps = jax.tree.map(np.asarray, exp.episodes)
+    d0 = np.zeros((n, S), np.float32)
+    free_cache = {}
+    for r in range(n):
+        e = int(e_idx[r])
+        hi = int(eps.house[e])
+        house = jax.tree.map(lambda x: x[hi], exp.bank)
+        free = free_cache.setdefault(hi, tasks.free_grid(house, exp.house_config))
+        for s in range(int(eps.num_subtasks[e])):
+            started = s == 0 or rec.ended[r, s - 1]
+            if not started:
+                continue                  # never reached: success is False, so SPL is 0 whatever d0 is
+            d = tasks.start_distance(house, rec.start_xy[r, s], eps.goal[e, s], exp.house_config,
+                                     obj_pos=rec.obj_pos[r], free=free)
+            d0[r, s] = d if np.isfinite(d) else 0.0     # unreachable goal (should not be sampled): SPL = SR
+    f = np.zeros(n, bool)
+    return dict(method=m_idx.astype(np.int32), episode=e_idx.astype(np.int32), task=eps.task[e_idx].astype(np.int32),
+                level=eps.level[e_idx].astype(np.int32), num_subtasks=eps.num_subtasks[e_idx].astype(np.int32),
+                success=rec.success.astype(bool), d0=d0, path_length=rec.path_length.astype(np.float32),
+                steps=rec.steps.astype(np.int32), align_reached=f, aligned=f, grasp_reached=f, grasped=f,
+                place_reached=f, placed=f, anomalies=np.zeros(n, np.float32), resolved=np.zeros(n, np.float32),
+                overflow=rec.overflow.astype(bool))
+
+
+_PROGRAMS: dict = {}
+
+
+def _program(config: dict, chunk: int):
+    """(Experiment, compiled rollout) for a config, kept for the process: a resumed or repeated run in the
+    same process (a notebook, a test) compiles once."""
+    key = (store.config_hash(config), chunk)
+    if key not in _PROGRAMS:
+        exp = build(config)
+        _PROGRAMS[key] = (exp, exp.rollout.compiled(chunk))
+    return _PROGRAMS[key]
+
+
+def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = None) -> dict:
+    """Run (or resume) the experiment; returns {"results", "tables", "paths", "out"}. `max_chunks`: stop
+    after computing that many chunks (a time-boxed run; the next call resumes) and return None."""
+    out = Path(config["out"])
+    st = store.ResultStore(out, config, fresh=fresh)
+    n_dev = len(jax.devices())
+    chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
+    exp, fn = _program(config, chunk)
+    n_chunks = int(np.ceil(exp.num_rows / chunk))
+    todo = [i for i in range(n_chunks) if i not in set(st.done())]
+    log(f"{config['name']}: {exp.num_rows} rows ({len(exp.infos)} episodes x {len(exp.methods)} methods) in "
+        f"{n_chunks} chunks of {chunk} on {n_dev} device(s); {n_chunks - len(todo)} already done")
+    stop_early = max_chunks is not None and len(todo) > max_chunks
+    todo = todo[:max_chunks] if max_chunks is not None else todo
+    bar = _progress(todo, config.get("progress", True))
+    for i in bar:
+        idx = np.arange(i * chunk, min((i + 1) * chunk, exp.num_rows))
+        pad = np.concatenate([idx, np.full(chunk - len(idx), idx[0])])
+        ep, pr, keys, e, k = exp.rows(pad)
+        t0 = time.perf_counter()
+        rec = jax.block_until_ready(fn(ep, pr, keys))
+        dt = time.perf_counter() - t0
+        rec = jax.tree.map(lambda x: np.asarray(x)[: len(idx)], rec)
+        st.write(i, results_table(exp, rec, e[: len(idx)], k[: len(idx)]))
+        steps = len(idx) * exp.rollout.num_steps
+        if hasattr(bar, "set_postfix_str"):
+            bar.set_postfix_str(f"{steps / dt:.0f} agent-steps/s")
+    if stop_early:
+        return None
+    results = st.load()
+    paths = report.write(out, results, exp.methods, config)
+    tables = report.tables(results, exp.methods, config)
+    wb.log_run(config, results, exp.methods, tables, out)
+    log(report.markdown(tables, title=config["name"]))
+    log("wrote " + ", ".join(str(p) for p in paths))
+    return dict(results=results, tables=tables, paths=paths, out=out)
+
+
+def _progress(items, enabled: bool):
+    if not enabled:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc="chunks", unit="chunk", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="omninav run", description="Run an experiment config (resumable).")
+    ap.add_argument("config", help="YAML experiment config, e.g. configs/quick.yaml")
+    ap.add_argument("overrides", nargs="*", help="key=value overrides on dotted paths (episodes=8, "
+                    "params.search.lam=0.3, methods=[omninav,nearest_frontier])")
+    ap.add_argument("--fresh", action="store_true", help="discard finished chunks of this config in `out`")
+    a = ap.parse_args(argv)
+    config = cfg_mod.load(a.config, a.overrides)
+    run(config, fresh=a.fresh)
+    return 0

@@ -1,0 +1,313 @@
+"""Episodes of the paper's four tasks in our houses (DESIGN.md, "Experiments"), sampled on the host.
+
+An `Episode` is a pytree of fixed shapes, so every task runs through one compiled rollout:
+
+  house        index into the env's house bank
+  start        (x, y, yaw) of the base
+  task, level  OBJECTNAV | INSTANCENAV | DYNAMIC | PICKPLACE; pick-and-place level 1..3 (0 otherwise)
+  num_subtasks 1 (ObjectNav, InstanceNav), 4 (dynamic), 2 (pick-and-place: pick A, place on B)
+  query        QueryGraph per subtask [S] (padding subtasks repeat the last real one)
+  goal         [S, F + O] the ground-truth instances that count as success (truth order: furniture
+               slots, then object slots, as `sim.perception.Truth`)
+  schedule     scene events (`sim.events.Schedule`): the dynamic task relocates the 4th target after
+               subtask 1; pick-and-place level 3 moves the target when the robot comes close.
+
+Success of a navigation subtask (habitat-lab ObjectNav): the agent stops with its base centre within
+`SUCCESS_DIST` (1.0 m) of the xy footprint of a goal instance. d0, the geodesic distance SPL divides by,
+is computed after the rollout from where each subtask started (`start_distance`), on the true occupancy
+grid inflated by the robot radius, to the nearest free cell within SUCCESS_DIST of a goal footprint.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from ..search import geodesic, query as q
+from ..sim import events, houses
+from ..sim.houses import House, HouseConfig, HouseDescription
+from ..text import lexicon, vocabulary
+
+OBJECTNAV, INSTANCENAV, DYNAMIC, PICKPLACE = range(4)
+TASKS = {"objectnav": OBJECTNAV, "instancenav": INSTANCENAV, "dynamic": DYNAMIC, "pickplace": PICKPLACE}
+MAX_SUBTASKS = 4
+SUCCESS_DIST = 1.0
+# ObjectNav goal categories (DESIGN.md; HM3D's six, as far as our houses have them).
+OBJECTNAV_GOALS = ("chair", "bed", "plant", "toilet", "tv", "sofa")
+# Furniture whose top holds objects (relocation targets, receptacles).
+SURFACES = ("table", "desk", "counter", "shelf", "nightstand", "dresser", "cabinet")
+
+
+@struct.dataclass
+class Episode:
+    house: Int[Array, ""]
+    start: Float[Array, "3"]
+    task: Int[Array, ""]
+    level: Int[Array, ""]
+    num_subtasks: Int[Array, ""]
+    query: q.QueryGraph                 # leaves [S, ...]
+    goal: Bool[Array, "s n"]
+    schedule: events.Schedule
+
+
+# ------------------------------------------------------------------------------------ house facts
+
+def _np(house: House) -> House:
+    return jax.tree.map(np.asarray, house)
+
+
+def footprints(house: House, obj_pos=None) -> tuple[np.ndarray, np.ndarray]:
+    """xy boxes (lo [F + O, 2], hi [F + O, 2]) of every truth instance; empty slots get an inverted box."""
+    h = _np(house)
+    pos = h.obj_pos if obj_pos is None else np.asarray(obj_pos)
+    lo = np.concatenate([h.furn_lo[:, :2], pos[:, :2] - h.obj_half[:, :2]])
+    hi = np.concatenate([h.furn_hi[:, :2], pos[:, :2] + h.obj_half[:, :2]])
+    valid = np.concatenate([h.furn_mask, h.obj_mask])
+    return np.where(valid[:, None], lo, np.inf), np.where(valid[:, None], hi, -np.inf)
+
+
+def box_distance(xy, lo, hi):
+    """xy distance from points [..., 2] to boxes [n, 2] -> [..., n] (0 inside)."""
+    xy = np.asarray(xy)[..., None, :]
+    d = np.maximum(np.maximum(lo - xy, xy - hi), 0.0)
+    return np.sqrt((d ** 2).sum(-1))
+
+
+def truth_categories(house: House) -> np.ndarray:
+    h = _np(house)
+    return np.where(np.concatenate([h.furn_mask, h.obj_mask]),
+                    np.concatenate([h.furn_category, h.obj_category]), -1)
+
+
+def truth_attributes(house: House) -> np.ndarray:
+    h = _np(house)
+    return np.stack([np.concatenate([getattr(h, f"furn_{k}"), getattr(h, f"obj_{k}")])
+                     for k in q.ATTR_KINDS], -1)
+
+
+# ------------------------------------------------------------------------------------ geodesic d0
+
+def free_grid(house: House, config: HouseConfig = HouseConfig()) -> np.ndarray:
+    shape = tuple(int(np.ceil(e / config.cell_size)) for e in config.world_extent)
+    return ~houses.occupancy_grid(house, config.cell_size, config.world_origin, shape, config.robot_radius)
+
+
+@jax.jit
+def _distance_field(free, src, cell_size):
+    return geodesic.geodesic_distance(free, src, cell_size, 256)[0]
+
+
+def start_distance(house: House, start_xy, goal: np.ndarray, config: HouseConfig = HouseConfig(),
+                   obj_pos=None, free: np.ndarray | None = None) -> float:
+    """d0 (m): geodesic from `start_xy` to the nearest free cell within SUCCESS_DIST of a goal instance
+    (goal [F + O] bool); 0 if the start already is such a cell; inf if none is reachable."""
+    free = free_grid(house, config) if free is None else free
+    origin = np.asarray(config.world_origin, np.float32)
+    src = np.floor((np.asarray(start_xy[:2]) - origin) / config.cell_size).astype(np.int32)
+    lo, hi = footprints(house, obj_pos)
+    if not goal.any():
+        return float("inf")
+    gx, gy = free.shape
+    ii, jj = np.meshgrid(np.arange(gx), np.arange(gy), indexing="ij")
+    centres = origin + (np.stack([ii, jj], -1) + 0.5) * config.cell_size
+    near = (box_distance(centres.reshape(-1, 2), lo[goal], hi[goal]).min(-1) <= SUCCESS_DIST).reshape(gx, gy)
+    dist = np.asarray(_distance_field(jnp.asarray(free), jnp.asarray(src), config.cell_size))
+    cand = dist[near & free]
+    return float(cand.min()) if cand.size else float("inf")
+
+
+# ------------------------------------------------------------------------------------ queries
+
+def _word(kind: str, idx: int) -> str:
+    return lexicon.KINDS[kind][idx]
+
+
+def category_name(k: int) -> str:
+    return vocabulary.CATEGORIES[k].replace("_", " ")
+
+
+def object_goal_query(category: int) -> tuple[str, q.QueryGraph]:
+    text = f"find the {category_name(category)}"
+    return text, q.build_graph([q.Node(vocabulary.CATEGORIES[category])], [])
+
+
+def instance_query(house: House, inst: int) -> tuple[str, q.QueryGraph]:
+    """A description of truth instance `inst`: its colour and material, and for an object the furniture
+    it stands on ("the red ceramic mug on the table")."""
+    h = _np(house)
+    cats, attrs = truth_categories(house), truth_attributes(house)
+    F = h.furn_mask.shape[0]
+    name = vocabulary.CATEGORIES[cats[inst]]
+    a = {}
+    for kind in ("colour", "material"):
+        v = attrs[inst, q.ATTR_KINDS.index(kind)]
+        if v >= 0:
+            a[kind] = _word(kind, int(v))
+    nodes, edges = [q.Node(name, a)], []
+    words = " ".join([a.get("colour", ""), a.get("material", ""), category_name(cats[inst])]).split()
+    text = "find the " + " ".join(words)
+    if inst >= F and h.obj_support[inst - F] >= 0:
+        sup = int(h.obj_support[inst - F])
+        nodes.append(q.Node(vocabulary.CATEGORIES[cats[sup]]))
+        edges.append((0, "on", 1))
+        text += f" on the {category_name(cats[sup])}"
+    return text, q.build_graph(nodes, edges)
+
+
+# ------------------------------------------------------------------------------------ sampling
+
+@dataclasses.dataclass
+class EpisodeInfo:
+    """Host-side account of one episode for reports: the query texts and the goal keys."""
+
+    house: int
+    task: str
+    level: int
+    texts: list[str]
+    goals: list[list[int]]
+
+
+def _pad_subtasks(queries, goals, n_truth):
+    qs = list(queries) + [queries[-1]] * (MAX_SUBTASKS - len(queries))
+    gs = list(goals) + [np.zeros(n_truth, bool)] * (MAX_SUBTASKS - len(goals))
+    return jax.tree.map(lambda *x: jnp.stack(x), *qs), np.stack(gs)
+
+
+def _start_far(rng, starts, house, goal, min_dist):
+    """A start among `starts` [n, 2] whose straight-line distance to every goal footprint is >= min_dist
+    (the first such after a random rotation of the list; the farthest if none)."""
+    lo, hi = footprints(house)
+    d = box_distance(starts, lo[goal], hi[goal]).min(-1)
+    order = rng.permutation(len(starts))
+    ok = [i for i in order if d[i] >= min_dist]
+    return starts[ok[0]] if ok else starts[int(np.argmax(d))]
+
+
+def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5):
+    """A start (x, y, yaw) among `starts` [n, 2] in the room of a goal instance, dmin..dmax (m) from its
+    footprint, facing its centre (the target in the initial view; pick-and-place level 1). None if no
+    start cell qualifies."""
+    lo, hi = footprints(house)
+    h = _np(house)
+    d = box_distance(starts, lo[goal], hi[goal])                     # [n, goals]
+    g = np.flatnonzero(goal)
+    rooms_lo, rooms_hi = h.room_lo[h.room_mask], h.room_hi[h.room_mask]
+    centre = (lo[g] + hi[g]) / 2
+    def room(p):
+        inside = np.all((p >= rooms_lo) & (p <= rooms_hi), -1)
+        return int(np.argmax(inside)) if inside.any() else -1
+    ok = []
+    for i, p in enumerate(starts):
+        for j in range(len(g)):
+            if dmin <= d[i, j] <= dmax and room(p) == room(centre[j]) >= 0:
+                ok.append((i, j))
+    if not ok:
+        return None
+    i, j = ok[rng.integers(len(ok))]
+    c = centre[j] - starts[i]
+    return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
+
+
+def _surface_spot(rng, house: House, exclude_room: int, half) -> np.ndarray | None:
+    """A resting position on a surface piece of furniture outside `exclude_room` (for a relocation)."""
+    h = _np(house)
+    surf = [vocabulary.category_id(s) for s in SURFACES]
+    cand = [f for f in np.flatnonzero(h.furn_mask) if h.furn_category[f] in surf and h.furn_room[f] != exclude_room]
+    if not cand:
+        return None
+    f = int(rng.choice(cand))
+    lo, hi = h.furn_lo[f], h.furn_hi[f]
+    span = np.maximum(hi[:2] - lo[:2] - 2 * half[:2], 0.0)
+    xy = lo[:2] + half[:2] + rng.uniform(0, 1, 2) * span
+    return np.array([xy[0], xy[1], hi[2] + half[2]], np.float32)
+
+
+def sample(task: str, houses_bank: House, starts: np.ndarray, n: int, seed: int, levels=(1, 2, 3),
+           config: HouseConfig = HouseConfig(), max_events: int = 4):
+    """n episodes of `task` over the bank (episode i uses house i mod H). `starts` [H, k, 2]: candidate
+    start cells per house (the env's `_starts`). Returns (stacked Episode, [EpisodeInfo])."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
+    bank = _np(houses_bank)
+    num_h = bank.wall_mask.shape[0]
+    rng = np.random.default_rng(seed)
+    eps, infos = [], []
+    for i in range(n):
+        hi = i % num_h
+        house = jax.tree.map(lambda x: x[hi], bank)
+        ep, info = _one(task, hi, house, np.asarray(starts[hi]), rng, levels[i % len(levels)], config, max_events)
+        eps.append(ep)
+        infos.append(info)
+    return jax.tree.map(lambda *x: jnp.stack(x), *eps), infos
+
+
+def _one(task, hi, house, starts, rng, level, config, max_events):
+    cats = truth_categories(house)
+    n_truth = len(cats)
+    F = house.furn_mask.shape[0]
+    schedule = events.Schedule.empty(max_events)
+    yaw = float(rng.uniform(-np.pi, np.pi))
+    tid = TASKS[task]
+    if tid == OBJECTNAV:
+        present = [vocabulary.category_id(c) for c in OBJECTNAV_GOALS if vocabulary.category_id(c) in cats]
+        pool = present or sorted(set(cats[cats >= 0].tolist()))
+        k = int(rng.choice(pool))
+        text, graph = object_goal_query(k)
+        goals, texts, queries = [cats == k], [text], [graph]
+        start = _start_far(rng, starts, house, goals[0], 2.0)
+    elif tid == INSTANCENAV:
+        inst = _distractor_target(rng, house, cats)
+        text, graph = instance_query(house, inst)
+        goals, texts, queries = [np.arange(n_truth) == inst], [text], [graph]
+        start = _start_far(rng, starts, house, goals[0], 2.0)
+    elif tid == DYNAMIC:
+        texts, queries, goals, chosen = [], [], [], set()
+        # The 4th target: a movable object whose category is unique in the house, so after relocation
+        # no other instance can stand in for it; the first three: object goals or descriptions.
+        movable = vocabulary.movable_table()
+        uniq = [o for o in range(F, n_truth) if cats[o] >= 0 and movable[cats[o]] and (cats == cats[o]).sum() == 1]
+        last = int(rng.choice(uniq)) if uniq else int(rng.choice(np.flatnonzero(cats[F:] >= 0)) + F)
+        chosen.add(cats[last])
+        for s in range(3):
+            pool = sorted({int(c) for c in cats[cats >= 0]} - chosen)
+            k = int(rng.choice(pool))
+            chosen.add(k)
+            if rng.uniform() < 0.5:
+                text, graph = object_goal_query(k)
+                goals.append(cats == k)
+            else:
+                inst = int(rng.choice(np.flatnonzero(cats == k)))
+                text, graph = instance_query(house, inst)
+                goals.append(np.arange(n_truth) == inst)
+            texts.append(text)
+            queries.append(graph)
+        text, graph = object_goal_query(int(cats[last]))
+        texts.append(text)
+        queries.append(graph)
+        goals.append(np.arange(n_truth) == last)
+        o = last - F
+        spot = _surface_spot(rng, house, int(house.obj_room[o]), house.obj_half[o])
+        if spot is not None:
+            schedule = schedule.add(0, o, after_subtask=1, new_pos=tuple(spot))
+        start = _start_far(rng, starts, house, goals[0], 2.0)
+    else:
+        raise NotImplementedError("pick-and-place episodes need the manipulation agent (issue 5, next step)")
+    query, goal = _pad_subtasks(queries, goals, n_truth)
+    ep = Episode(house=jnp.int32(hi), start=jnp.asarray([start[0], start[1], yaw], jnp.float32),
+                 task=jnp.int32(tid), level=jnp.int32(level if tid == PICKPLACE else 0),
+                 num_subtasks=jnp.int32(len(queries)), query=query, goal=jnp.asarray(goal), schedule=schedule)
+    info = EpisodeInfo(house=hi, task=task, level=int(ep.level), texts=texts,
+                       goals=[np.flatnonzero(g).tolist() for g in goals])
+    return ep, info
+
+
+def _distractor_target(rng, house, cats) -> int:
+    """An instance whose category has another instance in the house (a same-category distractor), else
+    any instance."""
+    valid = np.flatnonzero(cats >= 0)
+    dup = [i for i in valid if (cats == cats[i]).sum() > 1]
+    return int(rng.choice(dup if dup else valid))
