@@ -1,4 +1,4 @@
-"""The README's main command for now: the memory demo on the analytic scene, with real MiniLM embeddings."""
+"""`omninav demo memory`: the memory demo on the analytic scene, with real MiniLM embeddings."""
 import subprocess
 import sys
 

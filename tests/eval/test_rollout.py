@@ -34,7 +34,7 @@ ENV = wenv.WorldEnv(BANK, wenv.EnvConfig(world=world.WorldConfig(house=HC), head
                                          starts_per_house=32))
 CFG = AgentConfig(memory=MemoryConfig(max_instances=64, max_voxels=8192, max_points=128, max_regions=16,
                                       voxel_size=0.1))
-STEPS = 150
+STEPS = 200
 
 
 # Stand-in caption embeddings: the loop only needs them to be consistent.
@@ -48,6 +48,12 @@ RUN = RO.compiled(2)
 
 def house(i):
     return jax.tree.map(lambda x: np.asarray(x[i]), BANK)
+
+
+def free_cells(hi):
+    """Centres of the free cells (robot clearance) of house `hi`: candidate starts."""
+    cells = np.argwhere(tasks.free_grid(house(hi), HC))
+    return np.asarray(HC.world_origin) + (cells + 0.5) * HC.cell_size
 
 
 def episode(hi, start, queries, goals, schedule=None):
@@ -77,7 +83,7 @@ def in_view():
         cats = tasks.truth_categories(house(hi))
         for name in ("sofa", "bed", "table"):
             goal = cats == vocabulary.category_id(name)
-            st = tasks.facing_start(rng, np.asarray(ENV._starts[hi]), house(hi), goal) if goal.any() else None
+            st = tasks.facing_start(rng, free_cells(hi), house(hi), goal) if goal.any() else None
             if st is not None:
                 return episode(hi, st, [tasks.object_goal_query(vocabulary.category_id(name))[1]], [goal])
     raise AssertionError("no in-view ObjectNav start in the test houses")
@@ -85,7 +91,7 @@ def in_view():
 
 def relocation():
     """Subtask 1: go to a piece of furniture (unique category) holding a movable object of a unique
-    category; the object is then moved onto the floor of the same room, >= 2 m away; subtask 2 asks for
+    category; the object is then moved onto the floor elsewhere, >= 2.2 m away; subtask 2 asks for
     the object. OmniNav* trusts the instance it mapped in subtask 1."""
     rng = np.random.default_rng(1)
     for hi in range(len(SEEDS)):
@@ -96,21 +102,21 @@ def relocation():
         for o in np.flatnonzero(h.obj_mask):
             sup = h.obj_support[o]
             if (sup < 0 or (cats == h.obj_category[o]).sum() != 1 or (cats == cats[sup]).sum() != 1
-                    or h.obj_half[o].max() < 0.08 or h.furn_hi[sup, 2] > 0.9):
+                    or h.obj_half[o].min() < 0.1 or h.furn_hi[sup, 2] > 0.8):      # big enough to detect at 32 x 24
                 continue
             goal1 = cats == cats[sup]
-            st = tasks.facing_start(rng, np.asarray(ENV._starts[hi]), h, goal1)
+            st = tasks.facing_start(rng, free_cells(hi), h, goal1)
             if st is None:
                 continue
-            # A free floor cell of the same room 2.2-3.5 m from the support's footprint: the robot ends
-            # subtask 1 within 0.9 m of that footprint, so it then stands > 1.1 m from the new place.
-            room = h.furn_room[sup]
-            lo, hi_ = h.room_lo[room], h.room_hi[room]
+            # A free floor cell inside a room, 2.2-4 m from the support's footprint: the robot ends subtask
+            # 1 within 0.9 m of that footprint, so it then stands > 1.1 m from the new place.
             cells = np.argwhere(free)
             xy = np.asarray(HC.world_origin) + (cells + 0.5) * HC.cell_size
+            rlo, rhi = h.room_lo[h.room_mask], h.room_hi[h.room_mask]
+            inside = np.any(np.all((xy[:, None] > rlo + 0.5) & (xy[:, None] < rhi - 0.5), -1), -1)
             flo, fhi = tasks.footprints(h)
             d = tasks.box_distance(xy, flo[sup][None], fhi[sup][None])[:, 0]
-            ok = np.all((xy > lo + 0.5) & (xy < hi_ - 0.5), -1) & (d >= 2.2) & (d <= 3.5)
+            ok = inside & (d >= 2.2) & (d <= 4.0)
             if not ok.any():
                 continue
             dest = xy[np.flatnonzero(ok)[np.argmin(np.abs(d[ok] - 2.5))]]

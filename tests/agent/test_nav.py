@@ -1,0 +1,97 @@
+"""The agent's grid navigation against plain NumPy / SciPy: dilation, window counts, frontier cells, path
+extraction down the geodesic field, the approach cell; and the controller's invariants."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import assume, given, settings, strategies as st
+from scipy import ndimage
+
+from omninav_jax.agent import nav
+from omninav_jax.memory import progress_map
+from omninav_jax.search import geodesic
+
+RNG = np.random.default_rng(0)
+
+
+def test_dilate_and_box_count_match_scipy():
+    for r in (0, 1, 3):
+        m = RNG.uniform(size=(23, 17)) < 0.1
+        want = ndimage.binary_dilation(m, np.ones((2 * r + 1,) * 2, bool)) if r else m
+        np.testing.assert_array_equal(np.asarray(nav.dilate(jnp.asarray(m), r)), want)
+        cnt = ndimage.convolve(m.astype(int), np.ones((2 * r + 1,) * 2, int), mode="constant")
+        np.testing.assert_array_equal(np.asarray(nav.box_count(jnp.asarray(m), r)), cnt)
+
+
+def test_frontier_cells_add_known_cells_next_to_unknown_only_when_asked():
+    state = np.full((6, 6), progress_map.EXPLORED, np.int8)
+    state[:, 4:] = progress_map.UNKNOWN
+    trav = np.ones((6, 6), bool)
+    trav[:, 4:] = False
+    paper = np.zeros((6, 6), bool)
+    got = np.asarray(nav.frontier_cells(jnp.asarray(state), jnp.asarray(paper), jnp.asarray(trav), False))
+    assert not got.any()
+    got = np.asarray(nav.frontier_cells(jnp.asarray(state), jnp.asarray(paper), jnp.asarray(trav), True))
+    want = np.zeros((6, 6), bool)
+    want[:, 3] = True                                   # the known column next to Unknown
+    want[0, :4] = want[-1, :4] = want[:, 0] = True      # the grid border counts as Unknown
+    np.testing.assert_array_equal(got, want)
+
+
+def _path_length(dist, start):
+    """NumPy steepest descent from `start` down dist (8 neighbours), as the reference of nav.waypoint."""
+    c, path = tuple(start), [tuple(start)]
+    while True:
+        best = min(((c[0] + di, c[1] + dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj
+                    if 0 <= c[0] + di < dist.shape[0] and 0 <= c[1] + dj < dist.shape[1]), key=lambda x: dist[x])
+        if dist[best] >= dist[c]:
+            return path
+        c = best
+        path.append(c)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_waypoint_lies_on_the_descent_path_within_lookahead(seed):
+    rng = np.random.default_rng(seed)
+    trav = rng.uniform(size=(30, 30)) > 0.2
+    src = (int(rng.integers(30)), int(rng.integers(30)))
+    goal = (int(rng.integers(30)), int(rng.integers(30)))
+    trav[src] = trav[goal] = True
+    dist = np.asarray(geodesic.geodesic_distance(jnp.asarray(trav), jnp.asarray(src), 0.1, 256)[0])
+    look = 0.5
+    wp, ok = nav.waypoint(jnp.asarray(dist), jnp.asarray(goal), look, 400)
+    assert bool(ok) == bool(np.isfinite(dist[goal]))
+    if ok:
+        path = _path_length(dist, goal)
+        want = next(c for c in path if dist[c] <= look + 1e-6)
+        assert tuple(np.asarray(wp)) == want
+        assert dist[tuple(np.asarray(wp))] <= look + 1e-6
+
+
+def test_approach_cell_is_the_reachable_cell_near_the_box_closest_to_the_robot():
+    gx = gy = 20
+    dist = np.full((gx, gy), np.inf, np.float32)
+    dist[:, :10] = np.arange(gx)[:, None] * 0.1 + np.arange(10)[None, :] * 0.1   # a made-up field
+    centres = np.stack(np.meshgrid(np.arange(gx) * 0.1 + 0.05, np.arange(gy) * 0.1 + 0.05, indexing="ij"), -1)
+    lo, hi = np.array([1.0, 1.2]), np.array([1.4, 1.6])
+    cell, found = nav.approach_cell(jnp.asarray(dist), jnp.asarray(centres), jnp.asarray(lo), jnp.asarray(hi), 0.3)
+    near = np.asarray(nav.box_distance(jnp.asarray(centres), jnp.asarray(lo), jnp.asarray(hi))) <= 0.3
+    d = np.where(near, dist, np.inf)
+    assert bool(found) and tuple(np.asarray(cell)) == np.unravel_index(np.argmin(d), d.shape)
+    _, found = nav.approach_cell(jnp.asarray(dist), jnp.asarray(centres), jnp.asarray(lo + 0.9), jnp.asarray(hi + 0.9), 0.1)
+    assert not bool(found)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-3, 3), st.floats(-3, 3))
+def test_drive_turns_towards_the_point_and_never_exceeds_limits(yaw, x, y):
+    assume(math.hypot(x, y) > 1e-3)          # a point on the robot has no direction
+    vx, wz = nav.drive(jnp.array([0.0, 0.0, yaw]), jnp.array([x, y]), 0.5, 1.0, 2.0)
+    err = float(nav.wrap(math.atan2(y, x) - yaw))
+    assert 0.0 <= float(vx) <= 0.5 + 1e-6 and abs(float(wz)) <= 1.0 + 1e-6
+    if abs(err) > 1e-3:
+        assert np.sign(float(wz)) == np.sign(err)
+    if abs(err) >= math.pi / 3:
+        assert float(vx) == 0.0
