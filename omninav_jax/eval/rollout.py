@@ -37,6 +37,16 @@ class Record:
     start_xy: jax.Array       # float32 [S, 2]: where the subtask started
     obj_pos: jax.Array        # float32 [O, 3]: object positions at the end (d0 of a relocated target)
     overflow: jax.Array       # bool: memory capacity ran out
+    # pick-and-place (the manipulation agent; False / 0 for the navigation tasks): the stage flags of the
+    # episode's skills OR-ed (policy.STAGES) and the recovery counts of the whole task
+    align_reached: jax.Array = False
+    aligned: jax.Array = False
+    grasp_reached: jax.Array = False
+    grasped: jax.Array = False
+    place_reached: jax.Array = False
+    placed: jax.Array = False
+    anomalies: jax.Array = 0.0
+    resolved: jax.Array = 0.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -66,7 +76,7 @@ class Rollout:
         z = jnp.zeros(S, bool)
         rec = Record(ended=z, stopped=z, success=z, steps=jnp.zeros(S, jnp.int32), path_length=jnp.zeros(S),
                      start_xy=jnp.zeros((S, 2)).at[0].set(base0[:2]), obj_pos=env.object_positions(es.pipeline_state),
-                     overflow=jnp.bool_(False))
+                     overflow=jnp.bool_(False), **_manip_record(ag))
 
         def body(carry, k):
             es, ag, rec = carry
@@ -80,14 +90,17 @@ class Rollout:
             vlm = lambda kk, mask: vlm_model(kk, mask, image, truth, self.perception)
             base = obs["base"]
             s_now = ag.subtask
+            arm_obs = dict(arm_qpos=obs["arm_qpos"], held=obs["held"]) if cfg.manipulation else None
             ag, action, info = policy.step(ag, image.frame(), dets, vlm, base, ep.query, ep.num_subtasks,
-                                           ag.t_sub >= self.max_steps - 1, k_ag, params, cfg, self.ctx)
+                                           ag.t_sub >= self.max_steps - 1, k_ag, params, cfg, self.ctx, arm_obs)
             # Success of the subtask that ended (habitat-lab: stopped within SUCCESS_DIST of a goal).
             obj = env.object_positions(es.pipeline_state)
             lo, hi = _footprints(ws.house, obj)
             s = jnp.clip(info["ended_subtask"], 0, S - 1)
             d = _box_distance(base[:2], lo, hi)
             hit = jnp.any(ep.goal[s] & (d <= tasks.SUCCESS_DIST) & jnp.concatenate([ws.house.furn_mask, ws.present]))
+            if cfg.manipulation:
+                hit = jnp.where(ep.task == tasks.PICKPLACE, _pickplace_hit(ep, ws, obj, s), hit)
             onehot = (jnp.arange(S) == s) & info["ended"]
             nxt = (jnp.arange(S) == s + 1) & info["ended"]
             active = (s_now < ep.num_subtasks)
@@ -100,13 +113,14 @@ class Rollout:
             es2 = env.step(es.replace(info={**es.info, "world": ws}), action)
             moved = jnp.linalg.norm(es2.obs["base"][:2] - base[:2])
             rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0),
-                              overflow=rec.overflow | ag.overflow)
+                              overflow=rec.overflow | ag.overflow, **_manip_record(ag))
             out = None
             if self.trace:
                 out = dict(base=base, action=action, subtask=s_now, mode=info["mode"], goal=info["goal"], waypoint=info["waypoint"],
                            cand=info["cand"], exhausted=info["exhausted"], s_best=info["s_best"],
                            stopped=info["stopped"], ended=info["ended"], detections=jnp.sum(dets.valid),
-                           instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0))
+                           instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0),
+                           manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"])
             return (es2, ag, rec), out
 
         (es, ag, rec), tr = jax.lax.scan(body, (es, ag, rec), jax.random.split(k_run, self.num_steps))
@@ -118,9 +132,53 @@ class Rollout:
         devices = np.array(jax.devices())
         if rows % len(devices):
             raise ValueError(f"{rows} rows do not split over {len(devices)} devices")
-        sh = NamedSharding(Mesh(devices, ("batch",)), PartitionSpec("batch"))
-        fn = jax.vmap(self.episode)
-        return jax.jit(fn, in_shardings=(sh, sh, sh), out_shardings=sh)
+        mesh = Mesh(devices, ("batch",))
+        sh = NamedSharding(mesh, PartitionSpec("batch"))
+        # Constants the program closes over (the house bank, the MJX model from mjx.put_model, tables) sit
+        # on the first device; XLA needs them on every device of the mesh, so replicate them once.
+        rep = NamedSharding(mesh, PartitionSpec())
+        for obj in (self.env, self.env.template):
+            for name, val in list(vars(obj).items()):
+                object.__setattr__(obj, name, _replicate(val, rep))
+        this = dataclasses.replace(self, ctx=_replicate(self.ctx, rep), perception=_replicate(self.perception, rep),
+                                   captions=_replicate(self.captions, rep))
+        return jax.jit(jax.vmap(this.episode), in_shardings=(sh, sh, sh), out_shardings=sh)
+
+
+def _manip_record(ag: policy.AgentState) -> dict:
+    """The Record's pick-and-place fields from the agent state (zeros without the manipulation agent)."""
+    if ag.manip is None:
+        f, z = jnp.bool_(False), jnp.float32(0.0)
+        return {**{k: f for k in policy.STAGES}, "anomalies": z, "resolved": z}
+    out = {k: ag.manip.stages[i] for i, k in enumerate(policy.STAGES)}
+    return dict(out, anomalies=ag.manip.ms.rec.anomalies, resolved=ag.manip.ms.rec.resolved)
+
+
+PLACE_Z_TOL = 0.05   # m: a placed object rests at its support's top + its half height, within this
+
+
+def _pickplace_hit(ep: Episode, ws, obj_pos, s):
+    """Ground truth of a pick-and-place subtask that ends now: subtask 0 (pick): a goal object of
+    subtask 0 is in the gripper; subtask 1 (place): such an object is out of the gripper, present, with
+    its centre over the top of a goal receptacle of subtask 1 (xy inside its footprint) and resting on
+    it (height = top + half height, within PLACE_Z_TOL)."""
+    h = ws.house
+    F = h.furn_mask.shape[0]
+    obj_goal = ep.goal[0, F:]
+    rec_goal = ep.goal[1, :F] & h.furn_mask
+    n_obj = obj_goal.shape[0]
+    held = ws.held
+    picked = (held >= 0) & obj_goal[jnp.clip(held, 0, n_obj - 1)]
+    xy, z = obj_pos[:, None, :2], obj_pos[:, None, 2]
+    over = jnp.all((xy >= h.furn_lo[None, :, :2]) & (xy <= h.furn_hi[None, :, :2]), -1)        # [O, F]
+    rest = jnp.abs(z - h.obj_half[:, None, 2] - h.furn_hi[None, :, 2]) <= PLACE_Z_TOL
+    on = jnp.any(over & rest & rec_goal[None, :], -1)
+    placed = jnp.any(obj_goal & on & ws.present & (jnp.arange(n_obj) != held))
+    return jnp.where(s == 0, picked, placed)
+
+
+def _replicate(tree, sharding):
+    return jax.tree.map(lambda x: jax.device_put(x, sharding) if isinstance(x, jax.Array) else x, tree)
 
 
 def _footprints(house, obj_pos):

@@ -121,8 +121,6 @@ class Experiment:
 
 def build(config: dict, captions: per.CaptionTable | None = None) -> Experiment:
     task = config["task"]
-    if task == "pickplace":
-        raise NotImplementedError("pick-and-place rollouts need the manipulation agent (issue 5, in progress)")
     h = config["houses"]
     hc = houses.HouseConfig(min_rooms=h["min_rooms"], max_rooms=h["max_rooms"])
     bank, _ = houses.generate_batch(list(range(h["seed"], h["seed"] + h["count"])), hc)
@@ -133,6 +131,11 @@ def build(config: dict, captions: per.CaptionTable | None = None) -> Experiment:
     acfg = agent_config(config)
     ctx = policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
                          arm_home=env._data0.qpos[jnp.asarray(env.template.qpos_arm)])
+    if task == "pickplace":      # the manipulation agent: only this task compiles the skill
+        from ..interact import reachability
+
+        acfg = dataclasses.replace(acfg, manipulation=True)
+        ctx = ctx.replace(chain=reachability.chain_for(), shell=reachability.get_shell())
     n_steps = config["max_steps"] * SUBTASKS[task]
     ro = Rollout(env=env, config=acfg, ctx=ctx, perception=per.PerceptionParams(),
                  captions=captions if captions is not None else caption_table(), max_steps=config["max_steps"],
@@ -163,12 +166,13 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
             d = tasks.start_distance(house, rec.start_xy[r, s], eps.goal[e, s], exp.house_config,
                                      obj_pos=rec.obj_pos[r], free=free)
             d0[r, s] = d if np.isfinite(d) else 0.0     # unreachable goal (should not be sampled): SPL = SR
-    f = np.zeros(n, bool)
+    stage = {k: np.asarray(getattr(rec, k)).astype(bool).reshape(n) for k in policy.STAGES}
     return dict(method=m_idx.astype(np.int32), episode=e_idx.astype(np.int32), task=eps.task[e_idx].astype(np.int32),
                 level=eps.level[e_idx].astype(np.int32), num_subtasks=eps.num_subtasks[e_idx].astype(np.int32),
                 success=rec.success.astype(bool), d0=d0, path_length=rec.path_length.astype(np.float32),
-                steps=rec.steps.astype(np.int32), align_reached=f, aligned=f, grasp_reached=f, grasped=f,
-                place_reached=f, placed=f, anomalies=np.zeros(n, np.float32), resolved=np.zeros(n, np.float32),
+                steps=rec.steps.astype(np.int32), **stage,
+                anomalies=np.asarray(rec.anomalies, np.float32).reshape(n),
+                resolved=np.asarray(rec.resolved, np.float32).reshape(n),
                 overflow=rec.overflow.astype(bool))
 
 
@@ -239,7 +243,13 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*", help="key=value overrides on dotted paths (episodes=8, "
                     "params.search.lam=0.3, methods=[omninav,nearest_frontier])")
     ap.add_argument("--fresh", action="store_true", help="discard finished chunks of this config in `out`")
+    ap.add_argument("--distributed", action="store_true",
+                    help="multi-host: call jax.distributed.initialize() first (coordinator, process count and id "
+                         "from the cluster environment, e.g. SLURM, or JAX_COORDINATOR_ADDRESS / "
+                         "JAX_NUM_PROCESSES / JAX_PROCESS_ID); a single-host run does not need it")
     a = ap.parse_args(argv)
+    if a.distributed:
+        jax.distributed.initialize()
     config = cfg_mod.load(a.config, a.overrides)
     run(config, fresh=a.fresh)
     return 0
