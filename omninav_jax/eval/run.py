@@ -119,7 +119,9 @@ class Experiment:
         return ep, pr, keys, e, k
 
 
-def build(config: dict, captions: per.CaptionTable | None = None) -> Experiment:
+def build(config: dict, captions: per.CaptionTable | None = None, variants=None) -> Experiment:
+    """The experiment of a config. `variants`: [(name, AgentParams)] to run instead of config["methods"]
+    (a sweep's grid points, see experiments/sweep.py)."""
     task = config["task"]
     h = config["houses"]
     hc = houses.HouseConfig(min_rooms=h["min_rooms"], max_rooms=h["max_rooms"])
@@ -140,8 +142,12 @@ def build(config: dict, captions: per.CaptionTable | None = None) -> Experiment:
     ro = Rollout(env=env, config=acfg, ctx=ctx, perception=per.PerceptionParams(),
                  captions=captions if captions is not None else caption_table(), max_steps=config["max_steps"],
                  num_steps=n_steps)
-    names = list(config["methods"])
-    params = agent_methods.stack(names, base_params(config))
+    if variants is None:
+        names = list(config["methods"])
+        params = agent_methods.stack(names, base_params(config))
+    else:
+        names = [n for n, _ in variants]
+        params = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *[p for _, p in variants])
     return Experiment(config=config, rollout=ro, episodes=eps, infos=infos, methods=names, params=params,
                       house_config=hc, bank=bank)
 
@@ -179,24 +185,29 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
 _PROGRAMS: dict = {}
 
 
-def _program(config: dict, chunk: int):
+def _program(config: dict, chunk: int, variants=None, tag: str = ""):
     """(Experiment, compiled rollout) for a config, kept for the process: a resumed or repeated run in the
-    same process (a notebook, a test) compiles once."""
-    key = (store.config_hash(config), chunk)
+    same process (a notebook, a test) compiles once. `tag` names the variants (part of the key)."""
+    key = (store.config_hash(config), chunk, tag)
     if key not in _PROGRAMS:
-        exp = build(config)
+        exp = build(config, variants=variants)
         _PROGRAMS[key] = (exp, exp.rollout.compiled(chunk))
     return _PROGRAMS[key]
 
 
-def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = None) -> dict:
+def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = None, variants=None,
+        variant_key: dict | None = None, report_out: bool = True) -> dict:
     """Run (or resume) the experiment; returns {"results", "tables", "paths", "out"}. `max_chunks`: stop
-    after computing that many chunks (a time-boxed run; the next call resumes) and return None."""
+    after computing that many chunks (a time-boxed run; the next call resumes) and return None.
+    `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able, e.g. the sweep
+    grid) goes into the store's hash so a resumed sweep only trusts chunks of the same grid.
+    `report_out` False skips tables, plots and wandb (the sweep reports once for the whole grid)."""
     out = Path(config["out"])
-    st = store.ResultStore(out, config, fresh=fresh)
     n_dev = len(jax.devices())
     chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
-    exp, fn = _program(config, chunk)
+    exp, fn = _program(config, chunk, variants, "" if variants is None else repr(variant_key))
+    key = config if variant_key is None else {**config, "methods": exp.methods, "variants": variant_key}
+    st = store.ResultStore(out, key, fresh=fresh)
     n_chunks = int(np.ceil(exp.num_rows / chunk))
     todo = [i for i in range(n_chunks) if i not in set(st.done())]
     log(f"{config['name']}: {exp.num_rows} rows ({len(exp.infos)} episodes x {len(exp.methods)} methods) in "
@@ -219,6 +230,8 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     if stop_early:
         return None
     results = st.load()
+    if not report_out:
+        return dict(results=results, methods=exp.methods, out=out)
     paths = report.write(out, results, exp.methods, config)
     tables = report.tables(results, exp.methods, config)
     wb.log_run(config, results, exp.methods, tables, out)

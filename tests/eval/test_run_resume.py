@@ -7,11 +7,8 @@ import numpy as np
 
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
+from stand_ins import TINY_CONFIG as RAW
 
-RAW = {"name": "tiny", "task": "objectnav", "methods": ["omninav", "nearest_frontier"], "episodes": 2, "max_steps": 20,
-       "chunk_size": 2, "seed": 3, "houses": {"count": 2, "seed": 5, "min_rooms": 2, "max_rooms": 2},
-       "world": {"head": [16, 12]}, "progress": False, "wandb": {"mode": "offline"},
-       "memory": {"max_instances": 16, "max_voxels": 2048, "max_points": 64, "max_regions": 8, "voxel_size": 0.1}}
 
 
 def config(tmp_path, name):

@@ -9,7 +9,7 @@ import textwrap
 
 import numpy as np
 
-from test_run_resume import RAW
+from stand_ins import TINY_CONFIG as RAW
 
 SCRIPT = textwrap.dedent("""
     import copy, json, sys
