@@ -16,6 +16,7 @@ from ..interact.params import InteractConfig, InteractParams
 from ..memory.params import MemoryConfig, MemoryParams
 from ..search.params import SearchConfig, SearchParams
 from ..types import bool_field as _bool, f32_field as _f32
+from .manipulate import ManipConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,6 +29,12 @@ class AgentConfig:
     lookahead_cells: the path follower aims at the path cell this far (in geodesic cells) from the robot.
     max_backtrack: cap on path-extraction steps from the goal back towards the robot (a grid diameter).
     max_subtasks: sequential targets per episode (the dynamic task has 4).
+    manipulation: compile the pick-and-place skill into the step (policy.MANIP mode; run.py turns it on
+      for the pickplace task only, so navigation programs contain no manipulation code).
+    manip: the skill's static settings (agent.manipulate.ManipConfig).
+    manip_points: obstacle points (from the memory's instance surface points nearest the target) given
+      to the endpoint search; manip_window: side (cells) of the occupancy / navigable windows cropped
+      around the target for it (40 x 0.1 m: the 1.5 m PSO search box plus the chassis).
     """
 
     memory: MemoryConfig = MemoryConfig()
@@ -37,9 +44,16 @@ class AgentConfig:
     lookahead_cells: int = 5
     max_backtrack: int = 400
     max_subtasks: int = 4
+    manipulation: bool = False
+    manip: ManipConfig = ManipConfig()
+    manip_points: int = 256
+    manip_window: int = 40
 
     def __post_init__(self):
-        for f in ("inflate_cells", "lookahead_cells", "max_backtrack", "max_subtasks"):
+        if not isinstance(self.manipulation, bool):
+            raise ValueError(f"AgentConfig.manipulation must be a bool, got {self.manipulation!r}")
+        for f in ("inflate_cells", "lookahead_cells", "max_backtrack", "max_subtasks", "manip_points",
+                  "manip_window"):
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or v < (0 if f == "inflate_cells" else 1):
                 raise ValueError(f"AgentConfig.{f} must be a {'non-negative' if f == 'inflate_cells' else 'positive'}"

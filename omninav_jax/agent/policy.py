@@ -15,6 +15,14 @@ the navigation controller drives the base along the grid path. Modes:
             gone from memory and search resumes (paper, Section 3SM). OmniNav* (trust_memory) stops on
             arrival.
   DONE      all subtasks ended; the base stands still.
+  MANIP     (AgentConfig.manipulation only; the pick-and-place task) a verified stop on subtask 0 (pick
+            the target) or 1 (place it on the receptacle) starts the manipulation skill
+            (`manipulate.start`) instead of ending the subtask, and `manipulate.step` drives base, arm
+            and gripper until the skill ends: DONE ends the subtask as stopped; FAILED with REPLAN_TASK
+            invalidates the target's memory instance (rejected for the subtask, persistence belief 0:
+            paper Section MR, "task-level recovery invalidates the stale instance") and search resumes
+            for the same subtask; TERMINATE ends the episode. Between the pick and the place the gripper
+            stays closed on the held object, the arm at its rest pose.
 
 Which method runs is decided by `AgentParams` values only (see methods.py).
 """
@@ -34,20 +42,45 @@ from ..memory.step import MemoryState
 from ..search import confirm, frontier, geodesic, region_belief
 from ..search.query import QueryGraph
 from ..types import DepthFrame, Detections
-from . import nav
+from ..interact import recovery
+from ..interact.robot import ArmChain
+from ..interact.shell import Shell
+from . import manipulate, nav
 from .params import AgentConfig, AgentParams
 
-EXPLORE, APPROACH, VERIFY, DONE = 0, 1, 2, 3
-MODE_NAMES = ("explore", "approach", "verify", "done")
+EXPLORE, APPROACH, VERIFY, DONE, MANIP = 0, 1, 2, 3, 4
+MODE_NAMES = ("explore", "approach", "verify", "done", "manip")
 DT = 0.1                               # control period (s): the world's 0.02 s x 5 substeps
+STAGES = ("align_reached", "aligned", "grasp_reached", "grasped", "place_reached", "placed")
+PICK_SUBTASK, PLACE_SUBTASK = 0, 1
 
 
 @struct.dataclass
 class Context:
-    """Constants of a run: the co-occurrence table q [K, K] and the arm's rest pose [6]."""
+    """Constants of a run: the co-occurrence table q [K, K] and the arm's rest pose [6]; for the
+    manipulation agent (AgentConfig.manipulation) also the arm chain (`interact.reachability.chain_for`)
+    and the reachability shell (`interact.reachability.get_shell`), None otherwise."""
 
     cooccurrence: Float[Array, "k k"]
     arm_home: Float[Array, "6"]
+    chain: ArmChain | None = None
+    shell: Shell | None = None
+
+
+@struct.dataclass
+class ManipTrack:
+    """The manipulation agent's state (AgentConfig.manipulation only).
+
+    ms: the skill's state (inert, phase DONE, between skills); its `rec` (the task's recovery state) is
+    threaded from skill to skill, so rec.anomalies / rec.resolved count the whole episode. target: the
+    skill's target (pick: the candidate's last perceived centroid; place: the place point). held_half:
+    half height (m) of the picked instance's memory box, for the place height. stages: the stage flags
+    of every skill run in the episode, OR-ed (order `STAGES`)."""
+
+    ms: manipulate.ManipState
+    target: Float[Array, "3"]
+    held_half: Float[Array, ""]
+    stages: Bool[Array, "6"]
 
 
 @struct.dataclass
@@ -70,17 +103,38 @@ class AgentState:
     anchor: Float[Array, "2"]          # base xy at the last stuck check
     t_sub: Int[Array, ""]              # steps in the current subtask
     overflow: Bool[Array, ""]          # a capacity ran out at some step
+    manip: ManipTrack | None = None    # AgentConfig.manipulation only
+
+
+def _idle_skill(config: AgentConfig) -> manipulate.ManipState:
+    """An inert ManipState (phase DONE, fresh recovery state) of the shapes `manipulate.start` gives for
+    this config: the placeholder carried between skills."""
+    p, w = config.manip_points, config.manip_window
+    z, f, z6 = jnp.float32(0.0), jnp.bool_(False), jnp.zeros(6, jnp.float32)
+    return manipulate.ManipState(
+        phase=jnp.int32(manipulate.DONE), t=jnp.int32(0), steps=jnp.int32(0), kind=jnp.int32(manipulate.PICK),
+        slot=jnp.int32(-1), endpoint=jnp.zeros(3, jnp.float32), energy=z, endpoint_ok=f, q_hold=z6, q_pre=z6,
+        q_goal=z6, q_lift=z6, approach=jnp.int32(-1), bias=z6, ik_ok=f, ik_err=z, action=jnp.int32(recovery.IDLE),
+        rec=recovery.RecoveryState.init(), align_reached=f, aligned=f, grasp_reached=f, grasped=f,
+        place_reached=f, placed=f, bad_input=f, align_timeouts=jnp.int32(0), ik_failures=jnp.int32(0),
+        obstacle_pts=jnp.zeros((p, 3), jnp.float32), obstacle_mask=jnp.zeros(p, bool),
+        occupied=jnp.zeros((w, w), bool), navigable=jnp.zeros((w, w), bool), origin=jnp.zeros(2, jnp.float32),
+        cell_size=jnp.float32(config.memory.cell_size))
 
 
 def init(config: AgentConfig, base: Float[Array, "3"]) -> AgentState:
     n = config.memory.max_instances
+    manip = None
+    if config.manipulation:
+        manip = ManipTrack(ms=_idle_skill(config), target=jnp.zeros(3, jnp.float32), held_half=jnp.float32(0.05),
+                           stages=jnp.zeros(len(STAGES), bool))
     return AgentState(memory=memory_step.init(config.memory), mode=jnp.int32(EXPLORE), subtask=jnp.int32(0),
                       cand=jnp.int32(-1), cand_uid=jnp.int32(-1), rejected=jnp.full(n, -1, jnp.int32),
                       vlm_score=jnp.zeros(n, jnp.float32), vlm_uid=jnp.full(n, -1, jnp.int32),
                       blocked=jnp.zeros(config.memory.grid_shape, bool), verify=jnp.float32(0.0),
                       turned=jnp.float32(0.0), backoff=jnp.float32(0.0), spin=jnp.float32(2 * math.pi),
                       goal=jnp.full(2, -1, jnp.int32), goal_age=jnp.float32(0.0), anchor=jnp.asarray(base[:2], jnp.float32),
-                      t_sub=jnp.int32(0), overflow=jnp.bool_(False))
+                      t_sub=jnp.int32(0), overflow=jnp.bool_(False), manip=manip)
 
 
 def _subtask_query(query: QueryGraph, s) -> QueryGraph:
@@ -119,9 +173,10 @@ def candidate_scores(mem: MemoryState, qg: QueryGraph, state: AgentState, assign
 
 
 def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Float[Array, "3"], query: QueryGraph,
-         num_subtasks, budget_out, key, params: AgentParams, config: AgentConfig, ctx: Context):
+         num_subtasks, budget_out, key, params: AgentParams, config: AgentConfig, ctx: Context, arm_obs=None):
     """One control step. `vlm(key, candidate_mask [h, w]) -> LocalGraph` is the VLM's view of this frame;
-    `query` holds the QueryGraph of every subtask [S]; `budget_out`: the current subtask ran out of steps.
+    `query` holds the QueryGraph of every subtask [S]; `budget_out`: the current subtask ran out of steps;
+    `arm_obs` ({"arm_qpos" [6], "held"} of the env's observation): needed by the manipulation agent only.
     Returns (state, action [10], info)."""
     mc, pn = config.memory, params.nav
     k_mem, k_vlm = jax.random.split(key)
@@ -236,6 +291,18 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
 
     # ---- subtask bookkeeping
     active = state.mode != DONE
+    if config.manipulation:
+        # The skill's endpoint must stand on or next to floor seen free: cells farther than SEEN_FLOOR_CELLS
+        # from any seen floor (behind walls, unexplored) count as occupied for its footprint check. Unknown
+        # cells next to seen floor stay free: the low head camera leaves floor unseen along furniture edges,
+        # exactly where a pick's endpoint stands.
+        return _step_manipulation(state, mem, base, num_subtasks, budget_out, key, params, config, ctx, arm_obs,
+                                  occ | ~nav.dilate(trav, SEEN_FLOOR_CELLS), plan, dist, origin, dict(
+                                      stop=stop, give_up=give_up, cand=cand, cand_uid=cand_uid, rejected=rejected,
+                                      vlm_score=vlm_score, vlm_uid=vlm_uid, blocked=blocked, verify=verify,
+                                      turned=turned, backoff=backoff, spin=spin, fcell=fcell, goal_age=goal_age,
+                                      anchor=anchor, t_sub=t_sub, mode=mode, vx=vx, wz=wz, goal=goal, wp=wp,
+                                      exhausted=exhausted, posterior=rb["posterior"], s_best=dec["s_best"]))
     ended = active & (stop | give_up | budget_out)
     subtask = state.subtask + ended.astype(jnp.int32)
     finished = subtask >= num_subtasks
@@ -255,4 +322,211 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     info = dict(ended=ended, stopped=ended & stop, gave_up=ended & give_up & ~stop, ended_subtask=state.subtask,
                 mode=mode, goal=goal, waypoint=wp, cand=cand, exhausted=exhausted, posterior=rb["posterior"],
                 s_best=dec["s_best"])
+    return new, action, info
+
+
+# ------------------------------------------------------------------------------------ manipulation
+
+SEEN_FLOOR_CELLS = 3    # cells (0.3 m): see `step`, the skill's occupancy
+OBSTACLE_RADIUS = 1.5   # m: memory points this close (xy) to the target feed the endpoint search (its PSO box)
+PLACE_INSET = 0.1       # m: the place point lies this far past the receptacle's face nearest the robot
+                        # (0.2 m put a 0.72 m cabinet top out of the arm's reach: IK failed, measured)
+PLACE_CLEAR = 0.03      # m: the held object is released this far above its resting height (the receptacle's
+                        # memory box top lies up to ~2 cm under the true top)
+MIN_HALF, MAX_HALF, DEFAULT_HALF = 0.01, 0.2, 0.05   # m: clamp of the held object's half height
+
+
+def skill_inputs(mem: MemoryState, target: Float[Array, "3"], exclude, occupied, navigable, origin,
+                 config: AgentConfig):
+    """What `manipulate.start` needs, from the memory: obstacle points [P, 3] + mask (the valid
+    instances' surface points nearest the target in xy, within OBSTACLE_RADIUS, except those of slot
+    `exclude`: a pick's own target is not an obstacle), and windows of the occupancy / navigable grids
+    (`manip_window` cells a side, clipped to the grid) around the target with their origin. A non-finite
+    target gives an all-false mask (the skill then fails it as TASK_FAIL)."""
+    inst = mem.objects.instances
+    n, p = inst.point_valid.shape
+    finite = jnp.all(jnp.isfinite(target))
+    t = jnp.where(finite, target, 0.0)
+    pts = inst.points.reshape(n * p, 3)
+    ok = (inst.valid[:, None] & inst.point_valid & (jnp.arange(n)[:, None] != exclude)).reshape(-1)
+    ok = ok & jnp.all(jnp.isfinite(pts), -1)
+    d = jnp.sqrt(jnp.sum((jnp.where(ok[:, None], pts, 0.0)[:, :2] - t[:2]) ** 2, -1))
+    k = min(config.manip_points, n * p)
+    val, idx = jax.lax.top_k(jnp.where(ok, -d, -jnp.inf), k)
+    sel = jnp.where(jnp.isfinite(val)[:, None], pts[idx], 0.0)
+    msk = jnp.isfinite(val) & (-val <= OBSTACLE_RADIUS) & finite
+    pad = config.manip_points - k
+    sel = jnp.concatenate([sel, jnp.zeros((pad, 3), sel.dtype)])
+    msk = jnp.concatenate([msk, jnp.zeros(pad, bool)])
+    shape = jnp.asarray(occupied.shape)
+    w = min(config.manip_window, *occupied.shape)
+    cs = config.memory.cell_size
+    c0 = jnp.floor((t[:2] - origin) / cs).astype(jnp.int32) - w // 2
+    c0 = jnp.clip(c0, 0, shape - w)
+    occ_w = jax.lax.dynamic_slice(occupied, (c0[0], c0[1]), (w, w))
+    nav_w = jax.lax.dynamic_slice(navigable, (c0[0], c0[1]), (w, w))
+    if w < config.manip_window:      # a grid smaller than the window: pad as unknown, occupied
+        e = config.manip_window - w
+        occ_w = jnp.pad(occ_w, ((0, e), (0, e)), constant_values=True)
+        nav_w = jnp.pad(nav_w, ((0, e), (0, e)), constant_values=False)
+    return sel, msk, occ_w, nav_w, origin + c0.astype(jnp.float32) * cs
+
+
+def place_point(lo: Float[Array, "3"], hi: Float[Array, "3"], base_xy: Float[Array, "2"], held_half):
+    """Where the held object's centre is released on a receptacle with memory box [lo, hi]: PLACE_INSET
+    past the box's point nearest the robot, in the direction from the robot to that point, at the top
+    height + the object's half height + PLACE_CLEAR.
+
+    Why not the box's centre or a point clipped to the box: the head camera (0.35 m) sits below most
+    tops and sees only the near faces, so the memory box of a cabinet is a thin slab along its front
+    face (measured: a point clipped into it dropped a mug 2 mm off the true edge); the top extends away
+    from the robot, and the arm reaches ~0.64 m forward, so a point just past the near face is both on
+    the top and in reach. Its height is the box's top (the faces' highest points)."""
+    q = jnp.clip(base_xy, lo[:2], hi[:2])
+    v = q - base_xy
+    n = jnp.sqrt(jnp.sum(v * v))
+    c = 0.5 * (lo[:2] + hi[:2]) - base_xy           # robot inside the box's footprint: toward its centre
+    nc = jnp.sqrt(jnp.sum(c * c))
+    u = jnp.where(n > 1e-6, v / jnp.maximum(n, 1e-6),
+                  jnp.where(nc > 1e-6, c / jnp.maximum(nc, 1e-6), jnp.array([1.0, 0.0])))
+    xy = q + PLACE_INSET * u
+    return jnp.concatenate([xy, jnp.reshape(hi[2] + held_half + PLACE_CLEAR, (1,))])
+
+
+def held_half_height(inst, c) -> Float[Array, ""]:
+    """Half height (m) of instance slot c, for the place height: its centroid's height above the highest
+    memory box top under it (its support), else half its own box's height; clamped to
+    [MIN_HALF, MAX_HALF]. Why not its own box: the low head camera sees a small object's upper part only
+    (measured: a mug's box gave 3.3 cm for a true 6.2 cm), and a release whose bottom is under the
+    receptacle's top drops the object to the floor."""
+    n = inst.valid.shape[0]
+    p = inst.centroid[c]
+    under = (inst.valid & (jnp.arange(n) != c) & jnp.all(p[:2] >= inst.bbox_min[:, :2], -1)
+             & jnp.all(p[:2] <= inst.bbox_max[:, :2], -1) & (inst.bbox_max[:, 2] < p[2]))
+    top = jnp.max(jnp.where(under, inst.bbox_max[:, 2], -jnp.inf))
+    own = 0.5 * (inst.bbox_max[c, 2] - inst.bbox_min[c, 2])
+    h = jnp.where(jnp.any(under), p[2] - top, own)
+    return jnp.where(jnp.isfinite(h), jnp.clip(h, MIN_HALF, MAX_HALF), DEFAULT_HALF)
+
+
+def _stage_flags(ms: manipulate.ManipState):
+    """The skill's stage flags in STAGES order; a stage that succeeded counts as reached (the skill marks
+    a reach by the grasp point within reach_tol of the target, a grasp / place by the env's looser 6 cm
+    radius: a success without that reach still is a trial of the stage)."""
+    f = {k: getattr(ms, k) for k in STAGES}
+    f["align_reached"] = f["align_reached"] | f["aligned"]
+    f["grasp_reached"] = f["grasp_reached"] | f["grasped"]
+    f["place_reached"] = f["place_reached"] | f["placed"]
+    return jnp.stack([f[k] for k in STAGES])
+
+
+def _step_manipulation(state: AgentState, mem: MemoryState, base, num_subtasks, budget_out, key, params: AgentParams,
+                       config: AgentConfig, ctx: Context, arm_obs, occ, plan, dist, origin, nv: dict):
+    """The subtask bookkeeping of the manipulation agent (module docstring, MANIP), after the navigation
+    part of `step` computed `nv` (its would-be outputs). A verified stop on the pick / place subtask
+    starts the skill; while the skill runs its action replaces the navigation action and the navigation
+    state is frozen."""
+    if arm_obs is None or ctx.chain is None or ctx.shell is None:
+        raise ValueError("AgentConfig.manipulation needs arm_obs (arm_qpos, held) and Context.chain / shell")
+    mc = config.manip
+    inst = mem.objects.instances
+    n = inst.valid.shape[0]
+    held = jnp.asarray(arm_obs["held"], jnp.int32)
+    holding = held >= 0
+    tr = state.manip
+    active = state.mode != DONE
+    in_manip = active & (state.mode == MANIP)
+    k_start, k_skill = jax.random.split(jax.random.fold_in(key, 1))
+
+    # ---- start a skill on a verified stop of the pick / place subtask
+    is_pick = state.subtask == PICK_SUBTASK
+    manip_sub = state.subtask <= PLACE_SUBTASK
+    begin = active & ~in_manip & nv["stop"] & manip_sub & ~budget_out
+    # A place with nothing in the gripper (the object was lost on the way) cannot succeed: the subtask ends.
+    begin_bad = begin & ~is_pick & ~holding
+    begin_ok = begin & ~begin_bad
+    cc = jnp.clip(nv["cand"], 0, n - 1)
+    lo, hi = inst.bbox_min[cc], inst.bbox_max[cc]
+    held_half = jnp.where(begin_ok & is_pick, held_half_height(inst, cc), tr.held_half)
+    tgt0 = jnp.where(is_pick, inst.centroid[cc], place_point(lo, hi, base[:2], held_half))
+    navig = plan & jnp.isfinite(dist)
+
+    def _start():
+        pts, msk, ow, nw, orig = skill_inputs(mem, tgt0, jnp.where(is_pick, cc, -1), occ, navig, origin, config)
+        return manipulate.start(jnp.where(is_pick, manipulate.PICK, manipulate.PLACE), tgt0, pts, msk, ow, nw, orig,
+                                config.memory.cell_size, k_start, ctx.shell, params.interact, mc, slot=-1, rec=tr.ms.rec)
+
+    ms_started = jax.lax.cond(begin_ok, _start, lambda: tr.ms)
+
+    # ---- run the skill; the pick's target is the candidate as the memory sees it now
+    c = jnp.clip(state.cand, 0, n - 1)
+    alive = (state.cand >= 0) & inst.valid[c] & (inst.uid[c] == state.cand_uid)
+    lifted = tr.ms.grasped        # after the grasp the instance moves with the gripper: keep the last target
+    pick_now = jnp.where(alive & ~lifted, inst.centroid[c], jnp.where(lifted, tr.target, jnp.nan))
+    target_now = jnp.where(tr.ms.kind == manipulate.PICK, pick_now, tr.target)
+    obs = dict(base=base, arm_qpos=arm_obs["arm_qpos"], held=held)
+    ms_run, act_skill, _ = manipulate.step(tr.ms, obs, target_now, k_skill, ctx.chain, ctx.shell, params.interact, mc)
+    skill_done = in_manip & (ms_run.phase == manipulate.DONE)
+    failed = in_manip & (ms_run.phase == manipulate.FAILED)
+    # After a failed place the object is lost unless still in hand: nothing left to replan for.
+    replan = failed & (ms_run.action == recovery.REPLAN_TASK) & ((ms_run.kind == manipulate.PICK) | holding)
+    terminate = failed & ~replan
+
+    # ---- bookkeeping
+    nav_end = (nv["stop"] & ~begin) | begin_bad | nv["give_up"] | budget_out
+    ended = active & jnp.where(in_manip, skill_done | terminate | budget_out, nav_end)
+    stop = jnp.where(in_manip, skill_done, nv["stop"] & ~begin)
+    subtask = state.subtask + ended.astype(jnp.int32)
+    subtask = jnp.where(terminate, jnp.maximum(subtask, num_subtasks), subtask)
+    finished = subtask >= num_subtasks
+    mode = jnp.where(in_manip, jnp.where(replan, EXPLORE, MANIP), jnp.where(begin_ok, MANIP, nv["mode"]))
+    mode = jnp.where(ended, jnp.where(finished, DONE, EXPLORE), mode)
+    mode = jnp.where(active, mode, DONE)
+    hold_nav = in_manip & ~ended & ~replan          # the skill goes on: the navigation state is frozen
+    reset = ended | replan
+    # task-level recovery: the stale instance is invalidated (rejected for the subtask, belief 0)
+    inval = replan & (jnp.arange(n) == c) & (inst.uid == state.cand_uid)
+    rejected = jnp.where(hold_nav, state.rejected, nv["rejected"])
+    rejected = jnp.where(inval, state.cand_uid, rejected)
+    mem = mem.replace(objects=mem.objects.replace(instances=inst.replace(belief=jnp.where(inval, 0.0,
+                                                                                          inst.belief))))
+
+    def frz(a, b):
+        return jnp.where(hold_nav, a, b)
+
+    cand = frz(state.cand, nv["cand"])
+    cand_uid = frz(state.cand_uid, nv["cand_uid"])
+
+    # ---- the skill's state and the episode's stage flags
+    ms = jax.tree.map(lambda a, b, c_: jnp.where(in_manip, a, jnp.where(begin_ok, b, c_)), ms_run, ms_started, tr.ms)
+    ms = jax.tree.map(lambda a, b: jnp.where(ended | replan, a, b),
+                      ms.replace(phase=jnp.where(ms.phase < manipulate.DONE, manipulate.DONE, ms.phase)), ms)
+    target = jnp.where(begin_ok, tgt0, jnp.where(in_manip & (tr.ms.kind == manipulate.PICK) & alive & ~lifted,
+                                                  inst.centroid[c], tr.target))
+    stages = tr.stages | jnp.where(in_manip | begin_ok, _stage_flags(ms), False)
+    track = ManipTrack(ms=ms, target=target, held_half=held_half, stages=stages)
+
+    # ---- action: the skill's while it runs; otherwise navigation, the gripper closed on a held object
+    stand = (mode == DONE) | ended | begin_ok
+    vx, wz = jnp.where(stand, 0.0, nv["vx"]), jnp.where(stand, 0.0, nv["wz"])
+    nav_act = jnp.concatenate([jnp.stack([vx, 0.0, wz]), ctx.arm_home, holding.astype(jnp.float32)[None]])
+    action = jnp.where(in_manip, act_skill, nav_act)
+    action = jnp.where(jnp.isfinite(action), action, 0.0)
+
+    new = AgentState(memory=mem, mode=mode.astype(jnp.int32), subtask=subtask.astype(jnp.int32),
+                     cand=jnp.where(reset, -1, cand).astype(jnp.int32),
+                     cand_uid=jnp.where(reset, -1, cand_uid).astype(jnp.int32),
+                     rejected=jnp.where(ended, -1, rejected), vlm_score=nv["vlm_score"], vlm_uid=nv["vlm_uid"],
+                     blocked=jnp.where(ended, False, frz(state.blocked, nv["blocked"])),
+                     verify=jnp.where(reset | hold_nav, 0.0, nv["verify"]),
+                     turned=jnp.where(reset | hold_nav, 0.0, nv["turned"]),
+                     backoff=jnp.where(reset | hold_nav, 0.0, nv["backoff"]), spin=frz(state.spin, nv["spin"]),
+                     goal=jnp.where(reset | hold_nav | (mode != EXPLORE), -1, nv["fcell"]),
+                     goal_age=jnp.where(reset | hold_nav, 0.0, nv["goal_age"]),
+                     anchor=jnp.where(hold_nav | replan, base[:2], nv["anchor"]),
+                     t_sub=jnp.where(ended, 0, nv["t_sub"]), overflow=state.overflow | mem.overflow, manip=track)
+    info = dict(ended=ended, stopped=ended & stop, gave_up=ended & nv["give_up"] & ~stop & ~in_manip,
+                ended_subtask=state.subtask, mode=mode, goal=nv["goal"], waypoint=nv["wp"], cand=cand,
+                exhausted=nv["exhausted"], posterior=nv["posterior"], s_best=nv["s_best"],
+                manip_phase=jnp.where(in_manip | begin_ok, ms.phase, -1), replan=replan, terminate=terminate)
     return new, action, info

@@ -38,7 +38,8 @@ class Record:
     obj_pos: jax.Array        # float32 [O, 3]: object positions at the end (d0 of a relocated target)
     overflow: jax.Array       # bool: memory capacity ran out
     # pick-and-place (the manipulation agent; False / 0 for the navigation tasks): the stage flags of the
-    # episode's skills OR-ed (policy.STAGES) and the recovery counts of the whole task
+    # episode's skills OR-ed (policy.STAGES; `placed` also needs the true outcome) and the recovery counts
+    # of the whole task
     align_reached: jax.Array = False
     aligned: jax.Array = False
     grasp_reached: jax.Array = False
@@ -125,6 +126,10 @@ class Rollout:
 
         (es, ag, rec), tr = jax.lax.scan(body, (es, ag, rec), jax.random.split(k_run, self.num_steps))
         rec = rec.replace(obj_pos=env.object_positions(es.pipeline_state))
+        if cfg.manipulation:
+            # `placed` is the ground truth (the object rests on a goal receptacle when the place ended:
+            # success of subtask 1); the skill's own flag only sees its gripper near the place point.
+            rec = rec.replace(placed=rec.placed & jnp.where(ep.task == tasks.PICKPLACE, rec.success[1], True))
         return (rec, tr, ag) if self.trace else rec
 
     def compiled(self, rows: int):

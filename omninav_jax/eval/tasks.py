@@ -187,10 +187,44 @@ def _start_far(rng, starts, house, goal, min_dist):
     return starts[ok[0]] if ok else starts[int(np.argmax(d))]
 
 
-def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5):
+HEAD_CAMERA = (0.335, 0.35)   # m: the head camera's forward offset and height in the base frame (go2_x5.xml)
+
+
+def _segment_hits_box(p0, p1, lo, hi) -> np.ndarray:
+    """Whether segment p0 -> p1 (3,) passes through boxes [n, 3] (slab test, open at the segment's ends)."""
+    d = p1 - p0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (lo - p0) / d, (hi - p0) / d
+    tmin = np.where(d == 0, np.where((p0 >= lo) & (p0 <= hi), -np.inf, np.inf), np.minimum(t0, t1))
+    tmax = np.where(d == 0, np.where((p0 >= lo) & (p0 <= hi), np.inf, -np.inf), np.maximum(t0, t1))
+    enter, leave = tmin.max(-1), tmax.min(-1)
+    return (enter < leave) & (leave > 1e-3) & (enter < 1 - 1e-3)
+
+
+def in_line_of_sight(house, start, o) -> bool:
+    """Whether the head camera at base pose `start` (x, y, yaw) sees object slot o: a segment from the
+    camera to its centre or to a point 3/4 up its height is clear of every wall, piece of furniture and
+    other object box (the object's own box excluded). The head camera sits at 0.35 m, below most tops:
+    from a start that merely faces it an object on a table is often hidden by the table's edge or by its
+    neighbours."""
+    h = _np(house)
+    c, s = np.cos(start[2]), np.sin(start[2])
+    cam = np.array([start[0] + HEAD_CAMERA[0] * c, start[1] + HEAD_CAMERA[0] * s, HEAD_CAMERA[1]])
+    others = np.flatnonzero(h.obj_mask & (np.arange(h.obj_mask.shape[0]) != o))
+    lo = np.concatenate([h.wall_lo[h.wall_mask], h.furn_lo[h.furn_mask], h.obj_pos[others] - h.obj_half[others]])
+    hi = np.concatenate([h.wall_hi[h.wall_mask], h.furn_hi[h.furn_mask], h.obj_pos[others] + h.obj_half[others]])
+    for f in (0.0, 0.75):
+        p = h.obj_pos[o] + np.array([0.0, 0.0, f * h.obj_half[o, 2]])
+        if not _segment_hits_box(cam, p, lo, hi).any():
+            return True
+    return False
+
+
+def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int | None = None):
     """A start (x, y, yaw) among `starts` [n, 2] in the room of a goal instance, dmin..dmax (m) from its
-    footprint, facing its centre (the target in the initial view; pick-and-place level 1). None if no
-    start cell qualifies."""
+    footprint, facing its centre (the target in the initial view; pick-and-place level 1). With
+    `see_object` (an object slot), only starts with the object in the camera's line of sight
+    (`in_line_of_sight`). None if no start cell qualifies."""
     lo, hi = footprints(house)
     h = _np(house)
     d = box_distance(starts, lo[goal], hi[goal])                     # [n, goals]
@@ -205,11 +239,15 @@ def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5):
         for j in range(len(g)):
             if dmin <= d[i, j] <= dmax and room(p) == room(centre[j]) >= 0:
                 ok.append((i, j))
+    def pose(i, j):
+        c = centre[j] - starts[i]
+        return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
+
+    if see_object is not None:
+        ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object)]
     if not ok:
         return None
-    i, j = ok[rng.integers(len(ok))]
-    c = centre[j] - starts[i]
-    return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
+    return pose(*ok[rng.integers(len(ok))])
 
 
 def _surface_spot(rng, house: House, exclude_room: int, half) -> np.ndarray | None:
@@ -295,7 +333,30 @@ def _one(task, hi, house, starts, rng, level, config, max_events):
             schedule = schedule.add(0, o, after_subtask=1, new_pos=tuple(spot))
         start = _start_far(rng, starts, house, goals[0], 2.0)
     else:
-        raise NotImplementedError("pick-and-place episodes need the manipulation agent (issue 5, next step)")
+        obj, rec = _pickplace_pair(rng, house, cats)
+        o = obj - F
+        if (cats == cats[obj]).sum() == 1:
+            text, graph = object_goal_query(int(cats[obj]))
+        else:                      # another instance of the category: describe this one
+            text, graph = instance_query(house, obj)
+        goal_a = np.arange(n_truth) == obj
+        goal_b = (cats == cats[rec]) & (np.arange(n_truth) < F)
+        texts = [text.replace("find the", "pick up the", 1), f"place it on the {category_name(int(cats[rec]))}"]
+        queries = [graph, object_goal_query(int(cats[rec]))[1]]
+        goals = [goal_a, goal_b]
+        start = None
+        if level == 1:
+            # 0.8-1.3 m: at 64 x 48 a hand-sized object farther away covers a few pixels only, and
+            # the detector keeps the largest detections of a frame
+            start = facing_start(rng, starts, house, goal_a, 0.8, 1.3, see_object=o)
+            if start is not None:
+                yaw = float(start[2])
+        if start is None:          # level 2 / 3 (or no in-view start for level 1): out of view
+            start = _start_other_room(rng, starts, house, goal_a, int(house.obj_room[o]))
+        if level == 3:
+            spot = _nudge_on_support(rng, house, o)
+            if spot is not None:
+                schedule = schedule.add(0, o, within=DISTURB_WITHIN, new_pos=tuple(spot))
     query, goal = _pad_subtasks(queries, goals, n_truth)
     ep = Episode(house=jnp.int32(hi), start=jnp.asarray([start[0], start[1], yaw], jnp.float32),
                  task=jnp.int32(tid), level=jnp.int32(level if tid == PICKPLACE else 0),
@@ -303,6 +364,120 @@ def _one(task, hi, house, starts, rng, level, config, max_events):
     info = EpisodeInfo(house=hi, task=task, level=int(ep.level), texts=texts,
                        goals=[np.flatnonzero(g).tolist() for g in goals])
     return ep, info
+
+
+# Pick-and-place (paper, Long-Horizon Mobile Manipulation Tasks). The arm reaches up to ~0.8 m height at
+# <= 0.64 m forward (agent/manipulate.py's tests): objects and receptacles are preferred where it can work.
+MAX_TOP = 0.8             # m: preferred highest support / receptacle top
+MAX_PLACE_TOP = 0.65      # m: preferred highest receptacle top (the place point is the top + the object's
+                          # half height + 2 cm, and the arm's reach ends near 0.8 m)
+MAX_EDGE = 0.35           # m: preferred largest distance of the object's footprint from its support's edge
+MIN_HALF_Z = 0.04        # m: preferred least half height of the object (flat ones, books, remotes, plates, show
+                          # the head camera, below the top's height, a few pixels at most: never confirmed)
+DISTURB_WITHIN = 1.5      # m: level 3 moves the object when the base comes this close (xy)
+DISTURB_SHIFT = (0.3, 0.5)  # m: how far it is moved on its support
+
+
+def _edge_distance(house, o) -> float:
+    """xy distance from object slot o's footprint to the nearest edge of its support's top."""
+    h = _np(house)
+    f = int(h.obj_support[o])
+    lo, hi = h.obj_pos[o, :2] - h.obj_half[o, :2], h.obj_pos[o, :2] + h.obj_half[o, :2]
+    return float(min((lo - h.furn_lo[f, :2]).min(), (h.furn_hi[f, :2] - hi).min()))
+
+
+def _pickplace_pair(rng, house, cats) -> tuple[int, int]:
+    """(object truth index, receptacle truth index): a movable object on a surface (SURFACES) and a
+    surface piece of furniture of another category than its support (putting it back does not count as a
+    place). Preferred, in order: the object near its support's edge (MAX_EDGE) on a top the arm reaches
+    (MAX_TOP), not flat (MIN_HALF_Z), and every receptacle of the queried category (any counts) low enough
+    to place on (MAX_PLACE_TOP, then MAX_TOP); the constraints are dropped one by one if no pair meets
+    them, so every house with an object on furniture gives an episode."""
+    h = _np(house)
+    F = h.furn_mask.shape[0]
+    movable = vocabulary.movable_table()
+    surf = {vocabulary.category_id(c) for c in SURFACES}
+    objs = [F + o for o in np.flatnonzero(h.obj_mask) if h.obj_support[o] >= 0 and movable[h.obj_category[o]]]
+    if not objs:
+        objs = [F + o for o in np.flatnonzero(h.obj_mask)]
+    if not objs:
+        raise ValueError("pick-and-place: the house has no objects")
+    furn = [f for f in np.flatnonzero(h.furn_mask) if h.furn_category[f] in surf]
+    if not furn:
+        raise ValueError("pick-and-place: the house has no surface furniture (receptacle)")
+
+    def sup(i):
+        return int(h.obj_support[i - F])
+
+    def surface(i):
+        return sup(i) >= 0 and h.furn_category[sup(i)] in surf
+
+    def reach(i, f):
+        return surface(i) and h.furn_hi[sup(i), 2] <= MAX_TOP and h.furn_hi[f, 2] <= MAX_TOP
+
+    def workable(i, f):
+        return reach(i, f) and _edge_distance(house, i - F) <= MAX_EDGE and h.obj_half[i - F, 2] >= MIN_HALF_Z
+
+    def tops(f):                 # the receptacle query names a category: every instance of it counts
+        return h.furn_hi[np.flatnonzero(h.furn_mask & (h.furn_category == h.furn_category[f])), 2]
+
+    levels = [lambda i, f: workable(i, f) and tops(f).max() <= MAX_PLACE_TOP,
+              lambda i, f: workable(i, f) and tops(f).max() <= MAX_TOP, reach,
+              lambda i, f: surface(i), lambda i, f: True]
+    for ok in levels:
+        # the receptacle's category differs from the support's: putting it back does not count as a place
+        pairs = [(i, f) for i in objs for f in furn
+                 if f != sup(i) and (sup(i) < 0 or cats[f] != cats[sup(i)]) and ok(i, f)]
+        if pairs:
+            return tuple(int(v) for v in pairs[rng.integers(len(pairs))])
+    pairs = [(i, f) for i in objs for f in furn if f != sup(i)]
+    if not pairs:
+        raise ValueError("pick-and-place: no receptacle other than the object's support")
+    return tuple(int(v) for v in pairs[rng.integers(len(pairs))])
+
+
+def _room_of(house, xy) -> np.ndarray:
+    """Room index per point [n, 2] (-1 outside every room)."""
+    h = _np(house)
+    inside = np.all((np.asarray(xy)[:, None] >= h.room_lo[None]) & (np.asarray(xy)[:, None] <= h.room_hi[None]), -1)
+    inside &= h.room_mask[None]
+    return np.where(inside.any(-1), np.argmax(inside, -1), -1)
+
+
+def _start_other_room(rng, starts, house, goal, room):
+    """A start out of view of the goal: in another room than `room` if the house has one (at least 2 m
+    from the goal's footprint), else `_start_far` among all starts."""
+    other = starts[(_room_of(house, starts) != room) & (_room_of(house, starts) >= 0)]
+    if len(other):
+        return _start_far(rng, other, house, goal, 2.0)
+    return _start_far(rng, starts, house, goal, 2.0)
+
+
+def _nudge_on_support(rng, house, o) -> np.ndarray | None:
+    """A new centre for object slot o on its own support's top, DISTURB_SHIFT away in xy (level 3's
+    disturbance), inside the top by the object's half size; the farthest feasible shift under the
+    range's top if none reaches its bottom; None without a support."""
+    h = _np(house)
+    f = int(h.obj_support[o])
+    if f < 0:
+        return None
+    p, half = h.obj_pos[o], h.obj_half[o]
+    lo, hi = h.furn_lo[f, :2] + half[:2], h.furn_hi[f, :2] - half[:2]
+    if np.any(lo > hi):
+        return None
+    ang = rng.uniform(-np.pi, np.pi) + np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    best, best_d = None, -1.0
+    for r in (DISTURB_SHIFT[1], 0.5 * sum(DISTURB_SHIFT), DISTURB_SHIFT[0]):
+        for a in ang:
+            xy = p[:2] + r * np.array([np.cos(a), np.sin(a)])
+            if np.all(xy >= lo) and np.all(xy <= hi):
+                return np.array([xy[0], xy[1], p[2]], np.float32)
+    for a in ang:                      # no shift in range fits: the farthest point of the top on a ray
+        xy = np.clip(p[:2] + DISTURB_SHIFT[1] * np.array([np.cos(a), np.sin(a)]), lo, hi)
+        d = float(np.linalg.norm(xy - p[:2]))
+        if d > best_d:
+            best, best_d = xy, d
+    return np.array([best[0], best[1], p[2]], np.float32) if best_d > 0 else None
 
 
 def _distractor_target(rng, house, cats) -> int:

@@ -1,0 +1,12 @@
+# Experiment 4: pick-and-place (pick A, place it on B), levels 1 (A in the initial view), 2 (out of view),
+# 3 (disturbed: A moves 0.3-0.5 m on its support when the robot comes within 1.5 m); SR, step-wise SR
+# (alignment, grasp, place), recovery rate.
+task: pickplace
+methods: [omninav, okrobot_star, without_base_alignment, without_recovery]
+levels: [1, 2, 3]
+episodes: 1000
+max_steps: 500
+chunk_size: 1024
+seed: 0
+houses: {count: 64, seed: 4000, min_rooms: 3, max_rooms: 8}
+world: {head: [64, 48]}
