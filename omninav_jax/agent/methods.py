@@ -59,5 +59,9 @@ def stack(names, base: AgentParams | None = None) -> AgentParams:
     """Params of several methods stacked on a leading axis [M]."""
     if not names:
         raise ValueError("no methods given")
-    ps = [get(n, base) for n in names]
+    return stack_params([get(n, base) for n in names])
+
+
+def stack_params(ps) -> AgentParams:
+    """A list of AgentParams stacked on a leading axis (the rows' method axis)."""
     return jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *ps)

@@ -10,18 +10,8 @@ Host-side modules (NumPy only, except where noted):
 Submodules load on first attribute access (`omninav_jax.eval.metrics`), so importing the package pulls
 in neither jax, matplotlib nor wandb.
 """
-import importlib
+from .. import _lazy_getattr
 
-__all__ = ["config", "store", "metrics", "report", "logging"]
+__all__ = ["config", "store", "metrics", "report", "logging", "tasks", "rollout", "run"]
 
-
-def __getattr__(name):
-    # lazy submodule import (PEP 562); any submodule, including the rollout's, resolves this way
-    if name.startswith("_"):
-        raise AttributeError(name)
-    try:
-        return importlib.import_module(f"{__name__}.{name}")
-    except ModuleNotFoundError as e:
-        if e.name == f"{__name__}.{name}":
-            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-        raise
+__getattr__ = _lazy_getattr(__name__, {})   # any submodule, including the rollout's, resolves this way

@@ -16,7 +16,7 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ..agent import policy
+from ..agent import nav, policy
 from ..agent.params import AgentConfig, AgentParams
 from ..sim import perception as per
 from ..sim.camera import Image
@@ -98,7 +98,7 @@ class Rollout:
             obj = env.object_positions(es.pipeline_state)
             lo, hi = _footprints(ws.house, obj)
             s = jnp.clip(info["ended_subtask"], 0, S - 1)
-            d = _box_distance(base[:2], lo, hi)
+            d = nav.box_distance(base[:2], lo, hi)
             hit = jnp.any(ep.goal[s] & (d <= tasks.SUCCESS_DIST) & jnp.concatenate([ws.house.furn_mask, ws.present]))
             if cfg.manipulation:
                 hit = jnp.where(ep.task == tasks.PICKPLACE, _pickplace_hit(ep, ws, obj, s), hit)
@@ -190,8 +190,3 @@ def _footprints(house, obj_pos):
     lo = jnp.concatenate([house.furn_lo[:, :2], obj_pos[:, :2] - house.obj_half[:, :2]])
     hi = jnp.concatenate([house.furn_hi[:, :2], obj_pos[:, :2] + house.obj_half[:, :2]])
     return lo, hi
-
-
-def _box_distance(xy, lo, hi):
-    d = jnp.maximum(jnp.maximum(lo - xy, xy - hi), 0.0)
-    return jnp.sqrt(jnp.sum(d * d, -1))

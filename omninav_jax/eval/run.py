@@ -147,7 +147,7 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
         params = agent_methods.stack(names, base_params(config))
     else:
         names = [n for n, _ in variants]
-        params = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *[p for _, p in variants])
+        params = agent_methods.stack_params([p for _, p in variants])
     return Experiment(config=config, rollout=ro, episodes=eps, infos=infos, methods=names, params=params,
                       house_config=hc, bank=bank)
 
