@@ -78,11 +78,27 @@ def _dfloor(v, s):
     return jnp.where(s < 0, jnp.ceil(v) - 1.0, jnp.floor(v))
 
 
-def _count_le(a: Float[Array, "... k"], v: Float[Array, "... k"]) -> Int[Array, "... k"]:
-    """For each v[..., i], how many of the sorted a[..., :] are <= it (a batched searchsorted, side right)."""
-    k = a.shape[-1]
-    flat = jax.vmap(lambda aa, vv: jnp.searchsorted(aa, vv, side="right"))(a.reshape(-1, k), v.reshape(-1, k))
-    return flat.reshape(v.shape).astype(jnp.int32)
+def _count_crossings_le(first, s, g0, d, n_valid, num_slots: int, v):
+    """How many of one axis' crossing parameters t_k = (first + s k - g0) / d, k < n_valid, are <= v, per
+    query v [..., q]: the same count as a searchsorted of v in the sorted t_k (side right), without one.
+    t_k is increasing in k (exact lines, monotone rounding), so the analytic inverse k ~ (v d + g0 - first) s
+    is off by at most one; two corrections each way, on t_k recomputed by the very expression that made the
+    crossings (`segment_cells`), make the count exact for the stored floats."""
+    dd = jnp.where(d == 0, 1.0, d)[..., None]
+    first, s, g0 = first[..., None], s[..., None], g0[..., None]
+    n = n_valid[..., None]
+
+    def t_at(k):                                    # k int [..., q] -> t_k, float, the crossings' formula
+        return (first + s * k.astype(first.dtype) - g0) / dd
+
+    fin = jnp.isfinite(v)
+    est = jnp.floor((jnp.where(fin, v, 0.0) * dd + g0 - first) * s) + 1.0
+    c = jnp.clip(est, 0, n).astype(jnp.int32)
+    for _ in range(2):
+        c = jnp.where((c < n) & (t_at(c) <= v), c + 1, c)
+        c = jnp.where((c > 0) & (t_at(c - 1) > v), c - 1, c)
+    # v = +inf (a padding slot): every slot counts, the padding's +inf ones too, as searchsorted gives it
+    return jnp.where(fin, c, num_slots).astype(jnp.int32)
 
 
 def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slots: int):
@@ -122,13 +138,16 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
     # Parameter of the first crossing that has no slot; entries at or after it are dropped.
     t_cut = jnp.minimum(jnp.where(over_x, tx[..., -1], jnp.inf), jnp.where(over_y, ty[..., -1], jnp.inf))
     tx, okx, ty, oky = tx[..., :-1], okx[..., :-1], ty[..., :-1], oky[..., :-1]
+    # each axis' crossing lines (first line ahead, direction, start, delta, number of valid slots)
+    lines = [(jnp.where(s[..., a] < 0, jnp.ceil(g0[..., a]) - 1.0, jnp.floor(g0[..., a]) + 1.0), s[..., a],
+              g0[..., a], d[..., a], jnp.sum(ok, -1)) for a, ok in ((0, okx), (1, oky))]
     steps = jnp.arange(1, num_slots + 1, dtype=jnp.int32)
     st = start.astype(jnp.int32)
     si = s.astype(jnp.int32)
     # x-entry i: i + 1 steps in x, and one y step per y-crossing at t <= tx[i]; y-entries likewise.
     cx = jnp.stack([st[..., 0, None] + si[..., 0, None] * steps,
-                    st[..., 1, None] + si[..., 1, None] * _count_le(ty, tx)], -1)
-    cy = jnp.stack([st[..., 0, None] + si[..., 0, None] * _count_le(tx, ty),
+                    st[..., 1, None] + si[..., 1, None] * _count_crossings_le(*lines[1], num_slots, tx)], -1)
+    cy = jnp.stack([st[..., 0, None] + si[..., 0, None] * _count_crossings_le(*lines[0], num_slots, ty),
                     st[..., 1, None] + si[..., 1, None] * steps], -1)
     okx = okx & (tx < t_cut[..., None])
     oky = oky & (ty < t_cut[..., None])

@@ -1,0 +1,98 @@
+"""The sparse voxel map's sort-free merge, removal compaction and per-detection unique voxels, against
+NumPy (np.unique, a sorted dict merge) on random maps (hypothesis)."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from omninav_jax.memory import instances
+from omninav_jax.memory.instances import EMPTY_KEY, VoxelMap
+from omninav_jax.memory.params import MemoryConfig
+
+CFG = MemoryConfig(max_instances=6, max_voxels=64, voxel_slots=3, world_origin=(-1.0, -1.0, 0.0),
+                   world_extent=(2.0, 2.0, 1.0), voxel_size=0.25)
+V, L, M = 64, 3, 24
+
+
+def _map(rng, n_occ):
+    keys = np.sort(rng.choice(500, n_occ, replace=False)).astype(np.int32)
+    ids = np.full((V, L), -1, np.int32)
+    w = np.zeros((V, L), np.float32)
+    ids[:n_occ, 0] = rng.integers(0, 6, n_occ)
+    w[:n_occ, 0] = rng.integers(1, 5, n_occ)
+    k = np.full(V, np.iinfo(np.int32).max, np.int32)
+    k[:n_occ] = keys
+    return VoxelMap(keys=jnp.asarray(k), ids=jnp.asarray(ids), weight=jnp.asarray(w))
+
+
+_add = jax.jit(instances._add_to_voxels)
+_uniq = jax.jit(lambda pts, mask: instances._unique_voxels(pts, mask, instances._sorted_frame_keys(pts, CFG)))
+_rm = jax.jit(lambda om, died: instances.remove(om, died, CFG))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(0, V), st.integers(0, M))
+def test_add_merges_like_a_sorted_dict(seed, n_occ, n_new):
+    rng = np.random.default_rng(seed)
+    vox = _map(rng, n_occ)
+    new = np.unique(rng.choice(600, n_new, replace=False)).astype(np.int32) if n_new else np.zeros(0, np.int32)
+    ukeys = np.full(M, np.iinfo(np.int32).max, np.int32)
+    ukeys[:len(new)] = new
+    out, newly, overflow = _add(vox, jnp.asarray(ukeys), jnp.asarray(ukeys != EMPTY_KEY), jnp.int32(2))
+    # reference: a dict key -> {id: weight}; new keys inserted in ascending order while rows are free
+    ref = {int(k): {int(i): float(x) for i, x in zip(ids, w) if i >= 0}
+           for k, ids, w in zip(np.asarray(vox.keys)[:n_occ], np.asarray(vox.ids), np.asarray(vox.weight))}
+    free, dropped = V - n_occ, False
+    for k in new:
+        k = int(k)
+        if k in ref:
+            ref[k][2] = ref[k].get(2, 0.0) + 1.0
+        elif free > 0:
+            ref[k], free = {2: 1.0}, free - 1
+        else:
+            dropped = True
+    keys = np.asarray(out.keys)
+    n = len(ref)
+    np.testing.assert_array_equal(keys[:n], sorted(ref))
+    assert np.all(keys[n:] == EMPTY_KEY)
+    for row, k in enumerate(keys[:n]):
+        got = {int(i): float(x) for i, x in zip(np.asarray(out.ids)[row], np.asarray(out.weight)[row]) if i >= 0}
+        assert got == ref[int(k)]
+    assert np.all(np.asarray(out.ids)[n:] == -1) and np.all(np.asarray(out.weight)[n:] == 0)
+    assert bool(overflow) == dropped
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 1.0))
+def test_unique_voxels_as_np_unique(seed, p_mask):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-1.2, 1.2, (M, 3)).astype(np.float32)
+    pts[:, 2] = rng.uniform(-0.1, 1.1, M)
+    pts[rng.random(M) < 0.1] = np.nan
+    mask = rng.random(M) < p_mask
+    keys, inside = instances.voxel_keys(jnp.asarray(pts), CFG)
+    keys = np.where(mask & np.asarray(inside), np.asarray(keys), np.iinfo(np.int32).max)
+    ref_keys, first = np.unique(keys, return_index=True)
+    keep = ref_keys != EMPTY_KEY
+    uk, uv, up = _uniq(jnp.asarray(pts), jnp.asarray(mask))
+    n = int(keep.sum())
+    np.testing.assert_array_equal(np.asarray(uk)[:n], ref_keys[keep])
+    assert np.all(np.asarray(uk)[n:] == EMPTY_KEY) and int(np.sum(uv)) == n
+    np.testing.assert_array_equal(np.asarray(up)[:n], pts[first[keep]])
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(0, V))
+def test_remove_compacts_in_order(seed, n_occ):
+    rng = np.random.default_rng(seed)
+    om = instances.init(CFG)
+    om = om.replace(voxels=_map(rng, n_occ))
+    died = rng.random(6) < 0.4
+    out = _rm(om, jnp.asarray(died)).voxels
+    k, ids = np.asarray(om.voxels.keys)[:n_occ], np.asarray(om.voxels.ids)[:n_occ, 0]
+    survive = ~died[ids]
+    n = int(survive.sum())
+    np.testing.assert_array_equal(np.asarray(out.keys)[:n], k[survive])
+    np.testing.assert_array_equal(np.asarray(out.ids)[:n, 0], ids[survive])
+    assert np.all(np.asarray(out.keys)[n:] == EMPTY_KEY) and np.all(np.asarray(out.ids)[n:] == -1)
+    assert np.all(np.asarray(out.weight)[n:] == 0)
