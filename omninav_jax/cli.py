@@ -20,11 +20,17 @@ def main(argv=None) -> int:
     sh.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of `shell build` (see --help)")
     sub.add_parser("run", help="run an experiment config: tables, plots, wandb (resumable); "
                    "`omninav run --help` for its arguments")
+    sub.add_parser("viz", help="top-down video + summary PNG of one episode of a config; "
+                   "`omninav viz --help` for its arguments")
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["run"]:                     # its own parser, so `run --help` and overrides pass through
         from .eval import run as run_mod
 
         return int(run_mod.main(argv[1:]) or 0)
+    if argv[:1] == ["viz"]:
+        from .eval import viz
+
+        return int(viz.main(argv[1:]) or 0)
     a = ap.parse_args(argv)
     if a.cmd == "demo":
         from . import demo as demo_mod

@@ -1,11 +1,32 @@
+import gc
 import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "offline")
+# JAX's persistent compilation cache, in the checkout (git-ignored; a clean clone starts empty): a program
+# compiled by one test module is loaded, not recompiled, by another module, a subprocess or a notebook kernel
+# that builds the same program (tests/test_notebooks.py's notebooks reuse the rollouts of tests/eval/). The
+# environment variable reaches subprocesses and kernels; compiles under 1 s are not stored.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                      os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax_cache"))
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 # jit compiles dominate on 2 cores: keep example counts moderate and never time individual examples.
 settings.register_profile("ci", max_examples=40, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """After each test module, drop JAX's in-memory caches: a long session otherwise keeps every compiled
+    program (and its JIT code mappings) alive, and the suite's last modules failed to link code ("LLVM
+    compilation error: Cannot allocate memory", measured). Programs needed again come from the persistent
+    cache above."""
+    yield
+    import jax
+
+    jax.clear_caches()
+    gc.collect()

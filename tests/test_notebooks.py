@@ -90,3 +90,32 @@ def test_base_pose_landscape(tmp_path, monkeypatch):
     assert r["energy"] <= r["stage2"]["recorded_J"] + 1e-5
     assert r["energy"] <= r["map_min_at_heading"] + 1e-2, (r["energy"], r["map_min_at_heading"])
     assert r["reachable"] and r["clear"], r
+
+
+def test_ablations_objectnav(tmp_path, monkeypatch):
+    name = "ablations_objectnav.ipynb"
+    _committed_clean(name)
+    _, work, figures = _execute(name, tmp_path, monkeypatch)
+    assert figures >= 1, figures
+    r = json.loads((work / "ablations_objectnav_results.json").read_text())
+    assert r["size"] == "small"
+    assert r["methods"] == ["omninav", "without_progress", "without_dpa", "nearest_frontier", "semantic_prior_only"]
+    assert r["episodes"] == [2] * 5                         # every method ran every episode, in one program
+    for point, lo, hi, n in r["SR"]:
+        assert n == 2 and point in (0.0, 0.5, 1.0) and 0.0 <= lo <= point <= hi <= 1.0
+    assert (work / "ablations_small" / "results.md").exists()
+
+
+def test_dynamic_memory(tmp_path, monkeypatch):
+    name = "dynamic_memory.ipynb"
+    _committed_clean(name)
+    _, work, figures = _execute(name, tmp_path, monkeypatch)
+    assert figures >= 2, figures
+    r = json.loads((work / "dynamic_memory_results.json").read_text())
+    assert r["size"] == "small" and r["t_move"] is not None
+    # the test suite's relocation scenario (tests/eval/test_rollout.py): OmniNav passes, OmniNav* fails
+    assert r["success"][0] == [True, True] and r["success"][1][0] and not r["success"][1][1] and r["stopped"][1][1]
+    om, star = r["stale"]["omninav"], r["stale"]["omninav_star"]
+    assert om["dist_m"] < 0.5 and star["dist_m"] < 0.5          # the instance of the moved object, at its old place
+    assert om["steps_alive"] < om["steps_after"]                 # OmniNav's filter removed it ...
+    assert star["steps_alive"] == star["steps_after"]            # ... OmniNav* kept it to the end

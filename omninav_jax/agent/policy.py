@@ -289,6 +289,9 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     vx, wz = jnp.where(spinning, 0.0, vx), jnp.where(spinning, pn.w_max, wz)
     spin = jnp.where(spinning, state.spin - pn.w_max * DT, jnp.where(mode == EXPLORE, state.spin, 0.0))
 
+    # What the pictures show (eval.viz); unused outputs cost nothing under jit.
+    maps = dict(frontier=front, frontier_score=fs, cell_region=cell_region)
+
     # ---- subtask bookkeeping
     active = state.mode != DONE
     if config.manipulation:
@@ -296,13 +299,14 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
         # from any seen floor (behind walls, unexplored) count as occupied for its footprint check. Unknown
         # cells next to seen floor stay free: the low head camera leaves floor unseen along furniture edges,
         # exactly where a pick's endpoint stands.
-        return _step_manipulation(state, mem, base, num_subtasks, budget_out, key, params, config, ctx, arm_obs,
+        new, action, info = _step_manipulation(state, mem, base, num_subtasks, budget_out, key, params, config, ctx, arm_obs,
                                   occ | ~nav.dilate(trav, SEEN_FLOOR_CELLS), plan, dist, origin, dict(
                                       stop=stop, give_up=give_up, cand=cand, cand_uid=cand_uid, rejected=rejected,
                                       vlm_score=vlm_score, vlm_uid=vlm_uid, blocked=blocked, verify=verify,
                                       turned=turned, backoff=backoff, spin=spin, fcell=fcell, goal_age=goal_age,
                                       anchor=anchor, t_sub=t_sub, mode=mode, vx=vx, wz=wz, goal=goal, wp=wp,
                                       exhausted=exhausted, posterior=rb["posterior"], s_best=dec["s_best"]))
+        return new, action, dict(info, maps=maps)
     ended = active & (stop | give_up | budget_out)
     subtask = state.subtask + ended.astype(jnp.int32)
     finished = subtask >= num_subtasks
@@ -321,7 +325,7 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
                      overflow=state.overflow | mem.overflow)
     info = dict(ended=ended, stopped=ended & stop, gave_up=ended & give_up & ~stop, ended_subtask=state.subtask,
                 mode=mode, goal=goal, waypoint=wp, cand=cand, exhausted=exhausted, posterior=rb["posterior"],
-                s_best=dec["s_best"])
+                s_best=dec["s_best"], maps=maps)
     return new, action, info
 
 

@@ -121,7 +121,8 @@ class Rollout:
                            cand=info["cand"], exhausted=info["exhausted"], s_best=info["s_best"],
                            stopped=info["stopped"], ended=info["ended"], detections=jnp.sum(dets.valid),
                            instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0),
-                           manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"])
+                           manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"],
+                           **_trace_maps(ag, info, params, es2.info["events"]))
             return (es2, ag, rec), out
 
         (es, ag, rec), tr = jax.lax.scan(body, (es, ag, rec), jax.random.split(k_run, self.num_steps))
@@ -148,6 +149,29 @@ class Rollout:
         this = dataclasses.replace(self, ctx=_replicate(self.ctx, rep), perception=_replicate(self.perception, rep),
                                    captions=_replicate(self.captions, rep))
         return jax.jit(jax.vmap(this.episode), in_shardings=(sh, sh, sh), out_shardings=sh)
+
+
+TRACE_FRONTIERS = 16   # best-scored frontier cells kept per step in a trace
+
+
+def _trace_maps(ag: policy.AgentState, info: dict, params: AgentParams, ev: dict) -> dict:
+    """Per-step maps of a traced rollout, compactly (eval.viz draws them): the progress map (int8),
+    occupancy, the cell -> region map (int8), the region posterior, the frontier mask and the
+    TRACE_FRONTIERS best-scored frontier cells, the instances (xy, belief, category, validity) and the
+    world's events of the step."""
+    from ..memory import progress_map
+
+    mem, m = ag.memory, info["maps"]
+    inst = mem.objects.instances
+    fs = m["frontier_score"]
+    flat = jnp.where(m["frontier"], fs, -jnp.inf).reshape(-1)
+    top, idx = jax.lax.top_k(flat, TRACE_FRONTIERS)
+    cells = jnp.stack(jnp.unravel_index(idx, fs.shape), -1).astype(jnp.int16)
+    return dict(progress=mem.progress.state, occupied=progress_map.occupied(mem.progress, params.memory),
+                cell_region=m["cell_region"].astype(jnp.int8), posterior=info["posterior"],
+                frontier=m["frontier"], frontier_cells=cells, frontier_scores=top,
+                inst_xy=inst.centroid[:, :2], inst_belief=inst.belief, inst_category=inst.category,
+                inst_valid=inst.valid, events={k: v for k, v in ev.items()})
 
 
 def _manip_record(ag: policy.AgentState) -> dict:

@@ -6,7 +6,9 @@ compiled, vmapped rollout, on constructed episodes with real outcomes:
   passed by OmniNav, whose persistence filter removes the stale instance, and failed by OmniNav*, which
   trusts its memory and stops at the old place;
 - determinism: the same rows give the same records; a method's row gives the same record whether the
-  batch holds other methods or only that one.
+  batch holds other methods or only that one;
+- pictures (eval.viz) of the traced relocation episode: one video frame a step, the trajectory drawn where
+  the base went, the relocation event shown.
 
 One compiled program (2 rows, 32 x 24 head depth, small memory) serves every test (~2-3 min to compile on
 2 CPU cores)."""
@@ -18,13 +20,12 @@ import numpy as np
 
 from omninav_jax.agent import methods, policy
 from omninav_jax.agent.params import AgentConfig
-from omninav_jax.eval import tasks
+from omninav_jax.eval import scenarios, viz
 from omninav_jax.eval.rollout import Rollout
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
 from omninav_jax.sim import env as wenv
-from omninav_jax.sim import events, houses, perception as per, world
-from omninav_jax.text import vocabulary
+from omninav_jax.sim import houses, perception as per, world
 from stand_ins import fake_encode
 
 HC = houses.HouseConfig(min_rooms=2, max_rooms=2)
@@ -42,26 +43,8 @@ RO = Rollout(env=ENV, config=CFG,
              ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
                                 arm_home=ENV._data0.qpos[jnp.asarray(ENV.template.qpos_arm)]),
              perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=STEPS,
-             num_steps=2 * STEPS)
+             num_steps=2 * STEPS, trace=True)
 RUN = RO.compiled(2)
-
-
-def house(i):
-    return jax.tree.map(lambda x: np.asarray(x[i]), BANK)
-
-
-def free_cells(hi):
-    """Centres of the free cells (robot clearance) of house `hi`: candidate starts."""
-    cells = np.argwhere(tasks.free_grid(house(hi), HC))
-    return np.asarray(HC.world_origin) + (cells + 0.5) * HC.cell_size
-
-
-def episode(hi, start, queries, goals, schedule=None):
-    n_truth = len(tasks.truth_categories(house(hi)))
-    q, g = tasks._pad_subtasks(queries, goals, n_truth)
-    return tasks.Episode(house=jnp.int32(hi), start=jnp.asarray(start, jnp.float32), task=jnp.int32(tasks.DYNAMIC),
-                         level=jnp.int32(0), num_subtasks=jnp.int32(len(queries)), query=q, goal=jnp.asarray(g),
-                         schedule=schedule if schedule is not None else events.Schedule.empty(4))
 
 
 def rows(eps, names):
@@ -70,68 +53,21 @@ def rows(eps, names):
 
 
 @functools.lru_cache(maxsize=None)
-def run(key):
-    """Cached runs by scenario name (each test reads the records it needs)."""
+def traced(key):
+    """Cached runs by scenario name: (records, per-step traces) on the host."""
     ep, names = SCENARIOS[key]()
-    return jax.tree.map(np.asarray, RUN(*rows(ep, names)))
+    rec, tr, _ = RUN(*rows(ep, names))
+    return jax.tree.map(np.asarray, rec), jax.tree.map(np.asarray, tr)
 
 
-def in_view():
-    """The first house / furniture category (sofa, bed, table) with a start 1.2-2.5 m away facing it."""
-    rng = np.random.default_rng(0)
-    for hi in range(len(SEEDS)):
-        cats = tasks.truth_categories(house(hi))
-        for name in ("sofa", "bed", "table"):
-            goal = cats == vocabulary.category_id(name)
-            st = tasks.facing_start(rng, free_cells(hi), house(hi), goal) if goal.any() else None
-            if st is not None:
-                return episode(hi, st, [tasks.object_goal_query(vocabulary.category_id(name))[1]], [goal])
-    raise AssertionError("no in-view ObjectNav start in the test houses")
-
-
-def relocation():
-    """Subtask 1: go to a piece of furniture (unique category) holding a movable object of a unique
-    category; the object is then moved onto the floor elsewhere, >= 2.2 m away; subtask 2 asks for
-    the object. OmniNav* trusts the instance it mapped in subtask 1."""
-    rng = np.random.default_rng(1)
-    for hi in range(len(SEEDS)):
-        h = house(hi)
-        cats = tasks.truth_categories(h)
-        F = h.furn_mask.shape[0]
-        free = tasks.free_grid(h, HC)
-        for o in np.flatnonzero(h.obj_mask):
-            sup = h.obj_support[o]
-            if (sup < 0 or (cats == h.obj_category[o]).sum() != 1 or (cats == cats[sup]).sum() != 1
-                    or h.obj_half[o].min() < 0.1 or h.furn_hi[sup, 2] > 0.8):      # big enough to detect at 32 x 24
-                continue
-            goal1 = cats == cats[sup]
-            st = tasks.facing_start(rng, free_cells(hi), h, goal1)
-            if st is None:
-                continue
-            # A free floor cell inside a room, 2.2-4 m from the support's footprint: the robot ends subtask
-            # 1 within 0.9 m of that footprint, so it then stands > 1.1 m from the new place.
-            cells = np.argwhere(free)
-            xy = np.asarray(HC.world_origin) + (cells + 0.5) * HC.cell_size
-            rlo, rhi = h.room_lo[h.room_mask], h.room_hi[h.room_mask]
-            inside = np.any(np.all((xy[:, None] > rlo + 0.5) & (xy[:, None] < rhi - 0.5), -1), -1)
-            flo, fhi = tasks.footprints(h)
-            d = tasks.box_distance(xy, flo[sup][None], fhi[sup][None])[:, 0]
-            ok = inside & (d >= 2.2) & (d <= 4.0)
-            if not ok.any():
-                continue
-            dest = xy[np.flatnonzero(ok)[np.argmin(np.abs(d[ok] - 2.5))]]
-            sched = events.Schedule.empty(4).add(0, int(o), after_subtask=1,
-                                                 new_pos=(dest[0], dest[1], float(h.obj_half[o, 2])))
-            q1 = tasks.object_goal_query(int(cats[sup]))[1]
-            q2 = tasks.object_goal_query(int(h.obj_category[o]))[1]
-            return episode(hi, st, [q1, q2], [goal1, np.arange(len(cats)) == F + o], sched)
-    raise AssertionError("no relocation scenario in the test houses")
+def run(key):
+    return traced(key)[0]
 
 
 SCENARIOS = {
-    "in_view": lambda: ([in_view(), in_view()], ["omninav", "nearest_frontier"]),
-    "relocation": lambda: ([relocation(), relocation()], ["omninav", "omninav_star"]),
-    "relocation_alone": lambda: ([relocation(), relocation()], ["omninav", "omninav"]),
+    "in_view": lambda: ([scenarios.in_view(BANK, HC)] * 2, ["omninav", "nearest_frontier"]),
+    "relocation": lambda: ([scenarios.relocation(BANK, HC)] * 2, ["omninav", "omninav_star"]),
+    "relocation_alone": lambda: ([scenarios.relocation(BANK, HC)] * 2, ["omninav", "omninav"]),
 }
 
 
@@ -157,6 +93,32 @@ def test_rows_are_independent_of_batch_company():
 
 
 def test_same_rows_same_records():
-    a = jax.tree.map(np.asarray, RUN(*rows(*SCENARIOS["in_view"]())))
-    b = run("in_view")
-    jax.tree.map(np.testing.assert_array_equal, a, b)
+    rec, tr, _ = RUN(*rows(*SCENARIOS["in_view"]()))
+    a = jax.tree.map(np.asarray, (rec, tr))
+    jax.tree.map(np.testing.assert_array_equal, a, traced("in_view"))
+
+
+def test_viz_of_the_relocation_episode(tmp_path):
+    from PIL import Image
+
+    rec, tr = traced("relocation")
+    row = jax.tree.map(lambda x: x[0], tr)                     # OmniNav's row
+    ep = SCENARIOS["relocation"]()[0][0]
+    lg = viz.logged_from(row, jax.tree.map(lambda x: x[0], rec), CFG.memory, np.asarray(ep.query.target), "test")
+    ended = np.flatnonzero(row["mode"] == policy.DONE)
+    assert lg.num_steps == (ended[0] + 1 if ended.size else row["mode"].shape[0])
+    n = viz.write_video(lg, tmp_path / "ep.gif", px=120)
+    gif = Image.open(tmp_path / "ep.gif")
+    assert n == lg.num_steps == gif.n_frames
+    assert any("relocated" in viz._events(row, t) for t in range(lg.num_steps))
+    img = viz.summary_png(lg, tmp_path / "ep.png", px=400)
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "ep.png"))[..., :3], img)
+    # the trajectory: pure red pixels at (or next to) the base positions, none far from the path
+    red = (img[..., 0] == 255) & (img[..., 1] == 0) & (img[..., 2] == 0)
+    pix = np.round(viz.world_to_pixel(lg, row["base"][:lg.num_steps, :2], img.shape)).astype(int)
+    pix = np.clip(pix, 1, np.array(img.shape[:2]) - 2)
+    near = np.array([red[r - 1:r + 2, c - 1:c + 2].any() for r, c in pix])
+    assert near.mean() > 0.95, near.mean()
+    rr, cc = np.nonzero(red)
+    d = np.min(np.hypot(rr[:, None] - pix[None, :, 0], cc[:, None] - pix[None, :, 1]), 1)
+    assert d.max() <= 4 and red.sum() > 50

@@ -22,10 +22,13 @@ SCRIPT = textwrap.dedent("""
     cfg = cfg_mod.validate(raw)
     run_mod.caption_table = lambda: per.CaptionTable.build(fake_encode)
     exp, fn = run_mod._program(cfg, cfg["chunk_size"])
-    ep, pr, keys, e, k = exp.rows(np.arange(exp.num_rows))
-    rec = fn(ep, pr, keys)
-    devices = sorted(d.id for d in rec.success.sharding.device_set)
-    out = {f: np.asarray(getattr(rec, f)).tolist() for f in ("success", "steps", "path_length", "start_xy")}
+    recs = []
+    for lo in range(0, exp.num_rows, cfg["chunk_size"]):           # rows are independent: chunks concatenate
+        ep, pr, keys, e, k = exp.rows(np.arange(lo, lo + cfg["chunk_size"]))
+        recs.append(fn(ep, pr, keys))
+    devices = sorted(d.id for d in recs[0].success.sharding.device_set)
+    out = {f: np.concatenate([np.asarray(getattr(r, f)) for r in recs]).tolist()
+           for f in ("success", "steps", "path_length", "start_xy")}
     print(json.dumps({"devices": devices, "n": len(jax.devices()), "rec": out}))
 """)
 
@@ -39,8 +42,10 @@ def run(raw, devices):
 
 
 def test_four_devices_share_the_batch_and_give_the_single_device_table(tmp_path):
-    raw = dict(RAW, chunk_size=4, out=str(tmp_path / "x"), max_steps=12)
-    four, one = run(raw, 4), run(raw, 1)
+    # 4 rows (2 episodes x 2 methods) in one chunk over 4 devices; on 1 device in chunks of 2 rows: the
+    # program of tests/eval/test_run_resume.py, which the persistent compilation cache then supplies.
+    raw = dict(RAW, chunk_size=4, out=str(tmp_path / "x"))
+    four, one = run(raw, 4), run(dict(raw, chunk_size=2), 1)
     assert four["n"] == 4 and four["devices"] == [0, 1, 2, 3]
     assert one["n"] == 1 and one["devices"] == [0]
     for f, v in four["rec"].items():
