@@ -335,9 +335,12 @@ SEEN_FLOOR_CELLS = 3    # cells (0.3 m): see `step`, the skill's occupancy
 OBSTACLE_RADIUS = 1.5   # m: memory points this close (xy) to the target feed the endpoint search (its PSO box)
 PLACE_INSET = 0.1       # m: the place point lies this far past the receptacle's face nearest the robot
                         # (0.2 m put a 0.72 m cabinet top out of the arm's reach: IK failed, measured)
-PLACE_CLEAR = 0.03      # m: the held object is released this far above its resting height (the receptacle's
-                        # memory box top lies up to ~2 cm under the true top)
+PLACE_CLEAR = 0.0       # m: release height above contact. The grasp point goes to the receptacle's memory top +
+                        # the grasp's height above the support (held_half_height): the object's bottom meets the
+                        # top (the memory tops' errors cancel to ~1 cm). A clearance costs reach: the place over a
+                        # 0.72 m cabinet succeeds at 0, fails alignment at +1 cm (the shell's top; measured)
 MIN_HALF, MAX_HALF, DEFAULT_HALF = 0.01, 0.2, 0.05   # m: clamp of the held object's half height
+SUPPORT_RADIUS = 0.4    # m: a memory box this close (xy) under a picked object's centroid may be its support
 
 
 def skill_inputs(mem: MemoryState, target: Float[Array, "3"], exclude, occupied, navigable, origin,
@@ -398,15 +401,21 @@ def place_point(lo: Float[Array, "3"], hi: Float[Array, "3"], base_xy: Float[Arr
 
 
 def held_half_height(inst, c) -> Float[Array, ""]:
-    """Half height (m) of instance slot c, for the place height: its centroid's height above the highest
-    memory box top under it (its support), else half its own box's height; clamped to
-    [MIN_HALF, MAX_HALF]. Why not its own box: the low head camera sees a small object's upper part only
-    (measured: a mug's box gave 3.3 cm for a true 6.2 cm), and a release whose bottom is under the
-    receptacle's top drops the object to the floor."""
+    """Height (m) of instance slot c's centroid above its support, for the place height: above the
+    highest memory box top that lies below the centroid with its xy footprint within SUPPORT_RADIUS of the
+    centroid's xy, else half the slot's own box height; clamped to [MIN_HALF, MAX_HALF].
+
+    The pick grasps at the centroid, so this is the grasp point's height above the support: released at
+    that height above the receptacle's top (+ PLACE_CLEAR), the object's bottom meets the receptacle's top
+    whatever part of it the memory saw. Why not its own box: the low head camera sees a small object's upper
+    part only (measured: a mug's box gave 3.3 cm for a true 6.2 cm, and its centroid lay 3 cm above the true
+    centre), and a release whose bottom is under the receptacle's top drops the object to the floor. Why a
+    radius and not containment: a table's memory box is a slab along the face the camera saw (its top is
+    right, its footprint is not), and the object stands behind that face (measured: 0.15 m)."""
     n = inst.valid.shape[0]
     p = inst.centroid[c]
-    under = (inst.valid & (jnp.arange(n) != c) & jnp.all(p[:2] >= inst.bbox_min[:, :2], -1)
-             & jnp.all(p[:2] <= inst.bbox_max[:, :2], -1) & (inst.bbox_max[:, 2] < p[2]))
+    gap = nav.box_distance(p[:2], inst.bbox_min[:, :2], inst.bbox_max[:, :2])
+    under = inst.valid & (jnp.arange(n) != c) & (gap <= SUPPORT_RADIUS) & (inst.bbox_max[:, 2] < p[2])
     top = jnp.max(jnp.where(under, inst.bbox_max[:, 2], -jnp.inf))
     own = 0.5 * (inst.bbox_max[c, 2] - inst.bbox_min[c, 2])
     h = jnp.where(jnp.any(under), p[2] - top, own)

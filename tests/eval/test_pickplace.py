@@ -102,11 +102,10 @@ def test_level1_episode_is_sampled_in_view_and_graspable():
     assert not np.asarray(ep.schedule.slot >= 0).any()
 
 
-def test_omninav_picks_carries_and_runs_the_place_end_to_end():
-    """The pick succeeds end to end and the object is carried to a receptacle, where the place skill
-    runs. The place itself does not yet succeed in this episode (the mug is released over the cabinet
-    but below its top and falls to the floor): the Record's `placed` is the ground truth, so it must
-    agree with subtask 1's success whatever the skill's own flag says."""
+def test_omninav_picks_carries_and_places_end_to_end():
+    """The pick succeeds end to end, the object is carried to a receptacle, and the place skill puts it on
+    the receptacle's top: the Record's `placed` is the ground truth (the object rests on a goal receptacle),
+    and it agrees with subtask 1's success."""
     rec, tr, ag = run("omninav")
     ep, info = level1_episode()
     F = house().furn_mask.shape[0]
@@ -136,7 +135,10 @@ def test_omninav_picks_carries_and_runs_the_place_end_to_end():
     for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.OPEN, M.RETRACT):
         assert (phases[place] == ph).any(), (M.PHASE_NAMES[ph], summary)
     assert rec.ended[1] and rec.place_reached
-    assert bool(rec.placed) == bool(rec.success[1]), "placed is the ground truth"
+    assert rec.placed and rec.success[1], "the object rests on the receptacle"
+    rc = np.array(info.goals[1])
+    top = house().furn_hi[rc, 2]
+    assert np.isclose(rec.obj_pos[o, 2], top + house().obj_half[o, 2], atol=1e-4).any()
     assert rec.anomalies >= rec.resolved >= 0
 
 
@@ -219,6 +221,12 @@ def test_place_point_and_skill_inputs_from_memory():
                     bbox_max=mi.bbox_max.at[0].set([1.05, 1.05, 0.63]).at[1].set([1.5, 1.5, 0.52]))
     assert abs(float(policy.held_half_height(mi, 0)) - 0.08) < 1e-5
     assert abs(float(policy.held_half_height(mi.replace(valid=mi.valid.at[1].set(False)), 0)) - 0.03) < 1e-5
+    # a support seen only as a slab along its front face (footprint 0.15 m from the centroid) still counts;
+    # one 0.5 m away does not
+    slab = mi.replace(bbox_min=mi.bbox_min.at[1].set([0.5, 0.7, 0.0]), bbox_max=mi.bbox_max.at[1].set([1.5, 0.85, 0.52]))
+    assert abs(float(policy.held_half_height(slab, 0)) - 0.08) < 1e-5
+    far = mi.replace(bbox_min=mi.bbox_min.at[1].set([0.5, 0.0, 0.0]), bbox_max=mi.bbox_max.at[1].set([1.5, 0.5, 0.52]))
+    assert abs(float(policy.held_half_height(far, 0)) - 0.03) < 1e-5
     # a non-finite target masks every point
     _, msk, *_ = policy.skill_inputs(mem, jnp.array([np.nan, 1.0, 0.5]), -1, occ, ~occ, origin, CFG)
     assert not bool(jnp.any(msk))
