@@ -137,37 +137,14 @@ def id_probability(voxels: VoxelMap, rows: Int[Array, "m"], found: Bool[Array, "
     return jnp.einsum("ml,mln->mn", prob, onehot)
 
 
-def _compact(keep: Bool[Array, "m"], values, fill, size: int | None = None):
-    """Stable compaction: the kept entries of `values` (leading axis m) first, in order, then `fill`.
-    `size` (default m) is the output length; kept entries beyond it are dropped."""
-    size = keep.shape[0] if size is None else size
-    pos = jnp.where(keep, jnp.cumsum(keep) - 1, size)
-    out = jnp.full((size,) + values.shape[1:], fill, values.dtype)
-    return out.at[pos].set(values, mode="drop")
-
-
-def _sorted_frame_keys(pts, config):
-    """Voxel keys of a frame's points, sorted once per frame: (order, sorted keys, sorted inside-mask)."""
+def _unique_voxels(pts, pmask, config):
+    """Unique voxel keys of the masked points (padded with EMPTY_KEY) and one representative point each."""
     keys, inside = voxel_keys(pts, config)
-    order = jnp.argsort(keys, stable=True)
-    return order, keys[order], inside[order]
-
-
-def _unique_voxels(pts, pmask, frame_keys):
-    """Unique voxel keys of the masked points, ascending, padded with EMPTY_KEY, and one representative
-    point each: the first (lowest-index) masked point in the voxel, as `jnp.unique(..., return_index=True)`
-    gives it. Uses the frame's keys sorted once (`_sorted_frame_keys`), so no sort per detection: within a
-    run of equal keys the stable order keeps pixel order, and the first masked member of each run is kept."""
-    order, skeys, sinside = frame_keys
-    m = skeys.shape[0]
-    ok = pmask[order] & sinside
-    idx = jnp.arange(m)
-    run = jnp.searchsorted(skeys, skeys, side="left")                 # start of each entry's run of equal keys
-    first = jnp.full(m, m, jnp.int32).at[run].min(jnp.where(ok, idx, m).astype(jnp.int32))
-    keep = ok & (first[run] == idx)
-    ukeys = _compact(keep, skeys, EMPTY_KEY)
-    rep = _compact(keep, order.astype(jnp.int32), 0)
-    return ukeys, ukeys != EMPTY_KEY, pts[rep]
+    keys = jnp.where(pmask & inside, keys, EMPTY_KEY)
+    m = keys.shape[0]
+    ukeys, first = jnp.unique(keys, size=m, fill_value=EMPTY_KEY, return_index=True)
+    uvalid = ukeys != EMPTY_KEY
+    return ukeys, uvalid, pts[jnp.clip(first, 0, m - 1)]
 
 
 def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma):
@@ -195,20 +172,13 @@ def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma):
     rank = jnp.cumsum(is_new) - 1
     take = is_new & (rank < n_free)
     overflow = jnp.any(is_new & ~take)
-    # Merge the taken keys (ascending, as `ukeys` is) into the sorted map without a sort: an old row moves
-    # down by the number of new keys below it, a new key lands after the old keys at or below it. Free
-    # rows (EMPTY_KEY, at the end) pushed past V are dropped; there are at least as many as keys taken.
     m = ukeys.shape[0]
-    nk = _compact(take, ukeys, EMPTY_KEY)
-    pos_old = jnp.arange(v) + jnp.searchsorted(nk, voxels.keys, side="left")
-    pos_new = jnp.where(nk != EMPTY_KEY, jnp.arange(m) + jnp.searchsorted(voxels.keys, nk, side="right"), v)
-    keys = jnp.full(v, EMPTY_KEY, jnp.int32).at[pos_old].set(voxels.keys, mode="drop")
-    keys = keys.at[pos_new].set(nk, mode="drop")
-    ids = jnp.full((v, l), -1, jnp.int32).at[pos_old].set(voxels.ids, mode="drop")
-    ids = ids.at[pos_new, 0].set(gamma, mode="drop")
-    weight = jnp.zeros((v, l), jnp.float32).at[pos_old].set(voxels.weight, mode="drop")
-    weight = weight.at[pos_new, 0].set(1.0, mode="drop")
-    voxels = VoxelMap(keys=keys, ids=ids, weight=weight)
+    all_keys = jnp.concatenate([voxels.keys, jnp.where(take, ukeys, EMPTY_KEY)])
+    new_ids = jnp.full((m, l), -1, jnp.int32).at[:, 0].set(jnp.where(take, gamma, -1))
+    new_w = jnp.zeros((m, l), jnp.float32).at[:, 0].set(jnp.where(take, 1.0, 0.0))
+    order = jnp.argsort(all_keys, stable=True)[:v]
+    voxels = VoxelMap(keys=all_keys[order], ids=jnp.concatenate([voxels.ids, new_ids])[order],
+                      weight=jnp.concatenate([voxels.weight, new_w])[order])
     newly = (found & ~in_slot) | take
     return voxels, newly, overflow
 
@@ -234,13 +204,12 @@ def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
     return points, point_valid, n_seen + new_mask.sum().astype(jnp.int32)
 
 
-def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, params: MemoryParams,
-              config: MemoryConfig):
+def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, t, key, params: MemoryParams, config: MemoryConfig):
     mask, category, embedding, attributes, valid = det
     n = config.max_instances
     inst = omap.instances
     pmask = mask.reshape(-1) & frame_valid
-    ukeys, uvalid, upts = _unique_voxels(frame_pts, pmask, frame_keys)
+    ukeys, uvalid, upts = _unique_voxels(frame_pts, pmask, config)
     n_vox = uvalid.sum()
     usable = (valid & (pmask.sum() >= params.min_detection_points) & (n_vox > 0)
               & (category >= 0) & (category < config.num_categories))
@@ -313,11 +282,10 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth)).reshape(-1, 3)
     fvalid = frame.valid.reshape(-1)
     keys = jax.random.split(key, d)
-    fkeys = _sorted_frame_keys(pts, config)
 
     def body(m, xs):
         det, k = xs
-        return _fuse_one(m, det, pts, fvalid, fkeys, t, k, params, config)
+        return _fuse_one(m, det, pts, fvalid, t, k, params, config)
 
     xs = ((detections.mask, detections.category.astype(jnp.int32), detections.embedding,
            detections.attributes, detections.valid), keys)
@@ -330,10 +298,9 @@ def remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> Obj
     gone = (vox.ids >= 0) & died[jnp.clip(vox.ids, 0)]
     ids = jnp.where(gone, -1, vox.ids)
     weight = jnp.where(gone, 0.0, vox.weight)
-    # Voxels left with no entry are freed; the rest keep their (sorted) order, free rows go to the end.
-    keep = jnp.any(ids >= 0, -1) & (vox.keys != EMPTY_KEY)
-    vox = VoxelMap(keys=_compact(keep, vox.keys, EMPTY_KEY), ids=_compact(keep, ids, -1),
-                   weight=_compact(keep, weight, 0.0))
+    keys = jnp.where(jnp.any(ids >= 0, -1), vox.keys, EMPTY_KEY)     # voxels left with no entry are freed
+    order = jnp.argsort(keys, stable=True)
+    vox = VoxelMap(keys=keys[order], ids=ids[order], weight=weight[order])
     fresh = _empty_instances(config)
     inst = jax.tree.map(lambda f, e: jnp.where(died.reshape(died.shape + (1,) * (f.ndim - 1)), e, f),
                         omap.instances, fresh)

@@ -1,4 +1,4 @@
-"""The sparse voxel map's sort-free merge, removal compaction and per-detection unique voxels, against
+"""The sparse voxel map's insertion merge, removal compaction and per-detection unique voxels, against
 NumPy (np.unique, a sorted dict merge) on random maps (hypothesis)."""
 import jax
 import jax.numpy as jnp
@@ -26,7 +26,7 @@ def _map(rng, n_occ):
 
 
 _add = jax.jit(instances._add_to_voxels)
-_uniq = jax.jit(lambda pts, mask: instances._unique_voxels(pts, mask, instances._sorted_frame_keys(pts, CFG)))
+_uniq = jax.jit(lambda pts, mask: instances._unique_voxels(pts, mask, CFG))
 _rm = jax.jit(lambda om, died: instances.remove(om, died, CFG))
 
 
