@@ -6,7 +6,8 @@ of the rollout (`Rollout(trace=True)`; `rollout._trace_maps` lists what is logge
 
 Each frame shows the agent's own maps: the progress map (Unknown dark, Observed blue-grey, Explored
 light), occupancy (black), cells tinted by their region's posterior P(ξ_r | M_t, Q) (yellow = likely),
-frontier cells (cyan) with the best-scored ones ringed, memory instances (circles; opacity = persistence
+frontier cells (cyan) with the TRACE_FRONTIERS best-scored ones ringed, coloured by score (cyan low → magenta
+high, Eq. frontier_score), memory instances (circles; opacity = persistence
 belief, red ring = the target category), the trajectory so far (pure red), the base, the current goal
 (yellow star) and the step's events (relocation, grasp, release, slip, recovery) in the title.
 The episode is re-run from its config and index, so the pictures show exactly the run of `omninav run`
@@ -135,6 +136,7 @@ def _events(tr: dict, t: int) -> str:
 
 def draw(ax, lg: Logged, t: int, trail_to: int | None = None, annotate: bool = True):
     """Draw step t onto a matplotlib axes (its limits are `lg.view`)."""
+    import matplotlib
     tr = lg.trace
     gx, gy = tr["progress"].shape[1:]
     x0, y0 = lg.origin
@@ -148,7 +150,10 @@ def draw(ax, lg: Logged, t: int, trail_to: int | None = None, annotate: bool = T
     ok = np.isfinite(tr["frontier_scores"][t])
     if np.any(ok):
         best = lg.origin + (np.asarray(tr["frontier_cells"][t])[ok].astype(float) + 0.5) * cs
-        ax.scatter(best[:, 0], best[:, 1], s=30, facecolors="none", edgecolors="tab:blue", linewidths=0.8)
+        sc = np.asarray(tr["frontier_scores"][t])[ok]
+        span = max(float(sc.max() - sc.min()), 1e-9)
+        ax.scatter(best[:, 0], best[:, 1], s=30, facecolors="none", linewidths=0.9,
+                   edgecolors=matplotlib.colormaps["cool"]((sc - sc.min()) / span))
     valid = np.asarray(tr["inst_valid"][t])
     sub = int(np.clip(tr["subtask"][t], 0, len(lg.target_category) - 1))
     for i in np.flatnonzero(valid):
