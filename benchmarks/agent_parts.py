@@ -24,13 +24,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, record, table  # noqa: E402
 
-from omninav_jax import geometry  # noqa: E402
 from omninav_jax.agent import nav, policy  # noqa: E402
 from omninav_jax.eval import config as cfg_mod  # noqa: E402
 from omninav_jax.eval import run as run_mod  # noqa: E402
 from omninav_jax.memory import instances, persistence, progress_map, scene_graph  # noqa: E402
 from omninav_jax.memory import step as memory_step  # noqa: E402
-from omninav_jax.search import frontier, geodesic, region_belief  # noqa: E402
+from omninav_jax.search import frontier, geodesic  # noqa: E402
 from omninav_jax.sim import perception as per  # noqa: E402
 from omninav_jax.sim.camera import Image  # noqa: E402
 from omninav_jax.text.embedding import hash_encode  # noqa: E402
@@ -86,13 +85,11 @@ def main(argv=None):
     def mem_update(ag, frame, d, k, p):
         return memory_step.update(ag.memory, frame, d, k, p.memory, mc)
 
-    def mem_parts(ag, frame, d, k, p):
-        """memory.update's stages on their own (the same inputs as step.update gives them)."""
+    def mem_persistence(ag, frame, p):
         st = ag.memory
         inst = st.objects.instances
-        per_ = persistence.update(inst.belief, inst.valid, inst.points, inst.point_valid, inst.category,
+        return persistence.update(inst.belief, inst.valid, inst.points, inst.point_valid, inst.category,
                                   inst.last_check, st.t, frame, p.memory)
-        return per_
 
     def mem_remove(ag, p):
         died = ag.memory.objects.instances.valid & (jnp.arange(mc.max_instances) % 7 == 0)
@@ -111,33 +108,19 @@ def main(argv=None):
                                   progress_map.occupied(mem.progress, p.memory), p.memory, mc)
 
     def planning(ag, base, p):
-        pm = ag.memory.progress
-        origin = jnp.asarray(mc.world_origin[:2], jnp.float32)
-        occ = progress_map.occupied(pm, p.memory)
-        trav = progress_map.traversable(pm, p.memory)
-        rc = jnp.clip(geometry.world_to_cell(base[:2], origin, mc.cell_size), 0, jnp.asarray(mc.grid_shape) - 1)
-        plan = nav.planning_map(trav, occ, rc, cfg.inflate_cells)
-        return plan, rc
+        return policy.planning(ag.memory.progress, base, p, cfg)
 
     def field(ag, base, p):
-        plan, rc = planning(ag, base, p)
+        _, _, rc, plan = planning(ag, base, p)
         return geodesic.geodesic_distance(plan, rc, mc.cell_size, cfg.search.max_passes)
 
     def search(ag, dist, ep, p):
         mem = ag.memory
-        inst, graph, pm = mem.objects.instances, mem.graph, mem.progress
         qg = policy._subtask_query(ep.query, ag.subtask)
-        cent, _ = scene_graph.region_centroids(graph, inst.centroid, inst.valid)
-        cr = progress_map.cell_regions(cent, graph.region_valid, inst.bbox_min, inst.bbox_max, graph.region_of,
-                                       inst.valid, p.memory, mc)
-        n_e, n_o = progress_map.region_cell_counts(pm.state, cr, mc.max_regions)
-        rb = region_belief.region_posterior(inst.valid, inst.category, inst.belief, graph.region_of,
-                                            graph.region_valid, n_e, n_o, qg.target, ctx.cooccurrence, p.search,
-                                            cfg.search)
-        trav = progress_map.traversable(pm, p.memory)
-        front = nav.frontier_cells(pm.state, progress_map.frontier(pm, p.memory), trav, p.nav.unknown_frontiers)
-        front = front & (nav.box_count(front, 2) >= p.nav.min_frontier_cells)
-        fs = frontier.scores(front, dist, cr, rb["posterior"], graph.region_valid, p.search)
+        cr, rb = policy.region_beliefs(mem, qg.target, ctx, p, cfg)
+        front = policy.frontier_mask(mem.progress, progress_map.traversable(mem.progress, p.memory), dist,
+                                     ag.blocked, p)
+        fs = frontier.scores(front, dist, cr, rb["posterior"], mem.graph.region_valid, p.search)
         return frontier.select(fs, dist)
 
     def confirm_scores(ag, d, k, p, ep, es):
@@ -168,7 +151,7 @@ def main(argv=None):
     stages = [
         ("perceive (detector + captioner)", jax.jit(jax.vmap(perceive)), (es, keys)),
         ("memory.update", jax.jit(jax.vmap(mem_update)), (ag, frames, dets, keys, pr)),
-        ("  persistence filter", jax.jit(jax.vmap(mem_parts)), (ag, frames, dets, keys, pr)),
+        ("  persistence filter", jax.jit(jax.vmap(mem_persistence)), (ag, frames, pr)),
         ("  remove (1 in 7 instances die)", jax.jit(jax.vmap(mem_remove)), (ag, pr)),
         ("  fuse detections", jax.jit(jax.vmap(mem_fuse)), (ag, frames, dets, keys, pr)),
         ("  progress map integrate", jax.jit(jax.vmap(mem_integrate)), (ag, frames, pr)),

@@ -172,6 +172,45 @@ def candidate_scores(mem: MemoryState, qg: QueryGraph, state: AgentState, assign
     return a * smem + (1.0 - a) * svlm, cand_ok, vlm_score, vlm_uid
 
 
+def planning(pm: progress_map.ProgressMap, base: Float[Array, "3"], params: AgentParams, config: AgentConfig):
+    """(occupied, traversable, robot cell, planning map) from the progress map: the grids the geodesic
+    field and the path follower use (`nav.planning_map`: obstacles inflated, the robot's cell free)."""
+    mc = config.memory
+    occ = progress_map.occupied(pm, params.memory)
+    trav = progress_map.traversable(pm, params.memory)
+    origin = jnp.asarray(mc.world_origin[:2], jnp.float32)
+    rc = jnp.clip(geometry.world_to_cell(base[:2], origin, mc.cell_size), 0, jnp.asarray(mc.grid_shape) - 1)
+    return occ, trav, rc, nav.planning_map(trav, occ, rc, config.inflate_cells)
+
+
+def region_beliefs(mem: MemoryState, target, ctx: Context, params: AgentParams, config: AgentConfig):
+    """(cell -> region map [gx, gy], region_belief.region_posterior's dict) for the target category:
+    region centroids from the scene graph, cells assigned to regions, Explored / Observed counts per region,
+    then DA-RPA + exploration progress (Eq. region_posterior)."""
+    inst, graph, pm = mem.objects.instances, mem.graph, mem.progress
+    mc = config.memory
+    cent, _ = scene_graph.region_centroids(graph, inst.centroid, inst.valid)
+    cell_region = progress_map.cell_regions(cent, graph.region_valid, inst.bbox_min, inst.bbox_max, graph.region_of,
+                                            inst.valid, params.memory, mc)
+    n_e, n_o = progress_map.region_cell_counts(pm.state, cell_region, mc.max_regions)
+    rb = region_belief.region_posterior(inst.valid, inst.category, inst.belief, graph.region_of, graph.region_valid,
+                                        n_e, n_o, target, ctx.cooccurrence, params.search, config.search)
+    return cell_region, rb
+
+
+def frontier_mask(pm: progress_map.ProgressMap, trav, dist, blocked, params: AgentParams):
+    """The frontier cells the agent may choose: the paper's (and, with NavParams.unknown_frontiers, the
+    known / unknown boundary), without specks, blacklisted cells and cells too near to explore."""
+    pn = params.nav
+    front = nav.frontier_cells(pm.state, progress_map.frontier(pm, params.memory), trav, pn.unknown_frontiers)
+    # Isolated frontier specks (single Observed cells inside Explored floor, sensor noise) are dropped, as
+    # frontier-based exploration drops clusters below a minimum size.
+    front = front & (nav.box_count(front, 2) >= pn.min_frontier_cells)
+    # Frontier cells the camera cannot see from where the robot stands (closer than min_frontier_dist:
+    # inside the depth sensor's minimum range) are skipped: driving there cannot explore them.
+    return front & ~blocked & (dist >= pn.min_frontier_dist)
+
+
 def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Float[Array, "3"], query: QueryGraph,
          num_subtasks, budget_out, key, params: AgentParams, config: AgentConfig, ctx: Context, arm_obs=None):
     """One control step. `vlm(key, candidate_mask [h, w]) -> LocalGraph` is the VLM's view of this frame;
@@ -193,27 +232,13 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     centres = progress_map.cell_centres(mc)
 
     # ---- maps and the geodesic field from the robot
-    occ = progress_map.occupied(pm, params.memory)
-    trav = progress_map.traversable(pm, params.memory)
-    rc = jnp.clip(geometry.world_to_cell(base[:2], origin, cs), 0, jnp.asarray(shape) - 1)
-    plan = nav.planning_map(trav, occ, rc, config.inflate_cells)
+    occ, trav, rc, plan = planning(pm, base, params, config)
     dist, _, _ = geodesic.geodesic_distance(plan, rc, cs, config.search.max_passes)
 
     # ---- target search: region posterior and frontier choice (Section EE)
     qg = _subtask_query(query, state.subtask)
-    cent, _ = scene_graph.region_centroids(graph, inst.centroid, inst.valid)
-    cell_region = progress_map.cell_regions(cent, graph.region_valid, inst.bbox_min, inst.bbox_max, graph.region_of,
-                                            inst.valid, params.memory, mc)
-    n_e, n_o = progress_map.region_cell_counts(pm.state, cell_region, mc.max_regions)
-    rb = region_belief.region_posterior(inst.valid, inst.category, inst.belief, graph.region_of, graph.region_valid,
-                                        n_e, n_o, qg.target, ctx.cooccurrence, params.search, config.search)
-    # Frontier cells the camera cannot see from where the robot stands (closer than min_frontier_dist:
-    # inside the depth sensor's minimum range) are skipped: driving there cannot explore them.
-    front = nav.frontier_cells(pm.state, progress_map.frontier(pm, params.memory), trav, pn.unknown_frontiers)
-    # Isolated frontier specks (single Observed cells inside Explored floor, sensor noise) are dropped, as
-    # frontier-based exploration drops clusters below a minimum size.
-    front = front & (nav.box_count(front, 2) >= pn.min_frontier_cells)
-    front = front & ~state.blocked & (dist >= pn.min_frontier_dist)
+    cell_region, rb = region_beliefs(mem, qg.target, ctx, params, config)
+    front = frontier_mask(pm, trav, dist, state.blocked, params)
     fs = frontier.scores(front, dist, cell_region, rb["posterior"], graph.region_valid, params.search)
     fcell, _, _, exhausted = frontier.select(fs, dist)
     # Commitment: the chosen frontier is kept while it is still a reachable frontier, for up to

@@ -18,6 +18,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..agent import nav, policy
 from ..agent.params import AgentConfig, AgentParams
+from ..memory import progress_map
 from ..sim import perception as per
 from ..sim.camera import Image
 from ..sim.env import WorldEnv
@@ -159,8 +160,6 @@ def _trace_maps(ag: policy.AgentState, info: dict, params: AgentParams, ev: dict
     occupancy, the cell -> region map (int8), the region posterior, the frontier mask and the
     TRACE_FRONTIERS best-scored frontier cells, the instances (xy, belief, category, validity) and the
     world's events of the step."""
-    from ..memory import progress_map
-
     mem, m = ag.memory, info["maps"]
     inst = mem.objects.instances
     fs = m["frontier_score"]
@@ -171,7 +170,7 @@ def _trace_maps(ag: policy.AgentState, info: dict, params: AgentParams, ev: dict
                 cell_region=m["cell_region"].astype(jnp.int8), posterior=info["posterior"],
                 frontier=m["frontier"], frontier_cells=cells, frontier_scores=top,
                 inst_xy=inst.centroid[:, :2], inst_belief=inst.belief, inst_category=inst.category,
-                inst_valid=inst.valid, events={k: v for k, v in ev.items()})
+                inst_valid=inst.valid, events=ev)
 
 
 def _manip_record(ag: policy.AgentState) -> dict:

@@ -23,7 +23,6 @@ import numpy as np
 
 TRAJ_RGB = (1.0, 0.0, 0.0)          # the trajectory's colour (tests look for it)
 STATE_RGB = np.array([[0.16, 0.16, 0.18], [0.55, 0.66, 0.78], [0.95, 0.95, 0.93]])   # U / O / E
-MODES = ("explore", "approach", "verify", "done", "manip")
 
 
 @dataclasses.dataclass
@@ -74,8 +73,10 @@ def trace_episode(config: dict, episode: int, method: str, captions=None) -> Log
 
 def logged_from(trace: dict, record: dict, memory_config, target_category, title: str) -> Logged:
     """A Logged episode from one row's host trace and record (e.g. a test's own traced rollout)."""
+    from ..agent import policy
+
     mode = np.asarray(trace["mode"])
-    done = np.flatnonzero(mode == MODES.index("done"))
+    done = np.flatnonzero(mode == policy.DONE)
     n = int(done[0]) + 1 if done.size else mode.shape[0]
     return Logged(trace=trace, record=record, origin=np.asarray(memory_config.world_origin[:2], np.float64),
                   cell_size=float(memory_config.cell_size), target_category=np.asarray(target_category),
@@ -174,7 +175,9 @@ def draw(ax, lg: Logged, t: int, trail_to: int | None = None, annotate: bool = T
     ax.set_ylim(lg.view[2], lg.view[3])
     ax.set_axis_off()
     if annotate:
-        mode = MODES[int(tr["mode"][t])] if 0 <= int(tr["mode"][t]) < len(MODES) else "?"
+        from ..agent.policy import MODE_NAMES
+
+        mode = MODE_NAMES[int(tr["mode"][t])] if 0 <= int(tr["mode"][t]) < len(MODE_NAMES) else "?"
         ev = _events(tr, t)
         ax.text(0.01, 0.99, f"step {t} · subtask {int(tr['subtask'][t]) + 1} · {mode}" + (f" · {ev}" if ev else ""),
                 transform=ax.transAxes, va="top", ha="left", fontsize=7, color="w",
@@ -187,32 +190,17 @@ def _circle(xy, r, face, edge):
     return Circle((float(xy[0]), float(xy[1])), r, facecolor=face, edgecolor=edge, lw=1.2)
 
 
-def _figure(px: int):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(px / 100, px / 100), dpi=100)
-    ax = fig.add_axes((0, 0, 1, 1))
-    return fig, ax
-
-
-def _rgb(fig) -> np.ndarray:
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-
-
 def frame(lg: Logged, t: int, px: int = 320, trail_to: int | None = None, annotate: bool = True) -> np.ndarray:
-    """The picture of step t as uint8 [px, px, 3]."""
-    import matplotlib.pyplot as plt
+    """The picture of step t as uint8 [px, px, 3], drawn on a standalone Agg canvas (pyplot and its
+    backend, e.g. a notebook's inline one, are left alone)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    fig, ax = _figure(px)
-    try:
-        draw(ax, lg, t, trail_to=trail_to, annotate=annotate)
-        return _rgb(fig)
-    finally:
-        plt.close(fig)
+    fig = Figure(figsize=(px / 100, px / 100), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    draw(fig.add_axes((0, 0, 1, 1)), lg, t, trail_to=trail_to, annotate=annotate)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def write_video(lg: Logged, path, px: int = 320, fps: int = 10) -> int:

@@ -111,7 +111,7 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
 
     Each crossing's entry is the cell the ray enters there: along the crossed axis one step on from the start
     cell per crossing so far; along the other axis one step per crossing of that axis at a parameter t <= this
-    one (a searchsorted on the very same float t values). Both axes thus read one ordering of the
+    one (the count of those t values <= this one, exact on the very same floats: `_count_crossings_le`). Both axes thus read one ordering of the
     breakpoints, so the cells always form a connected staircase: an exact corner crossing (equal t) is one
     diagonal step, and float rounding near a corner can at worst swap the order of two nearly simultaneous
     crossings (marking the corner cell the ray grazes), never skip the cell beyond.
@@ -123,9 +123,11 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
     m = jnp.arange(num_slots + 1, dtype=g0.dtype)
     start = _dfloor(g0, s)
 
+    # the first gridline ahead of g0 on each axis
+    first = [jnp.where(s[..., a] < 0, jnp.ceil(g0[..., a]) - 1.0, jnp.floor(g0[..., a]) + 1.0) for a in (0, 1)]
+
     def crossings(a):
-        first = jnp.where(s[..., a] < 0, jnp.ceil(g0[..., a]) - 1.0, jnp.floor(g0[..., a]) + 1.0)  # ahead
-        line = first[..., None] + s[..., a, None] * m                                             # [..., K+1]
+        line = first[a][..., None] + s[..., a, None] * m                                          # [..., K+1]
         # Strictly between the two ends, decided on the inputs: a line through the endpoint is not crossed.
         ok = (s[..., a, None] != 0) & (s[..., a, None] * (g1[..., a, None] - line) > 0)
         t = (line - g0[..., a, None]) / jnp.where(d[..., a] == 0, 1.0, d[..., a])[..., None]
@@ -139,8 +141,7 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
     t_cut = jnp.minimum(jnp.where(over_x, tx[..., -1], jnp.inf), jnp.where(over_y, ty[..., -1], jnp.inf))
     tx, okx, ty, oky = tx[..., :-1], okx[..., :-1], ty[..., :-1], oky[..., :-1]
     # each axis' crossing lines (first line ahead, direction, start, delta, number of valid slots)
-    lines = [(jnp.where(s[..., a] < 0, jnp.ceil(g0[..., a]) - 1.0, jnp.floor(g0[..., a]) + 1.0), s[..., a],
-              g0[..., a], d[..., a], jnp.sum(ok, -1)) for a, ok in ((0, okx), (1, oky))]
+    lines = [(first[a], s[..., a], g0[..., a], d[..., a], jnp.sum(ok, -1)) for a, ok in ((0, okx), (1, oky))]
     steps = jnp.arange(1, num_slots + 1, dtype=jnp.int32)
     st = start.astype(jnp.int32)
     si = s.astype(jnp.int32)
