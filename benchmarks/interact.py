@@ -89,7 +89,7 @@ def bench_pso(shell, params, n_particles=64, iters=60, seeds=10, batch=256):
           ("w_align", "w_reach", "w_collision", "lambda_shell", "r_b", "delta_safe")}
     t_j, o_j = jnp.asarray(target, jnp.float32), jnp.asarray(obs, jnp.float32)
     valid = jnp.ones(len(obs), bool)
-    f = jax.vmap(lambda x: bp.energy(x, t_j, o_j, valid, shell, params))
+    f = lambda X: bp.swarm_energy(X, t_j, o_j, valid, shell, params)
     X = np.c_[rng.uniform(0, 2, (n_particles, 2)) - [0, 1], rng.uniform(-np.pi, np.pi, n_particles)]
     np.testing.assert_allclose(np.asarray(f(jnp.asarray(X, jnp.float32))), numpy_energy(X, target, obs, shell, pd),
                                rtol=1e-4, atol=1e-5)
@@ -109,7 +109,7 @@ def bench_pso(shell, params, n_particles=64, iters=60, seeds=10, batch=256):
     # Batched: `batch` targets at once (the same energy, shifted scenes), per-target time.
     shifts = np.c_[rng.uniform(-3, 3, (batch, 2)), np.zeros(batch)]
     many = jax.jit(jax.vmap(lambda k, sft: bp.pso(
-        k, jax.vmap(lambda x: bp.energy(x, t_j + sft, o_j + sft, valid, shell, params)),
+        k, lambda X: bp.swarm_energy(X, t_j + sft, o_j + sft, valid, shell, params),
         jnp.asarray(lo, jnp.float32) + sft, jnp.asarray(hi, jnp.float32) + sft, n_particles, iters, params_same)))
     keys = jax.random.split(jax.random.PRNGKey(2), batch)
     sh = jnp.asarray(shifts, jnp.float32)
@@ -184,36 +184,39 @@ def _pk_solve(urdf, lower, upper, T, retries):
     return time.perf_counter() - t0, res.solutions.numpy(), int(res.iterations)
 
 
-def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30):
+def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=1024):
     p, r = ik_problems(chain, n)
-    # Three compiled chunk sizes: restarts run only on unsolved problems, which soon fit a small one.
-    progs = {c: R._compiled(chain, R.ShellConfig(chunk=c, ik_iters=our_iters, symmetric_gripper=False))[0]
-             for c in (1024, 256, 64)}
+    run_ik = R._compiled(chain, R.ShellConfig(chunk=chunk, ik_iters=our_iters, symmetric_gripper=False))[0]
 
     def ours():
+        """Restarts run only on still-unsolved problems; once they are fewer than a chunk, each is copied
+        over the chunk so that one call tries many seeds of it at once (as PseudoInverseIK's retries).
+        A problem gets at most `our_restarts` seeds in all."""
         solved = np.zeros(n, bool)
+        tries = np.zeros(n, np.int64)
         sol = np.zeros((n, 6), np.float32)
-        key = jax.random.PRNGKey(0)
+        rounds = 0
         for k in range(our_restarts):
-            todo = np.nonzero(~solved)[0]
+            todo = np.nonzero(~solved & (tries < our_restarts))[0]
             if len(todo) == 0:
                 break
-            chunk = 1024 if len(todo) > 256 else (256 if len(todo) > 64 else 64)
-            run_ik = progs[chunk]
+            rounds += 1
+            if len(todo) < chunk:
+                todo = np.repeat(todo, min(chunk // len(todo), our_restarts - tries[todo].max()))
+            np.add.at(tries, todo, 1)
             for s in range(0, len(todo), chunk):
                 ii = todo[s:s + chunk]
                 m = len(ii)
                 pad = np.concatenate([ii, np.full(chunk - m, ii[0])])
-                q, ok = run_ik(jnp.asarray(p[pad]), jnp.asarray(r[pad]), jax.random.fold_in(key, k * 1000 + s),
-                               jnp.int32(k))
+                q, ok = run_ik(p[pad], r[pad], np.int32(k), np.int32(s))
                 q, ok = np.asarray(q)[:m], np.asarray(ok)[:m]
                 sol[ii[ok]] = q[ok]
-                solved[ii] |= ok
-        return sol, solved
+                solved[ii[ok]] = True
+        return sol, solved, rounds
 
     ours()
     t0 = time.perf_counter()
-    sol, _ = ours()
+    sol, _, rounds = ours()
     t_ours = time.perf_counter() - t0
     ok_ours = check(chain, sol, p, r)
 
@@ -231,8 +234,8 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30):
             ["pytorch-kinematics PseudoInverseIK", f"{t_pk:.2f}", f"{n / t_pk:,.0f}", f"{ok_pk.mean():.1%}",
              f"{t_pk / t_ours:.0f}x slower"]]
     txt = (f"Shell IK, {n} reachable EE poses (random collision-free X5 configurations). Ours: DLS, {our_iters} "
-           f"iterations per restart, up to {our_restarts} restarts run only on still-unsolved problems (seed 0 aims "
-           f"joint 1, later seeds uniform); PseudoInverseIK: 50 iterations, {retries} retries in parallel, joint "
+           f"iterations per restart, up to {our_restarts} seeds per problem, in {rounds} rounds on the still-unsolved ones, "
+           f"copied over a {chunk}-problem call once fewer remain (seed 0 aims joint 1, later seeds uniform); PseudoInverseIK: 50 iterations, {retries} retries in parallel, joint "
            f"limits, its default early stop (it stopped after {pk_iters} iterations). Success for both: a returned solution within "
            f"the joint limits and 1 mm / 0.01 rad by the same FK. Bar: >= 100x at the same success.\n\n"
            + table(["solver", "s", "problems / s", "success", "relative"], rows))

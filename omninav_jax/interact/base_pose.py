@@ -91,6 +91,57 @@ def energy(x, target, obs, obs_valid, shell, params) -> Float[Array, ""]:
     return energy_terms(x, target, obs, obs_valid, shell, params)["total"]
 
 
+def _quadric_coeffs(x: Float[Array, "n 3"], c: Float[Array, "3"], E: Float[Array, "3 3"]) -> Float[Array, "n 10"]:
+    """Coefficients w of (p̃ − c)ᵀ E (p̃ − c) = w · φ(p) as a function of the world point p, per base pose:
+    p̃ − c = Rᵀ(p − m) with m = b + R c, so the form is (p − m)ᵀ A (p − m), A = R E_s Rᵀ (E_s = sym. part)."""
+    cs, sn = jnp.cos(x[:, 2]), jnp.sin(x[:, 2])
+    R = jnp.stack([jnp.stack([cs, -sn, 0 * cs], -1), jnp.stack([sn, cs, 0 * cs], -1),
+                   jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), x.shape)], -2)         # [n, 3, 3]
+    Es = 0.5 * (E + E.T)
+    A = R @ Es @ jnp.swapaxes(R, 1, 2)
+    m = jnp.concatenate([x[:, :2], jnp.zeros_like(x[:, :1])], -1) + R @ c
+    Am = jnp.einsum("nij,nj->ni", A, m)
+    return jnp.concatenate([A[:, [0, 1, 2], [0, 1, 2]], A[:, [0, 0, 1], [1, 2, 2]], -2.0 * Am,
+                            jnp.sum(m * Am, -1, keepdims=True)], -1)
+
+
+def _features(p: Float[Array, "p 3"]) -> Float[Array, "10 p"]:
+    """φ(p) = [x², y², z², 2xy, 2xz, 2yz, x, y, z, 1]: every quadric of p is w · φ(p)."""
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return jnp.stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, x, y, z, jnp.ones_like(x)])
+
+
+def swarm_energy(X: Float[Array, "n 3"], target: Float[Array, "3"], obs: Float[Array, "p 3"],
+                 obs_valid: Bool[Array, "p"], shell: Shell, params: InteractParams) -> Float[Array, "n"]:
+    """J at every pose of a swarm X: the same Eq. base_objective as `energy`, with the per-point quadrics
+    (d_out, d_in and ‖p̃_xy‖² are quadratic in the world point) expanded into one [3n, 10] x [10, P]
+    product instead of moving every point into every candidate frame (the PSO's cost). Coordinates are
+    taken relative to the target first (J is invariant to a common shift in the plane), which keeps the
+    expanded float32 forms accurate to ~1e-6 near the base. Tested equal to vmap(energy)."""
+    obs_valid = obs_valid & jnp.all(jnp.isfinite(obs), axis=-1)
+    shift = jnp.stack([target[0], target[1], jnp.zeros_like(target[0])])
+    obs = jnp.where(obs_valid[:, None], obs - shift, 0.0)
+    X = X - shift
+    t = target - shift
+    w_out = _quadric_coeffs(X, shell.c_out, shell.E_out)
+    w_in = _quadric_coeffs(X, shell.c_in, shell.E_in)
+    # ‖p̃_xy‖² = (x − b_x)² + (y − b_y)²: the rotation leaves the planar distance unchanged.
+    z0 = jnp.zeros_like(X[:, 0])
+    w_r = jnp.stack([1 + z0, 1 + z0, z0, z0, z0, z0, -2 * X[:, 0], -2 * X[:, 1], z0,
+                     X[:, 0] ** 2 + X[:, 1] ** 2], -1)
+    q = jnp.stack([w_out, w_in, w_r]) @ _features(obs)                                   # [3, n, P]
+    wv = obs_valid.astype(q.dtype)
+    cnt = jnp.maximum(jnp.sum(wv), 1.0)
+    js = (jax.nn.relu(1.0 - q[0]) * jax.nn.sigmoid(q[1] - 1.0)) @ wv / cnt
+    r = jnp.sqrt(jnp.maximum(q[2], 0.0) + 1e-12)
+    z = (params.r_b + params.delta_safe) - r
+    jc = (jax.nn.relu(z) + jnp.log1p(jnp.exp(-jnp.abs(z)))) @ wv / cnt                 # softplus, stable
+    ja = jax.vmap(lambda x: j_align(x, t))(X)
+    jt = jax.vmap(lambda x: j_target(shell, to_base_frame(x, t)))(X)
+    wsum = params.w_align + params.w_reach + params.w_collision
+    return (params.w_align * ja + params.w_reach * (jt + params.lambda_shell * js) + params.w_collision * jc) / wsum
+
+
 # --- PSO ------------------------------------------------------------------------------------------
 
 def pso(key, f, lo: Float[Array, "d"], hi: Float[Array, "d"], n_particles: int, iters: int,
@@ -174,7 +225,7 @@ def optimize(key, target: Float[Array, "3"], obs: Float[Array, "p 3"], obs_valid
     obs_ok = obs_valid & jnp.all(jnp.isfinite(obs), axis=-1)
     obs = jnp.where(obs_ok[:, None], obs, 0.0)
     e = lambda x: energy(x, target, obs, obs_ok, shell, params)
-    f = jax.vmap(e)
+    f = lambda X: swarm_energy(X, target, obs, obs_ok, shell, params)
     k1, k2 = jax.random.split(key)
     r = params.coarse_radius
     lo1 = jnp.stack([target[0] - r, target[1] - r, -jnp.pi])

@@ -31,7 +31,7 @@ from jaxtyping import Array, Bool, Float
 
 from . import robot
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 # The shell and Eqs. outer_ellipsoid, inner_ellipsoid, reachability_shell live in `shell` (no MuJoCo,
@@ -290,32 +290,38 @@ def kinematic_ok(chain, q, pe, re_, cfg: ShellConfig):
     return (pe <= cfg.pos_tol) & (re_ <= cfg.rot_tol) & within
 
 
-def max_reach(chain: robot.ArmChain) -> float:
-    """An upper bound on ‖p_ee − joint 2‖: the sum of the link offsets after joint 2 (triangle inequality)."""
-    return float(np.sum(np.linalg.norm(np.asarray(chain.offset_pos[2:]), axis=-1)) + np.linalg.norm(np.asarray(chain.ee_pos)))
+def may_reach(chain: robot.ArmChain, points: np.ndarray, rots: np.ndarray, symmetric: bool = False) -> np.ndarray:
+    """[G, R] bool: False where no joint configuration can put the EE at (points[g], rots[r]) (NumPy).
+
+    Joint 6's origin o6 = p − R·ee_rotᵀ·ee_pos is fixed by the EE pose, and must lie within
+    Σ‖offset_pos[2:]‖ of joint 2 (triangle inequality). Joint 2 sweeps a circle of radius ‖o2_xy‖ about
+    joint 1's vertical axis at height p1_z + o2_z; (ρ − r)_+ under-estimates the distance to that circle.
+    So the test never rejects a reachable pose (`symmetric`: either half-turn twin of R will do)."""
+    p1, o2 = np.asarray(chain.offset_pos[0]), np.asarray(chain.offset_pos[1])
+    centre = p1 + np.array([0.0, 0.0, o2[2]])
+    rad_xy = float(np.linalg.norm(o2[:2]))
+    reach6 = float(np.sum(np.linalg.norm(np.asarray(chain.offset_pos[2:]), axis=-1)))
+    tool = np.asarray(chain.ee_rot).T @ np.asarray(chain.ee_pos)
+    keep = np.zeros((len(points), len(rots)), bool)
+    for rr in ([rots, rots @ _FLIP] if symmetric else [rots]):
+        o6 = np.asarray(points)[:, None, :] - (rr @ tool)[None]                          # [G, R, 3]
+        dxy = np.maximum(np.linalg.norm(o6[..., :2] - centre[:2], axis=-1) - rad_xy, 0.0)
+        keep |= np.hypot(dxy, o6[..., 2] - centre[2]) <= reach6 + 1e-6
+    return keep
 
 
 def reachability_scores(cfg: ShellConfig, chain: robot.ArmChain | None = None, points: np.ndarray | None = None,
                         progress=None) -> dict:
     """ψ(p) (Eq. point_reachability) for every grid point. Returns points [G, 3], psi [G], n_valid [G],
-    and timing / problem counts. Positions beyond the arm's reach bound are ψ = 0 without IK."""
+    and timing / problem counts. Hypotheses that `may_reach` rejects count as failed without IK."""
     chain = chain if chain is not None else chain_for()
     pts = cfg.grid() if points is None else np.asarray(points, np.float32)
     rots = orientation_set(cfg.n_ik)
-    # Joint 2 sweeps a circle of radius ‖o2_xy‖ about joint 1's (vertical) axis at height p1_z + o2_z;
-    # (ρ − r)_+ under-estimates the distance to that circle, so the pruning never drops a reachable point.
-    p1, o2 = np.asarray(chain.offset_pos[0]), np.asarray(chain.offset_pos[1])
-    centre = p1 + np.array([0.0, 0.0, o2[2]])
-    rad_xy = float(np.linalg.norm(o2[:2]))
-    dxy = np.maximum(np.linalg.norm(pts[:, :2] - centre[:2], axis=-1) - rad_xy, 0.0)
-    dist = np.hypot(dxy, pts[:, 2] - centre[2])
-    candidate = dist <= max_reach(chain) + 1e-6
-    cand_idx = np.nonzero(candidate)[0]
+    keep = may_reach(chain, pts, rots, cfg.symmetric_gripper)                        # [G, n_ik]
+    candidate = keep.any(axis=1)
     g, n_ik = len(pts), cfg.n_ik
-    prob_pos = np.repeat(cand_idx, n_ik)
-    prob_rot = np.tile(np.arange(n_ik), len(cand_idx))
+    prob_pos, prob_rot = np.nonzero(keep)
     solved = np.zeros(len(prob_pos), bool)
-    key = jax.random.PRNGKey(cfg.seed)
     run_ik, run_clear = _compiled(chain, cfg)
     t0 = time.perf_counter()
     n_solved_per_round = []
@@ -323,14 +329,12 @@ def reachability_scores(cfg: ShellConfig, chain: robot.ArmChain | None = None, p
         todo = np.nonzero(~solved)[0]
         if len(todo) == 0:
             break
-        key, sub = jax.random.split(key)
         q_all = np.zeros((len(todo), 6), np.float32)
         conv = np.zeros(len(todo), bool)
         for s in range(0, len(todo), cfg.chunk):
             idx = todo[s:s + cfg.chunk]
             idx_p = np.concatenate([idx, np.full(cfg.chunk - len(idx), idx[0])])
-            q, ok = run_ik(jnp.asarray(pts[prob_pos[idx_p]]), jnp.asarray(rots[prob_rot[idx_p]]),
-                           jax.random.fold_in(sub, s), jnp.int32(k))
+            q, ok = run_ik(pts[prob_pos[idx_p]], rots[prob_rot[idx_p]], np.int32(k), np.int32(s))
             q_all[s:s + len(idx)] = np.asarray(q)[:len(idx)]
             conv[s:s + len(idx)] = np.asarray(ok)[:len(idx)]
             if progress is not None:
@@ -341,7 +345,7 @@ def reachability_scores(cfg: ShellConfig, chain: robot.ArmChain | None = None, p
         for s in range(0, len(ci), cfg.chunk):
             idx = ci[s:s + cfg.chunk]
             qp = np.concatenate([q_all[idx], np.zeros((cfg.chunk - len(idx), 6), np.float32)])
-            free[s:s + len(idx)] = np.asarray(run_clear(jnp.asarray(qp)))[:len(idx)]
+            free[s:s + len(idx)] = np.asarray(run_clear(qp))[:len(idx)]
         solved[todo[ci[free]]] = True
         n_solved_per_round.append(int(solved.sum()))
     elapsed = time.perf_counter() - t0
@@ -355,11 +359,14 @@ _COMPILED: dict = {}
 
 
 def _compiled(chain, cfg: ShellConfig):
-    """The chunk-sized IK program and collision program, compiled once per (chain, settings)."""
+    """The chunk-sized IK program and collision program, compiled once per (chain, settings). The IK
+    program draws restart k's seeds for the chunk at offset s from PRNGKey(cfg.seed) folded with (k, s),
+    inside the program (no host-side key arithmetic between calls)."""
     k = (id(chain), cfg)
     if k not in _COMPILED:
         @jax.jit
-        def run_ik(pg, rg, key, k_seed):
+        def run_ik(pg, rg, k_seed, offset):
+            key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), k_seed), offset)
             q0 = seed_configs(chain, key, pg, k_seed)
             q, pe, re_ = solve_ik(chain, pg, rg, q0, cfg.ik_iters, cfg.damping, cfg.rot_weight, cfg.max_step,
                                   cfg.symmetric_gripper)
@@ -422,8 +429,8 @@ def _fit_run(theta, P, Y, w_pos, w_neg, sharpness, steps):
         u, st = opt.update(g, st, th)
         return (optax.apply_updates(th, u), st), l
 
-    (theta, _), ls = jax.lax.scan(body, (theta, opt.init(theta)), jnp.arange(steps, dtype=jnp.float32))
-    return theta, ls
+    (th, _), ls = jax.lax.scan(body, (theta, opt.init(theta)), jnp.arange(steps, dtype=jnp.float32))
+    return Shell(c_out=th["c_out"], E_out=_spd(th["l_out"]), c_in=th["c_in"], E_in=_spd(th["l_in"])), ls[-1]
 
 
 def fit_shell(points: np.ndarray, in_w: np.ndarray, steps: int = 300, sharpness: float = 100.0) -> tuple[Shell, dict]:
@@ -449,14 +456,13 @@ def fit_shell(points: np.ndarray, in_w: np.ndarray, steps: int = 300, sharpness:
         c_i, E_i = c_o.copy(), E_o * 25.0                # a small ball at W's centre
     # (Starting the inner ellipsoid also at the hole's full size or at a small central ball ends at the
     # same fit on our arm's W, so one start is kept.)
-    theta = dict(c_out=jnp.asarray(c_o, jnp.float32), l_out=jnp.asarray(_chol_params(E_o), jnp.float32),
-                 c_in=jnp.asarray(c_i, jnp.float32), l_in=jnp.asarray(_chol_params(E_i), jnp.float32))
+    theta = dict(c_out=c_o.astype(np.float32), l_out=_chol_params(E_o).astype(np.float32),
+                 c_in=c_i.astype(np.float32), l_in=_chol_params(E_i).astype(np.float32))
     w_pos = 0.5 / max(y.mean(), 1e-6)
     w_neg = 0.5 / max(1 - y.mean(), 1e-6)
-    theta, losses = _fit_run(theta, jnp.asarray(pts, jnp.float32), jnp.asarray(y, jnp.float32), jnp.float32(w_pos),
-                             jnp.float32(w_neg), jnp.float32(sharpness), steps)
-    shell = Shell(c_out=theta["c_out"], E_out=_spd(theta["l_out"]), c_in=theta["c_in"], E_in=_spd(theta["l_in"]))
-    return shell, shell_metrics(shell, points, y) | {"fit_loss": float(losses[-1])}
+    shell, loss = _fit_run(theta, pts.astype(np.float32), y.astype(np.float32), np.float32(w_pos), np.float32(w_neg),
+                           np.float32(sharpness), steps)
+    return shell, shell_metrics(shell, points, y) | {"fit_loss": float(loss)}
 
 
 def shell_metrics(shell: Shell, points, in_w) -> dict:

@@ -68,6 +68,31 @@ def test_energy_matches_reference(seed):
             assert float(got[k]) == pytest.approx(v, rel=2e-4, abs=2e-5), k
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_swarm_energy_matches_reference(seed):
+    """The PSO's expanded form of J over a swarm equals the reference, also in house coordinates (far from
+    the origin), with a non-symmetric E, padded and non-finite obstacle points."""
+    rng = np.random.default_rng(100 + seed)
+    shell = _random_shell(rng)
+    shell = shell.replace(E_out=shell.E_out + jnp.asarray(rng.normal(0, 0.3, (3, 3)) * np.triu(np.ones((3, 3)), 1),
+                                                          jnp.float32))
+    params = PARAMS.replace(lambda_shell=jnp.float32(rng.uniform(0.5, 3)), r_b=jnp.float32(rng.uniform(0.2, 0.5)))
+    home = np.array([*rng.uniform(-15, 15, 2), 0.0])
+    obs = (home + rng.uniform(-2.0, 2.0, (64, 3)) * [1, 1, 0] + [0, 0, 0.6]).astype(np.float32)
+    obs[:8] = home + rng.uniform(-12, 12, (8, 3)) * [1, 1, 0]          # far points: zero shell term, tiny softplus
+    valid = rng.random(64) < 0.8
+    obs[3] = np.nan                                                      # a non-finite point is ignored
+    target = (home + [*rng.uniform(-1, 1, 2), rng.uniform(0, 1.2)]).astype(np.float32)
+    X = np.c_[target[:2] + rng.uniform(-1.5, 1.5, (32, 2)), rng.uniform(-4, 4, 32)].astype(np.float32)
+    got = np.asarray(bp.swarm_energy(jnp.asarray(X), jnp.asarray(target), jnp.asarray(obs), jnp.asarray(valid),
+                                     shell, params))
+    ok = valid & np.all(np.isfinite(obs), -1)
+    for x, g in zip(X, got):
+        want = ref.energy_terms(x.astype(np.float64), target.astype(np.float64), obs[ok].astype(np.float64),
+                                np.ones(ok.sum(), bool), _shell_dict(shell), _pdict(params))["total"]
+        assert float(g) == pytest.approx(want, rel=2e-4, abs=2e-5)
+
+
 angle = st.floats(-10, 10)
 xy = st.floats(-3, 3)
 

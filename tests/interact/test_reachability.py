@@ -119,8 +119,21 @@ def test_psi_and_w_match_the_reference(tiny_shell):
     assert 0 < sc["psi"].max() <= 1 and sc["psi"].min() == 0
     w_ref = ref.high_reachability(list(map(tuple, sc["points"])), sc["psi"], TINY.psi_th)
     assert len(w_ref) == info["n_w"] == int((sc["psi"] >= TINY.psi_th).sum())
-    # Points beyond the arm's reach bound were never given to IK and have ψ = 0.
+    # Points with no hypothesis that may_reach keeps were never given to IK and have ψ = 0.
     assert np.all(sc["psi"][~sc["candidate"]] == 0)
+
+
+def test_may_reach_keeps_every_attainable_pose():
+    """The pruning bound is necessary, never sufficient: the EE pose of any joint configuration passes,
+    and so does its half-turn twin when the gripper is symmetric; poses far outside the arm fail."""
+    rng = np.random.default_rng(3)
+    q = rng.uniform(np.asarray(CHAIN.lower), np.asarray(CHAIN.upper), (500, 6)).astype(np.float32)
+    p, r = jax.vmap(lambda x: robot.ee_pose(CHAIN, x))(jnp.asarray(q))
+    p, r = np.asarray(p), np.asarray(r)
+    assert np.all(np.diagonal(R.may_reach(CHAIN, p, r)))
+    assert np.all(np.diagonal(R.may_reach(CHAIN, p, r @ R._FLIP, symmetric=True)))
+    far = p + np.array([0.0, 0.0, 3.0])
+    assert not np.any(R.may_reach(CHAIN, far, r, symmetric=True))
 
 
 def test_shell_file_round_trip_and_metrics(tiny_shell):
