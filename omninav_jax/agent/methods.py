@@ -10,9 +10,6 @@ import jax.numpy as jnp
 
 from .params import AgentParams
 
-_T, _F = jnp.bool_(True), jnp.bool_(False)
-
-
 def _search(**kw):
     return lambda p: p.replace(search=p.search.replace(**{k: jnp.asarray(v) for k, v in kw.items()}))
 
@@ -24,7 +21,7 @@ def _interact(**kw):
 def _omninav_star(p: AgentParams) -> AgentParams:
     """OmniNav*: no dynamic memory update (the persistence filter is off, stale instances stay) and a
     retrieved candidate is trusted on arrival (paper, Dynamic Long-Horizon Object Navigation)."""
-    return p.replace(memory=p.memory.replace(dynamic=_F), nav=p.nav.replace(trust_memory=_T))
+    return p.replace(memory=p.memory.replace(dynamic=jnp.bool_(False)), nav=p.nav.replace(trust_memory=jnp.bool_(True)))
 
 
 # Each method is a change of the base params (OmniNav's, or a config's), so a config's overrides apply to

@@ -11,11 +11,13 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ..memory import progress_map
 
-_NB = jnp.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], jnp.int32)
+# NumPy, not jnp: importing the package must not start a JAX backend (jax.distributed.initialize comes first).
+_NB = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], np.int32)
 
 
 def dilate(mask: Bool[Array, "gx gy"], r: int) -> Bool[Array, "gx gy"]:

@@ -149,7 +149,7 @@ class Rollout:
                 object.__setattr__(obj, name, _replicate(val, rep))
         this = dataclasses.replace(self, ctx=_replicate(self.ctx, rep), perception=_replicate(self.perception, rep),
                                    captions=_replicate(self.captions, rep))
-        return jax.jit(jax.vmap(this.episode), in_shardings=(sh, sh, sh), out_shardings=sh)
+        return batch_program(jax.jit(jax.vmap(this.episode), in_shardings=(sh, sh, sh), out_shardings=sh), sh)
 
 
 TRACE_FRONTIERS = 16   # best-scored frontier cells kept per step in a trace
@@ -203,6 +203,26 @@ def _pickplace_hit(ep: Episode, ws, obj_pos, s):
     on = jnp.any(over & rest & rec_goal[None, :], -1)
     placed = jnp.any(obj_goal & on & ws.present & (jnp.arange(n_obj) != held))
     return jnp.where(s == 0, picked, placed)
+
+
+def batch_program(fn, sharding: NamedSharding):
+    """`fn` (jitted, batch axis sharded by `sharding`) as a function of host arrays of the whole batch.
+
+    One process (one host): `fn` itself; jit places the host arrays. Several processes
+    (`jax.distributed.initialize`, the mesh spans every host's devices): each process is given the whole
+    batch (rows are cheap to rebuild from the config, so every process builds the same ones), hands each
+    of its own devices that device's rows (`jax.make_array_from_callback`), and gets back the whole
+    output gathered to every process as NumPy (`process_allgather`): the only communication."""
+    if jax.process_count() == 1:
+        return fn
+    from jax.experimental import multihost_utils
+
+    def call(*args):
+        glob = jax.tree.map(lambda x: (lambda a: jax.make_array_from_callback(a.shape, sharding, lambda i: a[i]))(
+            np.asarray(x)), args)
+        return multihost_utils.process_allgather(fn(*glob), tiled=True)
+
+    return call
 
 
 def _replicate(tree, sharding):

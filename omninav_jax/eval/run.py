@@ -201,20 +201,31 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     after computing that many chunks (a time-boxed run; the next call resumes) and return None.
     `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able, e.g. the sweep
     grid) goes into the store's hash so a resumed sweep only trusts chunks of the same grid.
-    `report_out` False skips tables, plots and wandb (the sweep reports once for the whole grid)."""
+    `report_out` False skips tables, plots and wandb (the sweep reports once for the whole grid).
+    Multi-host (after jax.distributed.initialize): every process must call this; process 0 owns `out` and
+    returns the results, the others return None."""
     out = Path(config["out"])
     n_dev = len(jax.devices())
     chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
     exp, fn = _program(config, chunk, variants, "" if variants is None else repr(variant_key))
     key = config if variant_key is None else {**config, "methods": exp.methods, "variants": variant_key}
-    st = store.ResultStore(out, key, fresh=fresh)
     n_chunks = int(np.ceil(exp.num_rows / chunk))
-    todo = [i for i in range(n_chunks) if i not in set(st.done())]
+    # Several processes (multi-host): process 0 owns the store and says which chunks are done; every
+    # process runs every remaining chunk (each feeds its own devices), and process 0 writes the results.
+    lead = jax.process_index() == 0
+    st = store.ResultStore(out, key, fresh=fresh) if lead else None
+    done = np.isin(np.arange(n_chunks), st.done() if lead else [])
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        done = np.asarray(multihost_utils.broadcast_one_to_all(done))
+        log = log if lead else (lambda *_: None)
+    todo = [i for i in range(n_chunks) if not done[i]]
     log(f"{config['name']}: {exp.num_rows} rows ({len(exp.infos)} episodes x {len(exp.methods)} methods) in "
         f"{n_chunks} chunks of {chunk} on {n_dev} device(s); {n_chunks - len(todo)} already done")
     stop_early = max_chunks is not None and len(todo) > max_chunks
     todo = todo[:max_chunks] if max_chunks is not None else todo
-    bar = _progress(todo, config.get("progress", True))
+    bar = _progress(todo, config.get("progress", True) and lead)
     for i in bar:
         idx = np.arange(i * chunk, min((i + 1) * chunk, exp.num_rows))
         pad = np.concatenate([idx, np.full(chunk - len(idx), idx[0])])
@@ -223,11 +234,12 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
         rec = jax.block_until_ready(fn(ep, pr, keys))
         dt = time.perf_counter() - t0
         rec = jax.tree.map(lambda x: np.asarray(x)[: len(idx)], rec)
-        st.write(i, results_table(exp, rec, e[: len(idx)], k[: len(idx)]))
+        if lead:
+            st.write(i, results_table(exp, rec, e[: len(idx)], k[: len(idx)]))
         steps = len(idx) * exp.rollout.num_steps
         if hasattr(bar, "set_postfix_str"):
             bar.set_postfix_str(f"{steps / dt:.0f} agent-steps/s")
-    if stop_early:
+    if stop_early or not lead:
         return None
     results = st.load()
     if not report_out:
