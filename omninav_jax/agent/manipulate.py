@@ -6,7 +6,9 @@ control step (10 Hz) until the phase is DONE or FAILED:
 
   ALIGN      drive the base to the endpoint pose (turn toward, drive, turn to the final heading); on
              arrival solve IK for the target from the current base pose → REACH_PRE (IK failed: REACH_FAIL;
-             timeout: REACH_FAIL).
+             timeout: REACH_FAIL). A base that stalls (contact: the carried object or the arm against
+             the receptacle, say) counts as arrived if it stalls near the endpoint (IK from where it
+             stands decides), and as REACH_FAIL at once if it stalls farther away.
   REACH_PRE  arm to the pre-grasp / pre-place pose, `pre_dist` back along the approach.
   REACH      arm to the grasp / place point (gripper open for a pick, closed for a place).
   CLOSE      (pick) close; success iff obs["held"] is the expected slot (or any, slot < 0) → LIFT, else
@@ -81,6 +83,10 @@ class ManipConfig:
       damping / rot_weight as `reachability.ShellConfig`. Approaches, in order of preference: top-down,
       45° down toward the target, horizontal toward the target (the parallel gripper's fingers close
       across the approach direction, kept horizontal).
+    Stall: the base has stalled when for stall_steps steps it moved less than stall_move (m) and turned
+      less than stall_turn (rad) from where the count started; stalled within stall_pos_tol (m) and
+      stall_yaw_tol (rad) of the endpoint it has arrived (the energy's shell margin leaves room for that),
+      farther away it fails the alignment without waiting for the timeout.
     pre_dist (m): pre-grasp / pre-place offset back along the approach; lift_height (m): the lift after a
       grasp and the retreat after a release, straight up; place_tol (m): a release within
       this of the place point (xy) counts as placed; reach_tol (m): the arm "reached" the point when the
@@ -111,6 +117,11 @@ class ManipConfig:
     near: float = 0.15
     pos_tol: float = 0.03
     yaw_tol: float = 0.05
+    stall_steps: int = 15
+    stall_move: float = 0.01
+    stall_turn: float = 0.02
+    stall_pos_tol: float = 0.15
+    stall_yaw_tol: float = 0.35
     arm_tol: float = 0.02
     min_arm_steps: int = 5
     k_bias: float = 0.3
@@ -130,7 +141,7 @@ class ManipConfig:
     interact: InteractConfig = InteractConfig()
 
     def __post_init__(self):
-        for f in ("align_steps", "reach_pre_steps", "reach_steps", "close_steps", "open_steps", "lift_steps",
+        for f in ("align_steps", "stall_steps", "reach_pre_steps", "reach_steps", "close_steps", "open_steps", "lift_steps",
                   "retract_steps", "ik_iters", "ik_seeds"):
             if int(getattr(self, f)) <= 0:
                 raise ValueError(f"ManipConfig.{f} must be positive, got {getattr(self, f)!r}")
@@ -138,7 +149,8 @@ class ManipConfig:
             raise ValueError("ManipConfig.ik_seeds must be >= 2 (the turned seed and the measured joints)")
         if not 0.0 <= self.shell_margin < 1.0:
             raise ValueError("ManipConfig.shell_margin must be in [0, 1)")
-        for f in ("k_lin", "k_ang", "v_max", "w_max", "pos_tol", "yaw_tol", "arm_tol", "ik_pos_tol", "ik_rot_tol",
+        for f in ("k_lin", "k_ang", "v_max", "w_max", "pos_tol", "yaw_tol", "stall_move", "stall_turn",
+                  "stall_pos_tol", "stall_yaw_tol", "arm_tol", "ik_pos_tol", "ik_rot_tol",
                   "place_tol", "reach_tol"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"ManipConfig.{f} must be > 0")
@@ -152,7 +164,8 @@ class ManipState:
     slot: the expected object slot (-1 any). endpoint: the base goal (x, y, θ); energy: J at the
     OmniNav endpoint (metrics); endpoint_ok: the endpoint search found a pose (OmniNav: reachable by the
     shell; OK-Robot: a navigable cell). q_hold: arm target while driving; q_pre / q_goal / q_lift: the IK
-    solutions (pre pose, grasp / place pose, lift / retreat pose); approach: the approach used (0 top-down,
+    solutions (pre pose, grasp / place pose, lift / retreat pose); anchor / still: the base pose where the
+    stall count started and the steps since; approach: the approach used (0 top-down,
     1 45° down, 2 horizontal); bias: integral servo correction; ik_ok / ik_err: the last IK solve.
     action: the recovery action of the last failure (recovery.CONTINUE / RETRY_MANIP / REOPT_BASE /
     REPLAN_TASK / TERMINATE; IDLE until one); rec: the task's `recovery.RecoveryState` (thread it from
@@ -168,6 +181,8 @@ class ManipState:
     endpoint: Float[Array, "3"]
     energy: Float[Array, ""]
     endpoint_ok: Bool[Array, ""]
+    anchor: Float[Array, "3"]
+    still: Int[Array, ""]
     q_hold: Float[Array, "6"]
     q_pre: Float[Array, "6"]
     q_goal: Float[Array, "6"]
@@ -437,7 +452,8 @@ def start(kind, target_xyz: Float[Array, "3"], obstacle_pts: Float[Array, "p 3"]
     return ManipState(
         phase=jnp.where(fail, FAILED, ALIGN).astype(jnp.int32), t=jnp.int32(0), steps=jnp.int32(0),
         kind=jnp.asarray(kind, jnp.int32), slot=jnp.asarray(slot, jnp.int32), endpoint=pose,
-        energy=jnp.where(finite, refined.energy, 0.0), endpoint_ok=found, q_hold=z6, q_pre=z6, q_goal=z6, q_lift=z6,
+        energy=jnp.where(finite, refined.energy, 0.0), endpoint_ok=found,
+        anchor=jnp.full(3, jnp.inf), still=jnp.int32(0), q_hold=z6, q_pre=z6, q_goal=z6, q_lift=z6,
         approach=jnp.int32(-1), bias=z6,
         ik_ok=z, ik_err=jnp.float32(0.0), action=jnp.where(fail, act_f, recovery.IDLE).astype(jnp.int32),
         rec=_sel(fail, rec_f, rec), align_reached=z, aligned=z, grasp_reached=z, grasped=z, place_reached=z,
@@ -468,8 +484,16 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     # --- ALIGN: drive; on arrival solve IK (lax.cond: the solve runs only on that step unbatched)
     vx, vy, wz, arrived = goto_pose(base, ms.endpoint, config)
     in_align = ph == ALIGN
-    arrive = in_align & arrived & finite
-    timeout = in_align & ~arrived & (t + 1 >= config.align_steps)
+    # stall: no progress from the anchor for stall_steps steps (anchor = inf: the count starts now)
+    moved = ((jnp.sqrt(jnp.sum((base[:2] - ms.anchor[:2]) ** 2)) > config.stall_move)
+             | (jnp.abs(_wrap(base[2] - ms.anchor[2])) > config.stall_turn) | ~jnp.all(jnp.isfinite(ms.anchor)))
+    anchor = jnp.where(moved, base, ms.anchor)
+    still = jnp.where(moved, 0, ms.still + 1)
+    stalled = in_align & ~arrived & (still >= config.stall_steps)
+    close = ((jnp.sqrt(jnp.sum((ms.endpoint[:2] - base[:2]) ** 2)) <= config.stall_pos_tol)
+             & (jnp.abs(_wrap(ms.endpoint[2] - base[2])) <= config.stall_yaw_tol))
+    arrive = in_align & (arrived | (stalled & close)) & finite
+    timeout = in_align & ~arrive & ((t + 1 >= config.align_steps) | stalled)
     z6 = jnp.zeros(6)
     ik_ok, q_pre, q_goal, q_lift, ik_err, appr = jax.lax.cond(
         arrive, lambda: solve_arm(chain, base, target, q_meas, k_ik, config),
@@ -567,7 +591,8 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     changed = nxt != ph
     new = ms.replace(
         phase=nxt.astype(jnp.int32), t=jnp.where(changed, 0, t + 1).astype(jnp.int32), steps=ms.steps + 1,
-        endpoint=endpoint_pose, q_hold=q_hold, q_pre=new_q_pre, q_goal=new_q_goal, q_lift=new_q_lift,
+        endpoint=endpoint_pose, anchor=jnp.where(changed | ~in_align, jnp.inf, anchor),
+        still=jnp.where(changed | ~in_align, 0, still).astype(jnp.int32), q_hold=q_hold, q_pre=new_q_pre, q_goal=new_q_goal, q_lift=new_q_lift,
         approach=jnp.where(arrive & ik_ok, appr, ms.approach), bias=bias,
         ik_ok=jnp.where(arrive, ik_ok, ms.ik_ok), ik_err=jnp.where(arrive, ik_err, ms.ik_err),
         action=action.astype(jnp.int32), rec=rec, align_reached=align_reached, aligned=aligned,

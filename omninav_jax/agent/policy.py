@@ -113,7 +113,8 @@ def _idle_skill(config: AgentConfig) -> manipulate.ManipState:
     z, f, z6 = jnp.float32(0.0), jnp.bool_(False), jnp.zeros(6, jnp.float32)
     return manipulate.ManipState(
         phase=jnp.int32(manipulate.DONE), t=jnp.int32(0), steps=jnp.int32(0), kind=jnp.int32(manipulate.PICK),
-        slot=jnp.int32(-1), endpoint=jnp.zeros(3, jnp.float32), energy=z, endpoint_ok=f, q_hold=z6, q_pre=z6,
+        slot=jnp.int32(-1), endpoint=jnp.zeros(3, jnp.float32), energy=z, endpoint_ok=f,
+        anchor=jnp.full(3, jnp.inf, jnp.float32), still=jnp.int32(0), q_hold=z6, q_pre=z6,
         q_goal=z6, q_lift=z6, approach=jnp.int32(-1), bias=z6, ik_ok=f, ik_err=z, action=jnp.int32(recovery.IDLE),
         rec=recovery.RecoveryState.init(), align_reached=f, aligned=f, grasp_reached=f, grasped=f,
         place_reached=f, placed=f, bad_input=f, align_timeouts=jnp.int32(0), ik_failures=jnp.int32(0),

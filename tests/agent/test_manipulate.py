@@ -289,6 +289,19 @@ def test_phase_transitions_on_fake_observations():
     ms6, _, ev = SKILL(far, _fake(START), tgt, key, params)
     assert int(ev) == M.REACH_FAIL and int(ms6.action) == recovery.REOPT_BASE and int(ms6.phase) == M.ALIGN
     assert int(ms6.align_timeouts) == 1 and int(ms6.rec.reach_used) == 1
+    # a stalled base (no progress for stall_steps): near the endpoint it has arrived (IK from where it
+    # stands), far from it the alignment fails at once; progress restarts the count
+    near = at + np.array([0.08, 0.0, 0.1])
+    stuck = ms0.replace(anchor=jnp.asarray(near, jnp.float32), still=jnp.int32(CFG.stall_steps - 1))
+    ms12, _, ev = SKILL(stuck, _fake(near), tgt, key, params)
+    assert bool(ms12.align_reached) and int(ms12.align_timeouts) == 0
+    assert int(ms12.phase) == (M.REACH_PRE if bool(ms12.ik_ok) else M.ALIGN)
+    stuck_far = ms0.replace(anchor=jnp.asarray(START, jnp.float32), still=jnp.int32(CFG.stall_steps - 1))
+    ms13, _, ev = SKILL(stuck_far, _fake(START), tgt, key, params)
+    assert int(ev) == M.REACH_FAIL and int(ms13.action) == recovery.REOPT_BASE and int(ms13.align_timeouts) == 1
+    ms14, _, ev = SKILL(ms0.replace(anchor=jnp.asarray(near, jnp.float32), still=jnp.int32(CFG.stall_steps - 1)),
+                        _fake(START), tgt, key, params)
+    assert int(ev) == M.NONE and int(ms14.still) == 0 and int(ms14.phase) == M.ALIGN
     # the target lost from view mid-skill → TASK_FAIL → replan; actions stay finite
     ms7, act, ev = SKILL(ms0, _fake(at), jnp.array([np.nan, 0.0, 0.0]), key, params)
     assert int(ev) == M.TASK_FAIL and int(ms7.action) == recovery.REPLAN_TASK and int(ms7.phase) == M.FAILED
