@@ -137,18 +137,48 @@ def id_probability(voxels: VoxelMap, rows: Int[Array, "m"], found: Bool[Array, "
     return jnp.einsum("ml,mln->mn", prob, onehot)
 
 
-def _unique_voxels(pts, pmask, config):
-    """Unique voxel keys of the masked points (padded with EMPTY_KEY) and one representative point each."""
+def _compact(keep: Bool[Array, "m"], values, fill):
+    """Stable compaction without a sort: the kept entries of `values` (leading axis m) first, in order,
+    then `fill`."""
+    m = keep.shape[0]
+    pos = jnp.where(keep, jnp.cumsum(keep) - 1, m)
+    return jnp.full(values.shape, fill, values.dtype).at[pos].set(values, mode="drop")
+
+
+def sorted_frame_keys(pts, config: MemoryConfig):
+    """The voxel keys of a frame's points sorted once (order, sorted keys, sorted inside-mask), for
+    `_unique_voxels` without a sort per detection (config.merge_by_scatter); None otherwise."""
+    if not config.merge_by_scatter:
+        return None
     keys, inside = voxel_keys(pts, config)
-    keys = jnp.where(pmask & inside, keys, EMPTY_KEY)
-    m = keys.shape[0]
-    ukeys, first = jnp.unique(keys, size=m, fill_value=EMPTY_KEY, return_index=True)
-    uvalid = ukeys != EMPTY_KEY
-    return ukeys, uvalid, pts[jnp.clip(first, 0, m - 1)]
+    order = jnp.argsort(keys, stable=True)
+    return order, keys[order], inside[order]
 
 
-def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma):
-    """Add weight 1 for instance `gamma` to each unique voxel; insert missing voxels while capacity lasts.
+def _unique_voxels(pts, pmask, config, frame_keys=None):
+    """Unique voxel keys of the masked points, ascending, padded with EMPTY_KEY, and one representative
+    point each: the first (lowest-index) masked point in the voxel, as `jnp.unique(..., return_index=True)`
+    gives it. With the frame's keys sorted once (`sorted_frame_keys`), without a sort: within a run of
+    equal keys the stable order keeps pixel order, and the first masked member of each run is kept."""
+    m = pts.shape[0]
+    if frame_keys is None:
+        keys, inside = voxel_keys(pts, config)
+        keys = jnp.where(pmask & inside, keys, EMPTY_KEY)
+        ukeys, first = jnp.unique(keys, size=m, fill_value=EMPTY_KEY, return_index=True)
+        return ukeys, ukeys != EMPTY_KEY, pts[jnp.clip(first, 0, m - 1)]
+    order, skeys, sinside = frame_keys
+    ok = pmask[order] & sinside
+    idx = jnp.arange(m)
+    run = jnp.searchsorted(skeys, skeys, side="left")                 # start of each entry's run of equal keys
+    first = jnp.full(m, m, jnp.int32).at[run].min(jnp.where(ok, idx, m).astype(jnp.int32))
+    keep = ok & (first[run] == idx)
+    ukeys = _compact(keep, skeys, EMPTY_KEY)
+    return ukeys, ukeys != EMPTY_KEY, pts[_compact(keep, order.astype(jnp.int32), 0)]
+
+
+def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma, scatter: bool = False):
+    """Add weight 1 for instance `gamma` to each unique voxel (`ukeys` ascending, padded with EMPTY_KEY);
+    insert missing voxels while capacity lasts, by a sort or (`scatter`) by a searchsorted merge.
 
     Returns the new map, which voxels newly hold gamma, and whether any voxel could not be stored."""
     v, l = voxels.ids.shape
@@ -173,12 +203,27 @@ def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma):
     take = is_new & (rank < n_free)
     overflow = jnp.any(is_new & ~take)
     m = ukeys.shape[0]
-    all_keys = jnp.concatenate([voxels.keys, jnp.where(take, ukeys, EMPTY_KEY)])
-    new_ids = jnp.full((m, l), -1, jnp.int32).at[:, 0].set(jnp.where(take, gamma, -1))
-    new_w = jnp.zeros((m, l), jnp.float32).at[:, 0].set(jnp.where(take, 1.0, 0.0))
-    order = jnp.argsort(all_keys, stable=True)[:v]
-    voxels = VoxelMap(keys=all_keys[order], ids=jnp.concatenate([voxels.ids, new_ids])[order],
-                      weight=jnp.concatenate([voxels.weight, new_w])[order])
+    if scatter:
+        # An old row moves down by the number of new keys below it, a new key lands after the old keys at
+        # or below it. Free rows (EMPTY_KEY, at the end) pushed past V are dropped; there are at least as
+        # many as keys taken.
+        nk = _compact(take, ukeys, EMPTY_KEY)
+        pos_old = jnp.arange(v) + jnp.searchsorted(nk, voxels.keys, side="left")
+        pos_new = jnp.where(nk != EMPTY_KEY, jnp.arange(m) + jnp.searchsorted(voxels.keys, nk, side="right"), v)
+        keys = jnp.full(v, EMPTY_KEY, jnp.int32).at[pos_old].set(voxels.keys, mode="drop").at[pos_new].set(
+            nk, mode="drop")
+        ids = jnp.full((v, l), -1, jnp.int32).at[pos_old].set(voxels.ids, mode="drop").at[pos_new, 0].set(
+            gamma, mode="drop")
+        weight = jnp.zeros((v, l), jnp.float32).at[pos_old].set(voxels.weight, mode="drop").at[pos_new, 0].set(
+            1.0, mode="drop")
+        voxels = VoxelMap(keys=keys, ids=ids, weight=weight)
+    else:
+        all_keys = jnp.concatenate([voxels.keys, jnp.where(take, ukeys, EMPTY_KEY)])
+        new_ids = jnp.full((m, l), -1, jnp.int32).at[:, 0].set(jnp.where(take, gamma, -1))
+        new_w = jnp.zeros((m, l), jnp.float32).at[:, 0].set(jnp.where(take, 1.0, 0.0))
+        order = jnp.argsort(all_keys, stable=True)[:v]
+        voxels = VoxelMap(keys=all_keys[order], ids=jnp.concatenate([voxels.ids, new_ids])[order],
+                          weight=jnp.concatenate([voxels.weight, new_w])[order])
     newly = (found & ~in_slot) | take
     return voxels, newly, overflow
 
@@ -204,12 +249,13 @@ def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
     return points, point_valid, n_seen + new_mask.sum().astype(jnp.int32)
 
 
-def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, t, key, params: MemoryParams, config: MemoryConfig):
+def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, params: MemoryParams,
+              config: MemoryConfig):
     mask, category, embedding, attributes, valid = det
     n = config.max_instances
     inst = omap.instances
     pmask = mask.reshape(-1) & frame_valid
-    ukeys, uvalid, upts = _unique_voxels(frame_pts, pmask, config)
+    ukeys, uvalid, upts = _unique_voxels(frame_pts, pmask, config, frame_keys)
     n_vox = uvalid.sum()
     usable = (valid & (pmask.sum() >= params.min_detection_points) & (n_vox > 0)
               & (category >= 0) & (category < config.num_categories))
@@ -227,7 +273,7 @@ def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, t, key, params: Memo
     overflow_inst = omap.overflow_instances | (usable & ~match & ~has_free)
     creating = apply & ~match
 
-    new_voxels, newly, overflow_vox = _add_to_voxels(omap.voxels, ukeys, uvalid, gamma)
+    new_voxels, newly, overflow_vox = _add_to_voxels(omap.voxels, ukeys, uvalid, gamma, config.merge_by_scatter)
     voxels = jax.tree.map(lambda a, b: jnp.where(apply, a, b), new_voxels, omap.voxels)
     newly = newly & apply
 
@@ -282,10 +328,11 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth)).reshape(-1, 3)
     fvalid = frame.valid.reshape(-1)
     keys = jax.random.split(key, d)
+    fkeys = sorted_frame_keys(pts, config)
 
     def body(m, xs):
         det, k = xs
-        return _fuse_one(m, det, pts, fvalid, t, k, params, config)
+        return _fuse_one(m, det, pts, fvalid, fkeys, t, k, params, config)
 
     xs = ((detections.mask, detections.category.astype(jnp.int32), detections.embedding,
            detections.attributes, detections.valid), keys)
@@ -298,9 +345,14 @@ def remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> Obj
     gone = (vox.ids >= 0) & died[jnp.clip(vox.ids, 0)]
     ids = jnp.where(gone, -1, vox.ids)
     weight = jnp.where(gone, 0.0, vox.weight)
-    keys = jnp.where(jnp.any(ids >= 0, -1), vox.keys, EMPTY_KEY)     # voxels left with no entry are freed
-    order = jnp.argsort(keys, stable=True)
-    vox = VoxelMap(keys=keys[order], ids=ids[order], weight=weight[order])
+    # Voxels left with no entry are freed; the rest keep their (sorted) order, free rows go to the end.
+    keep = jnp.any(ids >= 0, -1) & (vox.keys != EMPTY_KEY)
+    if config.merge_by_scatter:
+        vox = VoxelMap(keys=_compact(keep, vox.keys, EMPTY_KEY), ids=_compact(keep, ids, -1),
+                       weight=_compact(keep, weight, 0.0))
+    else:
+        order = jnp.argsort(jnp.where(keep, vox.keys, EMPTY_KEY), stable=True)
+        vox = VoxelMap(keys=jnp.where(keep, vox.keys, EMPTY_KEY)[order], ids=ids[order], weight=weight[order])
     fresh = _empty_instances(config)
     inst = jax.tree.map(lambda f, e: jnp.where(died.reshape(died.shape + (1,) * (f.ndim - 1)), e, f),
                         omap.instances, fresh)

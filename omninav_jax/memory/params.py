@@ -35,6 +35,11 @@ class MemoryConfig:
     world_extent: tuple[float, float, float] = (20.0, 20.0, 3.5)
     cell_size: float = 0.1           # m; 2D progress / occupancy grid
     max_footprint_cells: int = 40    # cells per axis of an instance footprint in the cell -> region map
+    # How the sorted voxel map takes new voxels and drops freed ones (instances.py; same results):
+    # "sort" sorts per detection (fastest measured on CPU), "scatter" merges by searchsorted and compacts
+    # by cumsum with one sort per frame (no per-detection sort: for accelerators, where batched sorts of
+    # V + H*W keys dominate), "auto" = "sort" on the CPU backend, "scatter" otherwise (chosen when traced).
+    voxel_merge: str = "auto"
 
     def __post_init__(self):
         for f in ("max_instances", "max_points", "max_voxels", "voxel_slots", "max_regions",
@@ -42,12 +47,22 @@ class MemoryConfig:
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ValueError(f"MemoryConfig.{f} must be a positive int, got {v!r}")
+        if self.voxel_merge not in ("auto", "sort", "scatter"):
+            raise ValueError(f"MemoryConfig.voxel_merge must be auto|sort|scatter, got {self.voxel_merge!r}")
         if self.voxel_size <= 0 or self.cell_size <= 0:
             raise ValueError("MemoryConfig.voxel_size and cell_size must be positive")
         if len(self.world_origin) != 3 or len(self.world_extent) != 3 or min(self.world_extent) <= 0:
             raise ValueError("MemoryConfig.world_origin / world_extent must be 3 numbers, extent > 0")
         if int(np.prod(self.voxel_dims)) >= 2**31 - 1:
             raise ValueError(f"voxel grid {self.voxel_dims} too large for int32 keys; raise voxel_size")
+
+    @property
+    def merge_by_scatter(self) -> bool:
+        if self.voxel_merge == "auto":
+            import jax
+
+            return jax.default_backend() != "cpu"
+        return self.voxel_merge == "scatter"
 
     @property
     def voxel_dims(self) -> tuple[int, int, int]:

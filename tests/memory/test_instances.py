@@ -1,4 +1,6 @@
 """Voxel fusion against the dict-based reference, the reservoir's uniformity, and capacity / bad input."""
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -90,12 +92,15 @@ def _compare(m, ref):
     assert bool(m.overflow_voxels) == ref.overflow_voxels
 
 
+@pytest.mark.parametrize("mode", ["sort", "scatter"])
 @pytest.mark.parametrize("seed", range(3))
-def test_fusion_matches_reference_over_a_sequence(seed):
+def test_fusion_matches_reference_over_a_sequence(seed, mode):
+    """Both ways of keeping the voxel map sorted (MemoryConfig.voxel_merge) give the reference's map."""
+    cfg = dataclasses.replace(CFG, voxel_merge=mode)
     rng = np.random.default_rng(seed)
     lo, hi = _boxes(rng)
     present = np.ones(4, bool)
-    m = instances.init(CFG)
+    m = instances.init(cfg)
     dims = CFG.voxel_dims
     ref = RefMap(CFG.max_instances, CFG.max_voxels, CFG.voxel_slots, CFG.num_categories, CFG.embed_dim,
                  CFG.num_attributes, CFG.voxel_size, CFG.world_origin, dims)
@@ -105,11 +110,11 @@ def test_fusion_matches_reference_over_a_sequence(seed):
         if t == 3:                                   # one object is removed from the map (death)
             died = np.zeros(CFG.max_instances, bool)
             died[0] = True
-            m = _remove(m, jnp.asarray(died), CFG)
+            m = _remove(m, jnp.asarray(died), cfg)
             ref.remove(died)
         frame, dets = _frame_and_dets(rng, lo, hi, present)
         key, k = jax.random.split(key)
-        m, assigned = _fuse(m, dets, frame, t, k, PARAMS, CFG)
+        m, assigned = _fuse(m, dets, frame, t, k, PARAMS, cfg)
         want = _ref_fuse(ref, frame, dets, t)
         assert np.asarray(assigned).tolist() == want
         _compare(m, ref)

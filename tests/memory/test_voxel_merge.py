@@ -1,8 +1,12 @@
 """The sparse voxel map's insertion merge, removal compaction and per-detection unique voxels, against
-NumPy (np.unique, a sorted dict merge) on random maps (hypothesis)."""
+NumPy (np.unique, a sorted dict merge) on random maps (hypothesis), for both ways of keeping the map
+sorted (MemoryConfig.voxel_merge: per-detection sorts, or searchsorted merges and cumsum compaction)."""
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from omninav_jax.memory import instances
@@ -25,20 +29,31 @@ def _map(rng, n_occ):
     return VoxelMap(keys=jnp.asarray(k), ids=jnp.asarray(ids), weight=jnp.asarray(w))
 
 
-_add = jax.jit(instances._add_to_voxels)
-_uniq = jax.jit(lambda pts, mask: instances._unique_voxels(pts, mask, CFG))
-_rm = jax.jit(lambda om, died: instances.remove(om, died, CFG))
+MODES = ("sort", "scatter")
+CFGS = {m: dataclasses.replace(CFG, voxel_merge=m) for m in MODES}
+_add = {m: jax.jit(lambda *a, m=m: instances._add_to_voxels(*a, scatter=m == "scatter")) for m in MODES}
+_uniq = {m: jax.jit(lambda pts, mask, c=CFGS[m]: instances._unique_voxels(pts, mask, c, instances.sorted_frame_keys(pts, c)))
+         for m in MODES}
+_rm = {m: jax.jit(lambda om, died, c=CFGS[m]: instances.remove(om, died, c)) for m in MODES}
 
 
+def test_auto_merge_is_sort_on_the_cpu():
+    assert jax.default_backend() == "cpu" and not CFG.merge_by_scatter and CFGS["scatter"].merge_by_scatter
+    assert instances.sorted_frame_keys(jnp.zeros((4, 3)), CFG) is None
+    with pytest.raises(ValueError, match="voxel_merge"):
+        dataclasses.replace(CFG, voxel_merge="bubble")
+
+
+@pytest.mark.parametrize("mode", MODES)
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.integers(0, V), st.integers(0, M))
-def test_add_merges_like_a_sorted_dict(seed, n_occ, n_new):
+def test_add_merges_like_a_sorted_dict(mode, seed, n_occ, n_new):
     rng = np.random.default_rng(seed)
     vox = _map(rng, n_occ)
     new = np.unique(rng.choice(600, n_new, replace=False)).astype(np.int32) if n_new else np.zeros(0, np.int32)
     ukeys = np.full(M, np.iinfo(np.int32).max, np.int32)
     ukeys[:len(new)] = new
-    out, newly, overflow = _add(vox, jnp.asarray(ukeys), jnp.asarray(ukeys != EMPTY_KEY), jnp.int32(2))
+    out, newly, overflow = _add[mode](vox, jnp.asarray(ukeys), jnp.asarray(ukeys != EMPTY_KEY), jnp.int32(2))
     # reference: a dict key -> {id: weight}; new keys inserted in ascending order while rows are free
     ref = {int(k): {int(i): float(x) for i, x in zip(ids, w) if i >= 0}
            for k, ids, w in zip(np.asarray(vox.keys)[:n_occ], np.asarray(vox.ids), np.asarray(vox.weight))}
@@ -62,9 +77,10 @@ def test_add_merges_like_a_sorted_dict(seed, n_occ, n_new):
     assert bool(overflow) == dropped
 
 
+@pytest.mark.parametrize("mode", MODES)
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.floats(0.0, 1.0))
-def test_unique_voxels_as_np_unique(seed, p_mask):
+def test_unique_voxels_as_np_unique(mode, seed, p_mask):
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-1.2, 1.2, (M, 3)).astype(np.float32)
     pts[:, 2] = rng.uniform(-0.1, 1.1, M)
@@ -74,21 +90,22 @@ def test_unique_voxels_as_np_unique(seed, p_mask):
     keys = np.where(mask & np.asarray(inside), np.asarray(keys), np.iinfo(np.int32).max)
     ref_keys, first = np.unique(keys, return_index=True)
     keep = ref_keys != EMPTY_KEY
-    uk, uv, up = _uniq(jnp.asarray(pts), jnp.asarray(mask))
+    uk, uv, up = _uniq[mode](jnp.asarray(pts), jnp.asarray(mask))
     n = int(keep.sum())
     np.testing.assert_array_equal(np.asarray(uk)[:n], ref_keys[keep])
     assert np.all(np.asarray(uk)[n:] == EMPTY_KEY) and int(np.sum(uv)) == n
     np.testing.assert_array_equal(np.asarray(up)[:n], pts[first[keep]])
 
 
+@pytest.mark.parametrize("mode", MODES)
 @settings(max_examples=15, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.integers(0, V))
-def test_remove_compacts_in_order(seed, n_occ):
+def test_remove_compacts_in_order(mode, seed, n_occ):
     rng = np.random.default_rng(seed)
     om = instances.init(CFG)
     om = om.replace(voxels=_map(rng, n_occ))
     died = rng.random(6) < 0.4
-    out = _rm(om, jnp.asarray(died)).voxels
+    out = _rm[mode](om, jnp.asarray(died)).voxels
     k, ids = np.asarray(om.voxels.keys)[:n_occ], np.asarray(om.voxels.ids)[:n_occ, 0]
     survive = ~died[ids]
     n = int(survive.sum())
