@@ -95,8 +95,9 @@ def main(argv=None):
         died = ag.memory.objects.instances.valid & (jnp.arange(mc.max_instances) % 7 == 0)
         return instances.remove(ag.memory.objects, died, mc)
 
-    def mem_fuse(ag, frame, d, k, p):
-        return instances.fuse(ag.memory.objects, d, frame, ag.memory.t, k, p.memory, mc)
+    def mem_fuse(ag, frame, d, k, p, merge=mc.voxel_merge):
+        return instances.fuse(ag.memory.objects, d, frame, ag.memory.t, k, p.memory,
+                              dataclasses.replace(mc, voxel_merge=merge))
 
     def mem_integrate(ag, frame, p):
         return progress_map.integrate(ag.memory.progress, frame, p.memory, mc)
@@ -153,7 +154,12 @@ def main(argv=None):
         ("memory.update", jax.jit(jax.vmap(mem_update)), (ag, frames, dets, keys, pr)),
         ("  persistence filter", jax.jit(jax.vmap(mem_persistence)), (ag, frames, pr)),
         ("  remove (1 in 7 instances die)", jax.jit(jax.vmap(mem_remove)), (ag, pr)),
-        ("  fuse detections", jax.jit(jax.vmap(mem_fuse)), (ag, frames, dets, keys, pr)),
+        (f"  fuse detections (voxel_merge {mc.voxel_merge}: "
+         f"{'scatter' if mc.merge_by_scatter else 'sort'})", jax.jit(jax.vmap(mem_fuse)), (ag, frames, dets, keys, pr)),
+        ("  fuse detections, sort merge", jax.jit(jax.vmap(lambda *a: mem_fuse(*a, merge="sort"))),
+         (ag, frames, dets, keys, pr)),
+        ("  fuse detections, scatter merge", jax.jit(jax.vmap(lambda *a: mem_fuse(*a, merge="scatter"))),
+         (ag, frames, dets, keys, pr)),
         ("  progress map integrate", jax.jit(jax.vmap(mem_integrate)), (ag, frames, pr)),
         ("  scene graph update", jax.jit(jax.vmap(mem_graph)), (ag, pr)),
         ("planning map", jax.jit(jax.vmap(planning)), (ag, base, pr)),
