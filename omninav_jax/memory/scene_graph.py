@@ -89,14 +89,6 @@ def region_centroids(graph: SceneGraph, inst_centroid: Float[Array, "inst 3"],
 
 # ---------------------------------------------------------------------------------- line of sight
 
-def _cell_overlaps_box(ix, iy, box_min, box_max, origin, cs):
-    """Cell (ix, iy) (world square [o + i cs, o + (i+1) cs)) overlaps the box's xy footprint with
-    positive area."""
-    x0 = origin[0] + ix.astype(jnp.float32) * cs
-    y0 = origin[1] + iy.astype(jnp.float32) * cs
-    return (x0 < box_max[0]) & (x0 + cs > box_min[0]) & (y0 < box_max[1]) & (y0 + cs > box_min[1])
-
-
 def segment_free(p: Float[Array, "2|3"], q: Float[Array, "2|3"], occupied: Bool[Array, "gx gy"],
                  a_min: Float[Array, "2|3"], a_max: Float[Array, "2|3"],
                  b_min: Float[Array, "2|3"], b_max: Float[Array, "2|3"],
@@ -148,11 +140,18 @@ def segment_free(p: Float[Array, "2|3"], q: Float[Array, "2|3"], occupied: Bool[
 
     inb = (ix >= 0) & (ix < gx) & (iy >= 0) & (iy < gy)
     occ = occupied[jnp.clip(ix, 0, gx - 1), jnp.clip(iy, 0, gy - 1)]
-    a_min, a_max = jnp.asarray(a_min, jnp.float32), jnp.asarray(a_max, jnp.float32)
-    b_min, b_max = jnp.asarray(b_min, jnp.float32), jnp.asarray(b_max, jnp.float32)
-    own = (_cell_overlaps_box(ix, iy, a_min, a_max, origin, cs)
-           | _cell_overlaps_box(ix, iy, b_min, b_max, origin, cs))
+    own = _own_cells(ix, iy, a_min, a_max, origin, cs) | _own_cells(ix, iy, b_min, b_max, origin, cs)
     return ~jnp.any(ok & inb & occ & ~own)
+
+
+def _own_cells(ix, iy, box_min, box_max, origin, cs):
+    """Cells (ix, iy) (world squares [o + i cs, o + (i+1) cs)) that overlap the box's xy footprint with
+    positive area: o + i·cs < max and o + (i+1)·cs > min, tested in cell units (i < (max − o)/cs and
+    i > (min − o)/cs − 1) with the bounds computed once per box rather than per cell."""
+    lo = (jnp.asarray(box_min, jnp.float32)[:2] - origin) / cs - 1.0
+    hi = (jnp.asarray(box_max, jnp.float32)[:2] - origin) / cs
+    fx, fy = ix.astype(jnp.float32), iy.astype(jnp.float32)
+    return (fx > lo[0]) & (fx < hi[0]) & (fy > lo[1]) & (fy < hi[1])
 
 
 def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Array, "inst 3"],
