@@ -361,7 +361,7 @@ def render(rows) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=10, help="timed calls per module after the warm-up (best of K)")
-    ap.add_argument("--skip-shell", action="store_true", help="leave out the reachability-shell build (~16 s)")
+    ap.add_argument("--skip-shell", action="store_true", help="leave out the reachability-shell build (~7 s)")
     ap.add_argument("--full", action="store_true", help="also the VG-sized co-occurrence build")
     ap.add_argument("--quick", action="store_true", help="tiny sizes, no shell build, 2 repeats (for tests)")
     ap.add_argument("--record", action="store_true", help="write the table into BENCHMARKS.md")
