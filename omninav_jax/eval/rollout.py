@@ -217,10 +217,12 @@ def batch_program(fn, sharding: NamedSharding):
         return fn
     from jax.experimental import multihost_utils
 
+    def put(x):
+        a = np.asarray(x)
+        return jax.make_array_from_callback(a.shape, sharding, lambda i: a[i])
+
     def call(*args):
-        glob = jax.tree.map(lambda x: (lambda a: jax.make_array_from_callback(a.shape, sharding, lambda i: a[i]))(
-            np.asarray(x)), args)
-        return multihost_utils.process_allgather(fn(*glob), tiled=True)
+        return multihost_utils.process_allgather(fn(*jax.tree.map(put, args)), tiled=True)
 
     return call
 
