@@ -389,11 +389,9 @@ def refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size
     sh = planning_shell(shell, config)
     ic = config.interact
 
-    def f1(x):
-        e = base_pose.energy(x, t, obs, ok_o, sh, params)
-        return e + config.footprint_penalty * footprint_hits(x, occupied, origin, cell_size)
-
-    f = jax.vmap(f1)
+    def f(X):                                   # J over the swarm (base_pose.swarm_energy) + the penalty
+        hits = jax.vmap(lambda x: footprint_hits(x, occupied, origin, cell_size))(X)
+        return base_pose.swarm_energy(X, t, obs, ok_o, sh, params) + config.footprint_penalty * hits
     k1, k2 = jax.random.split(key)
     r = params.coarse_radius
     lo1 = jnp.stack([t[0] - r, t[1] - r, -jnp.pi])
