@@ -7,3 +7,7 @@ chunk_size: 1024
 seed: 0
 houses: {count: 64, seed: 1000, min_rooms: 3, max_rooms: 8}
 world: {head: [64, 48]}
+# 10 cm voxels: at 64 x 48 a pixel spans ~7 cm at 3 m, so 5 cm voxels rarely overlap between views and
+# every view of an object starts a new instance (measured on objectnav episodes 2 and 9: all 64 slots
+# full with 5 cm voxels, 16 and 41 instances with 10 cm).
+memory: {voxel_size: 0.1}
