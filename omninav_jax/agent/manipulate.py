@@ -228,6 +228,11 @@ def _wrap(a):
     return jnp.arctan2(jnp.sin(a), jnp.cos(a))
 
 
+def _pose_gap(a: Float[Array, "3"], b: Float[Array, "3"]):
+    """(planar distance, |heading difference| wrapped to [0, π]) between poses [x, y, θ]."""
+    return jnp.sqrt(jnp.sum((a[:2] - b[:2]) ** 2)), jnp.abs(_wrap(a[2] - b[2]))
+
+
 def _sel(c, a, b):
     """jnp.where over two pytrees of the same structure."""
     return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
@@ -483,13 +488,13 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     vx, vy, wz, arrived = goto_pose(base, ms.endpoint, config)
     in_align = ph == ALIGN
     # stall: no progress from the anchor for stall_steps steps (anchor = inf: the count starts now)
-    moved = ((jnp.sqrt(jnp.sum((base[:2] - ms.anchor[:2]) ** 2)) > config.stall_move)
-             | (jnp.abs(_wrap(base[2] - ms.anchor[2])) > config.stall_turn) | ~jnp.all(jnp.isfinite(ms.anchor)))
+    d_anchor, turn = _pose_gap(base, ms.anchor)
+    moved = (d_anchor > config.stall_move) | (turn > config.stall_turn) | ~jnp.all(jnp.isfinite(ms.anchor))
     anchor = jnp.where(moved, base, ms.anchor)
     still = jnp.where(moved, 0, ms.still + 1)
     stalled = in_align & ~arrived & (still >= config.stall_steps)
-    close = ((jnp.sqrt(jnp.sum((ms.endpoint[:2] - base[:2]) ** 2)) <= config.stall_pos_tol)
-             & (jnp.abs(_wrap(ms.endpoint[2] - base[2])) <= config.stall_yaw_tol))
+    d_end, yaw_end = _pose_gap(base, ms.endpoint)
+    close = (d_end <= config.stall_pos_tol) & (yaw_end <= config.stall_yaw_tol)
     arrive = in_align & (arrived | (stalled & close)) & finite
     timeout = in_align & ~arrive & ((t + 1 >= config.align_steps) | stalled)
     z6 = jnp.zeros(6)

@@ -91,12 +91,11 @@ def energy(x, target, obs, obs_valid, shell, params) -> Float[Array, ""]:
     return energy_terms(x, target, obs, obs_valid, shell, params)["total"]
 
 
-def _quadric_coeffs(x: Float[Array, "n 3"], c: Float[Array, "3"], E: Float[Array, "3 3"]) -> Float[Array, "n 10"]:
-    """Coefficients w of (p̃ − c)ᵀ E (p̃ − c) = w · φ(p) as a function of the world point p, per base pose:
-    p̃ − c = Rᵀ(p − m) with m = b + R c, so the form is (p − m)ᵀ A (p − m), A = R E_s Rᵀ (E_s = sym. part)."""
-    cs, sn = jnp.cos(x[:, 2]), jnp.sin(x[:, 2])
-    R = jnp.stack([jnp.stack([cs, -sn, 0 * cs], -1), jnp.stack([sn, cs, 0 * cs], -1),
-                   jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), x.shape)], -2)         # [n, 3, 3]
+def _quadric_coeffs(x: Float[Array, "n 3"], R: Float[Array, "n 3 3"], c: Float[Array, "3"],
+                    E: Float[Array, "3 3"]) -> Float[Array, "n 10"]:
+    """Coefficients w of (p̃ − c)ᵀ E (p̃ − c) = w · φ(p) as a function of the world point p, per base pose
+    x with rotation R (yaw): p̃ − c = Rᵀ(p − m) with m = b + R c, so the form is (p − m)ᵀ A (p − m),
+    A = R E_s Rᵀ (E_s = sym. part)."""
     Es = 0.5 * (E + E.T)
     A = R @ Es @ jnp.swapaxes(R, 1, 2)
     m = jnp.concatenate([x[:, :2], jnp.zeros_like(x[:, :1])], -1) + R @ c
@@ -123,8 +122,11 @@ def swarm_energy(X: Float[Array, "n 3"], target: Float[Array, "3"], obs: Float[A
     obs = jnp.where(obs_valid[:, None], obs - shift, 0.0)
     X = X - shift
     t = target - shift
-    w_out = _quadric_coeffs(X, shell.c_out, shell.E_out)
-    w_in = _quadric_coeffs(X, shell.c_in, shell.E_in)
+    cs, sn = jnp.cos(X[:, 2]), jnp.sin(X[:, 2])
+    R = jnp.stack([jnp.stack([cs, -sn, 0 * cs], -1), jnp.stack([sn, cs, 0 * cs], -1),
+                   jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), X.shape)], -2)         # [n, 3, 3]
+    w_out = _quadric_coeffs(X, R, shell.c_out, shell.E_out)
+    w_in = _quadric_coeffs(X, R, shell.c_in, shell.E_in)
     # ‖p̃_xy‖² = (x − b_x)² + (y − b_y)²: the rotation leaves the planar distance unchanged.
     z0 = jnp.zeros_like(X[:, 0])
     w_r = jnp.stack([1 + z0, 1 + z0, z0, z0, z0, z0, -2 * X[:, 0], -2 * X[:, 1], z0,

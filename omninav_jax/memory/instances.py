@@ -351,8 +351,9 @@ def remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> Obj
         vox = VoxelMap(keys=_compact(keep, vox.keys, EMPTY_KEY), ids=_compact(keep, ids, -1),
                        weight=_compact(keep, weight, 0.0))
     else:
-        order = jnp.argsort(jnp.where(keep, vox.keys, EMPTY_KEY), stable=True)
-        vox = VoxelMap(keys=jnp.where(keep, vox.keys, EMPTY_KEY)[order], ids=ids[order], weight=weight[order])
+        keys = jnp.where(keep, vox.keys, EMPTY_KEY)
+        order = jnp.argsort(keys, stable=True)
+        vox = VoxelMap(keys=keys[order], ids=ids[order], weight=weight[order])
     fresh = _empty_instances(config)
     inst = jax.tree.map(lambda f, e: jnp.where(died.reshape(died.shape + (1,) * (f.ndim - 1)), e, f),
                         omap.instances, fresh)
