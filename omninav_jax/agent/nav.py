@@ -45,6 +45,7 @@ def planning_map(traversable: Bool[Array, "gx gy"], occupied: Bool[Array, "gx gy
     return free | (disk(traversable.shape, robot_cell, inflate) & ~occupied)
 
 
+@jax.named_scope("waypoint")
 def waypoint(dist: Float[Array, "gx gy"], goal: Int[Array, "2"], lookahead: float, max_steps: int):
     """Walk from `goal` down the geodesic field `dist` (m, from the robot) until a cell with
     dist <= lookahead (m). Returns (cell [2], ok): ok False when the goal is unreachable (inf)."""

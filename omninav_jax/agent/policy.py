@@ -143,6 +143,7 @@ def _subtask_query(query: QueryGraph, s) -> QueryGraph:
     return jax.tree.map(lambda x: x[jnp.clip(s, 0, n - 1)], query)
 
 
+@jax.named_scope("confirm")
 def candidate_scores(mem: MemoryState, qg: QueryGraph, state: AgentState, assigned, dets: Detections, vlm, key,
                      params: AgentParams, config: AgentConfig):
     """S_confirm for every memory slot (Eq. score_fusion), the candidate mask, and the VLM cache after
@@ -173,6 +174,7 @@ def candidate_scores(mem: MemoryState, qg: QueryGraph, state: AgentState, assign
     return a * smem + (1.0 - a) * svlm, cand_ok, vlm_score, vlm_uid
 
 
+@jax.named_scope("planning")
 def planning(pm: progress_map.ProgressMap, base: Float[Array, "3"], params: AgentParams, config: AgentConfig):
     """(occupied, traversable, robot cell, planning map) from the progress map: the grids the geodesic
     field and the path follower use (`nav.planning_map`: obstacles inflated, the robot's cell free)."""
@@ -184,6 +186,7 @@ def planning(pm: progress_map.ProgressMap, base: Float[Array, "3"], params: Agen
     return occ, trav, rc, nav.planning_map(trav, occ, rc, config.inflate_cells)
 
 
+@jax.named_scope("region_posterior")
 def region_beliefs(mem: MemoryState, target, ctx: Context, params: AgentParams, config: AgentConfig):
     """(cell -> region map [gx, gy], region_belief.region_posterior's dict) for the target category:
     region centroids from the scene graph, cells assigned to regions, Explored / Observed counts per region,
@@ -199,6 +202,7 @@ def region_beliefs(mem: MemoryState, target, ctx: Context, params: AgentParams, 
     return cell_region, rb
 
 
+@jax.named_scope("frontier")
 def frontier_mask(pm: progress_map.ProgressMap, trav, dist, blocked, params: AgentParams):
     """The frontier cells the agent may choose: the paper's (and, with NavParams.unknown_frontiers, the
     known / unknown boundary), without specks, blacklisted cells and cells too near to explore."""
@@ -212,6 +216,7 @@ def frontier_mask(pm: progress_map.ProgressMap, trav, dist, blocked, params: Age
     return front & ~blocked & (dist >= pn.min_frontier_dist)
 
 
+@jax.named_scope("policy")
 def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Float[Array, "3"], query: QueryGraph,
          num_subtasks, budget_out, key, params: AgentParams, config: AgentConfig, ctx: Context, arm_obs=None):
     """One control step. `vlm(key, candidate_mask [h, w]) -> LocalGraph` is the VLM's view of this frame;
@@ -459,6 +464,7 @@ def _stage_flags(ms: manipulate.ManipState):
     return jnp.stack([f[k] for k in STAGES])
 
 
+@jax.named_scope("manipulation")
 def _step_manipulation(state: AgentState, mem: MemoryState, base, num_subtasks, budget_out, key, params: AgentParams,
                        config: AgentConfig, ctx: Context, arm_obs, occ, plan, dist, origin, nv: dict):
     """The subtask bookkeeping of the manipulation agent (module docstring, MANIP), after the navigation

@@ -112,7 +112,8 @@ class Rollout:
                               steps=rec.steps + cur.astype(jnp.int32),
                               start_xy=jnp.where(nxt[:, None], base[None, :2], rec.start_xy))
             ws = ws.replace(subtask=ag.subtask)
-            es2 = env.step(es.replace(info={**es.info, "world": ws}), action)
+            with jax.named_scope("world_step"):
+                es2 = env.step(es.replace(info={**es.info, "world": ws}), action)
             moved = jnp.linalg.norm(es2.obs["base"][:2] - base[:2])
             rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0),
                               overflow=rec.overflow | ag.overflow, **_manip_record(ag))

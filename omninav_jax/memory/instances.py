@@ -312,6 +312,7 @@ def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, 
                      overflow_voxels=omap.overflow_voxels | (apply & overflow_vox)), jnp.where(apply, gamma, -1)
 
 
+@jax.named_scope("fuse")
 def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, params: MemoryParams,
          config: MemoryConfig):
     """Fuse a frame's detections into the map, one after another. Returns (map, assigned slot per
@@ -339,6 +340,7 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     return jax.lax.scan(body, omap, xs)
 
 
+@jax.named_scope("remove")
 def remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> ObjectMap:
     """Global map consistency: drop dead instances from Γ_t and clear all their voxel entries."""
     vox = omap.voxels

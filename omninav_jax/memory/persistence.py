@@ -112,6 +112,7 @@ def scheduled(category: Int[Array, "n"], last_check: Int[Array, "n"], t, params:
     return movable | (t - last_check >= params.check_period)
 
 
+@jax.named_scope("persistence")
 def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Array, "n p 3"],
            point_valid: Bool[Array, "n p"], category: Int[Array, "n"], last_check: Int[Array, "n"], t,
            frame: DepthFrame, params: MemoryParams):

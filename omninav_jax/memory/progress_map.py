@@ -157,6 +157,7 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
     return cells, jnp.concatenate([ones, okx, oky], -1), over_x | over_y
 
 
+@jax.named_scope("progress_map")
 def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: MemoryConfig,
               max_range: float = DEFAULT_MAX_RANGE) -> ProgressMap:
     """Rasterise one posed depth frame into the map (pure; jit with `config`, `max_range` static; vmap-able).

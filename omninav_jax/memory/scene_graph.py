@@ -220,6 +220,7 @@ def spatial_edges(bbox_min: Float[Array, "inst 3"], bbox_max: Float[Array, "inst
 
 # ----------------------------------------------------------------------------------------- update
 
+@jax.named_scope("scene_graph")
 def update(graph: SceneGraph, inst_valid: Bool[Array, "inst"], inst_centroid: Float[Array, "inst 3"],
            inst_bbox_min: Float[Array, "inst 3"], inst_bbox_max: Float[Array, "inst 3"],
            occupied: Bool[Array, "gx gy"], params: MemoryParams, config: MemoryConfig,

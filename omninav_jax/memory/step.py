@@ -44,6 +44,7 @@ def init(config: MemoryConfig) -> MemoryState:
                        graph=scene_graph.init(config), t=jnp.int32(0))
 
 
+@jax.named_scope("memory")
 def update(state: MemoryState, frame: DepthFrame, detections: Detections, key: jax.Array,
            params: MemoryParams, config: MemoryConfig):
     """One memory step. Returns (new state, info). info holds, per slot of the *previous* state: `belief`

@@ -9,6 +9,7 @@ flat index. With no reachable frontier the decision is `exhausted` (cell (−1, 
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
@@ -42,6 +43,7 @@ def frontier_posterior(cell_region: Int[Array, "gx gy"], post: Float[Array, "r"]
     return jnp.where(ok, post[rid], params.background_prior)
 
 
+@jax.named_scope("frontier")
 def scores(frontier: Bool[Array, "gx gy"], dist: Float[Array, "gx gy"], cell_region: Int[Array, "gx gy"],
            post: Float[Array, "r"], region_valid: Bool[Array, "r"], params: SearchParams) -> Float[Array, "gx gy"]:
     """Eq. frontier_score on every reachable frontier cell; -inf elsewhere."""
@@ -50,6 +52,7 @@ def scores(frontier: Bool[Array, "gx gy"], dist: Float[Array, "gx gy"], cell_reg
     return jnp.where(frontier & jnp.isfinite(dist), s, -jnp.inf)
 
 
+@jax.named_scope("frontier")
 def select(score: Float[Array, "gx gy"], dist: Float[Array, "gx gy"]):
     """Eq. frontier_select with the tie rule of the module docstring. Returns (cell [2], score, dist,
     exhausted)."""

@@ -70,6 +70,7 @@ def move_costs(traversable: Bool[Array, "gx gy"]):
     return out
 
 
+@jax.named_scope("geodesic")
 def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"], cell_size,
                       max_passes: int = 64):
     """Geodesic distance (m) from cell `source` = (ix, iy) to every cell, inf where unreachable.

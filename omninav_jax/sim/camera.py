@@ -196,6 +196,7 @@ def shade(m: mjx.Model, d: mjx.Data, tpl: world.Template, house: House, pose: Po
     return jnp.where((gid >= 0)[..., None], col * lam[..., None], 0.7)
 
 
+@jax.named_scope("render")
 def render(m: mjx.Model, d: mjx.Data, tpl: world.Template, house: House, cam_id: int, camera: Camera,
            key: jax.Array, params: CameraParams, rgb: bool = True, caps: dict[int, int] | None = None) -> Image:
     """Render MJCF camera `cam_id` with the sensor model. Ids are kept where the depth is valid before

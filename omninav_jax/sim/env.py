@@ -228,7 +228,8 @@ class WorldEnv(brax_base.Env):
                                              self.grasp_point(d))
         m = world.apply(tpl, fields)
         d = d.replace(ctrl=ctrl, mocap_pos=mocap)
-        d = jax.lax.fori_loop(0, self.config.world.substeps, lambda _, x: mjx.step(m, x), d)
+        with jax.named_scope("physics"):
+            d = jax.lax.fori_loop(0, self.config.world.substeps, lambda _, x: mjx.step(m, x), d)
         ncon = jnp.sum(d._impl.contact.dist < 0)
         # mjx.step leaves positions of the state before its integration: refresh them for the gripper.
         d = mjx.kinematics(m, d)

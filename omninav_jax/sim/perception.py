@@ -256,6 +256,7 @@ def detections(raw: RawDetections, embedding, attributes) -> Detections:
                       valid=raw.valid)
 
 
+@jax.named_scope("perceive")
 def perceive(key, image: Image, truth: Truth, params: PerceptionParams, detector: Detector,
              captioner: Captioner):
     """Detector then captioner: (Detections, RawDetections)."""
