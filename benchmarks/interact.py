@@ -167,24 +167,28 @@ def check(chain, q, p, r):
     return (pe <= 1e-3) & (re_ <= 0.01) & lim
 
 
-def _pk_solve(urdf, lower, upper, T, retries):
-    """pytorch-kinematics PseudoInverseIK on the goals T [n, 4, 4]; returns (seconds, solutions, iterations)."""
+def _pk_solve(urdf, lower, upper, T, retries, device="cpu"):
+    """pytorch-kinematics PseudoInverseIK on the goals T [n, 4, 4] on torch `device`; returns (seconds,
+    solutions, iterations)."""
     import pytorch_kinematics as pk
     import torch
 
-    ch = pk.build_serial_chain_from_urdf(urdf, "ee").to(dtype=torch.float32)
-    lim = torch.as_tensor(np.stack([lower, upper], 1), dtype=torch.float32)
+    sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+    ch = pk.build_serial_chain_from_urdf(urdf, "ee").to(dtype=torch.float32, device=device)
+    lim = torch.as_tensor(np.stack([lower, upper], 1), dtype=torch.float32, device=device)
     torch.manual_seed(0)                       # its retry configurations are drawn at construction
     ik = pk.PseudoInverseIK(ch, num_retries=retries, joint_limits=lim, max_iterations=50,
                             early_stopping_any_converged=True, pos_tolerance=1e-3, rot_tolerance=0.01)
-    goal = pk.Transform3d(matrix=torch.as_tensor(T))
+    goal = pk.Transform3d(matrix=torch.as_tensor(T, device=device), device=device)
     ik.solve(goal)                             # warm-up, as ours is compiled before timing
+    sync()
     t0 = time.perf_counter()
     res = ik.solve(goal)
-    return time.perf_counter() - t0, res.solutions.numpy(), int(res.iterations)
+    sync()
+    return time.perf_counter() - t0, res.solutions.cpu().numpy(), int(res.iterations)
 
 
-def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=1024):
+def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=1024, torch_devices=("cpu",)):
     p, r = ik_problems(chain, n)
     run_ik = R._compiled(chain, R.ShellConfig(chunk=chunk, ik_iters=our_iters, symmetric_gripper=False))[0]
 
@@ -224,15 +228,17 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
     T[:, :3, :3], T[:, :3, 3] = r, p
     # In a fresh process: after JAX has run here, its CPU thread pool slows torch ~10x on 2 cores.
     ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as ex:
-        t_pk, sols, pk_iters = ex.submit(_pk_solve, robot.urdf_text(robot.load_model()), np.asarray(chain.lower),
-                                         np.asarray(chain.upper), T, retries).result()
-    ok_pk = np.zeros(n, bool)
-    for k in range(retries):
-        ok_pk |= check(chain, sols[:, k], p, r)
-    rows = [["JAX DLS (ours)", f"{t_ours:.3f}", f"{n / t_ours:,.0f}", f"{ok_ours.mean():.1%}", "1.0x"],
-            ["pytorch-kinematics PseudoInverseIK", f"{t_pk:.2f}", f"{n / t_pk:,.0f}", f"{ok_pk.mean():.1%}",
-             f"{t_pk / t_ours:.0f}x slower"]]
+    rows = [[f"JAX DLS (ours, {jax.devices()[0].platform})", f"{t_ours:.3f}", f"{n / t_ours:,.0f}",
+             f"{ok_ours.mean():.1%}", "1.0x"]]
+    for dev in torch_devices:
+        with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as ex:
+            t_pk, sols, pk_iters = ex.submit(_pk_solve, robot.urdf_text(robot.load_model()), np.asarray(chain.lower),
+                                             np.asarray(chain.upper), T, retries, dev).result()
+        ok_pk = np.zeros(n, bool)
+        for k in range(retries):
+            ok_pk |= check(chain, sols[:, k], p, r)
+        rows.append([f"pytorch-kinematics PseudoInverseIK (torch {dev})", f"{t_pk:.3f}", f"{n / t_pk:,.0f}",
+                     f"{ok_pk.mean():.1%}", f"{t_pk / t_ours:.0f}x slower"])
     txt = (f"Shell IK, {n} reachable EE poses (random collision-free X5 configurations). Ours: DLS, {our_iters} "
            f"iterations per restart, up to {our_restarts} seeds per problem, in {rounds} rounds on the still-unsolved ones, "
            f"copied over a {chunk}-problem call once fewer remain (seed 0 aims joint 1, later seeds uniform); PseudoInverseIK: 50 iterations, {retries} retries in parallel, joint "
@@ -295,6 +301,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--record", action="store_true", help="write the result into BENCHMARKS.md")
     ap.add_argument("--batch-only", action="store_true", help="only the batched optimiser (runs without MuJoCo)")
+    ap.add_argument("--torch-devices", default="cpu", help="devices PseudoInverseIK runs on, e.g. cpu,cuda")
     a = ap.parse_args(argv)
     if a.batch_only:
         txt = bench_batch()
@@ -307,14 +314,16 @@ def main(argv=None):
     shell_txt, shell = bench_shell()
     chain = R.chain_for()
     pso_txt = bench_pso(shell, InteractParams())
-    ik_txt = bench_ik(chain)
-    load_txt = f"Load average at the start: {load:.2f} (2 cores, shared)."
+    ik_txt = bench_ik(chain, torch_devices=tuple(a.torch_devices.split(",")))
+    load_txt = f"Load average at the start: {load:.2f} ({os.cpu_count()} cores, shared)."
     for t in (pso_txt, ik_txt, shell_txt, load_txt):
         print(t, "\n")
     if a.record:
-        record("Base-pose PSO (interact)", pso_txt + "\n\n" + load_txt)
-        record("Shell IK (interact)", ik_txt + "\n\n" + load_txt)
-        record("Reachability shell build (interact)", shell_txt + "\n\n" + load_txt)
+        # CPU sections keep their historical names; an accelerator's run gets its own sections.
+        on = "" if jax.devices()[0].platform == "cpu" else f", {jax.devices()[0].platform}"
+        record(f"Base-pose PSO (interact{on})", pso_txt + "\n\n" + load_txt)
+        record(f"Shell IK (interact{on})", ik_txt + "\n\n" + load_txt)
+        record(f"Reachability shell build (interact{on})", shell_txt + "\n\n" + load_txt)
 
 
 if __name__ == "__main__":

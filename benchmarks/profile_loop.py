@@ -4,7 +4,7 @@
 physics / render ...).
 
     python benchmarks/profile_loop.py [--config configs/objectnav.yaml] [--rows 1024] [--steps 20]
-                                      [--trace DIR] [--record]
+                                      [--trace DIR] [--record] [key=value overrides]
 
 Prints, per stage: device time per scan step, its share, and kernels launched per step; plus the wall
 time per step, so the gap between wall and kernel time (launch / loop-control overhead) shows. On the CPU
@@ -75,10 +75,11 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=20, help="max_steps of the profiled episodes")
     ap.add_argument("--trace", default=None, help="keep the trace here (default: a temporary folder)")
     ap.add_argument("--record", action="store_true")
+    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. memory.voxel_merge=sort")
     a = ap.parse_args(argv)
     methods = len(cfg_mod.load(a.config)["methods"])
     config = cfg_mod.load(a.config, [f"episodes={-(-a.rows // methods)}", f"chunk_size={a.rows}",
-                                     f"max_steps={a.steps}", "progress=false"])
+                                     f"max_steps={a.steps}", "progress=false", *a.overrides])
     exp = run_mod.build(config, captions=per.CaptionTable.build(hash_encode))
     rows = min(a.rows, exp.num_rows)
     fn = exp.rollout.compiled(rows)
@@ -104,7 +105,7 @@ def main(argv=None):
     total = sum(ns.values())
     body = [[s, f"{ns[s] / steps / 1e6:.3f}", f"{100 * ns[s] / max(total, 1):.1f}", f"{cnt[s] / steps:.0f}"]
             for s, _ in ns.most_common()]
-    text = table([f"stage ({rows} rows, {config['task']}, {steps} steps)", "device ms / step", "%",
+    text = table([f"stage ({rows} rows, {config['task']}, {steps} steps{', ' if a.overrides else ''}{' '.join(a.overrides)})", "device ms / step", "%",
                   "kernels / step"], body)
     text += (f"\n\nWall {1e3 * wall / steps:.2f} ms per step ({rows * steps / wall:,.0f} agent-steps/s); kernels "
              f"{total / steps / 1e6:.2f} ms per step, {sum(cnt.values()) / steps:.0f} launches per step"
