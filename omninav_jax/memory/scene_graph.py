@@ -107,10 +107,11 @@ def segment_free(p: Float[Array, "2|3"], q: Float[Array, "2|3"], occupied: Bool[
 
     Exact cell traversal, vectorised: the cells whose interior the segment passes through are the cells
     of its two endpoints plus, for every grid line x = k (k = 0..gx) or y = k (k = 0..gy) that the
-    segment crosses at parameter t in (0, 1), the two cells on either side of the crossing point. This
-    is exact up to measure-zero cases (the segment touching a cell only at a corner or along an edge),
-    with a static 2 + 2 (gx + 1) + 2 (gy + 1) cells tested per segment and no sampling gaps (a sampled
-    test can skip a cell whose corner the segment clips).
+    segment crosses at parameter t in (0, 1), the cell it enters there (the one beyond line k in the
+    direction of travel; the cell it leaves is the one entered at the previous crossing, or the start
+    cell). This is exact up to measure-zero cases (the segment touching a cell only at a corner or along
+    an edge), with a static 2 + (gx + 1) + (gy + 1) cells tested per segment and no sampling gaps (a
+    sampled test can skip a cell whose corner the segment clips).
     """
     gx, gy = occupied.shape
     origin = jnp.asarray(config.world_origin[:2], jnp.float32)
@@ -130,12 +131,10 @@ def segment_free(p: Float[Array, "2|3"], q: Float[Array, "2|3"], occupied: Bool[
         t = (k - u[axis]) / jnp.where(moving, da, 1.0)
         ok = moving & (t > 0) & (t < 1)
         j = jnp.floor(u[other] + t * d[other]).astype(jnp.int32)
-        ki = k.astype(jnp.int32)
-        for side in (ki - 1, ki):                                 # the cells on both sides of line k
-            cell_a, cell_o = side, j
-            ixs.append(cell_a if axis == 0 else cell_o)
-            iys.append(cell_o if axis == 0 else cell_a)
-            oks.append(ok)
+        entered = k.astype(jnp.int32) - (da < 0).astype(jnp.int32)   # k moving +, k - 1 moving -
+        ixs.append(entered if axis == 0 else j)
+        iys.append(j if axis == 0 else entered)
+        oks.append(ok)
     ix, iy, ok = jnp.concatenate(ixs), jnp.concatenate(iys), jnp.concatenate(oks)
 
     inb = (ix >= 0) & (ix < gx) & (iy >= 0) & (iy < gy)
