@@ -181,15 +181,15 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     explored = valid & central[None, :] & geometry.cells_in_bounds(end, shape)
 
     obs_ok = mask & valid[..., None] & geometry.cells_in_bounds(cells, shape)
+    ncell = shape[0] * shape[1]
     lin_obs = cells[..., 0] * shape[1] + cells[..., 1]
     lin_end = end[..., 0] * shape[1] + end[..., 1]
-    # Masked entries scatter the neutral value of max into cell 0, so no index ever wraps or clips.
-    lin = jnp.concatenate([jnp.where(obs_ok, lin_obs, 0).ravel(), jnp.where(explored, lin_end, 0).ravel()])
-    val = jnp.concatenate([jnp.where(obs_ok, OBSERVED, UNKNOWN).ravel(),
-                           jnp.where(explored, EXPLORED, UNKNOWN).ravel()]).astype(jnp.int32)
-    # Scatter in int32 (the atomic width every backend has), then one elementwise max with the old state.
-    upd = jnp.zeros(shape[0] * shape[1], jnp.int32).at[lin].max(val).reshape(shape)
-    state = jnp.maximum(pm.state, upd.astype(jnp.int8))
+    # Marks as scatter-sets of True (every write to a cell writes the same value, so duplicates need no
+    # atomics or ordering); masked entries point past the grid and are dropped, so no index wraps or clips.
+    seen = jnp.zeros(ncell, bool).at[jnp.where(obs_ok, lin_obs, ncell).ravel()].set(True, mode="drop")
+    hit = jnp.zeros(ncell, bool).at[jnp.where(explored, lin_end, ncell).ravel()].set(True, mode="drop")
+    upd = jnp.where(hit, EXPLORED, jnp.where(seen, OBSERVED, UNKNOWN)).astype(jnp.int8).reshape(shape)
+    state = jnp.maximum(pm.state, upd)
 
     z = pts[..., 2]
     band = (valid & (z >= params.obstacle_min_height) & (z <= params.obstacle_max_height)
