@@ -265,22 +265,25 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
     win = jnp.arange(k, dtype=jnp.int32)
     rc = region_centroid[:, :2]
 
-    # Step 1 as two scatters over every instance's k x k window of candidate cells: the nearest centroid
-    # per cell (scatter-min of the distance), then the lowest region among the equally near (ties).
-    # XLA on CPU does this ~100x faster than one [gx, gy, n] broadcast.
-    ii = corner[:, 0, None, None] + win[None, :, None]                     # [n, k, 1]
-    jj = corner[:, 1, None, None] + win[None, None, :]                     # [n, 1, k]
-    hit = ((ii >= g_lo[:, 0, None, None]) & (ii < g_hi[:, 0, None, None]) & (jj >= g_lo[:, 1, None, None])
-           & (jj < g_hi[:, 1, None, None]) & usable[:, None, None])        # [n, k, k]
-    cell = jnp.where(hit, ii * gy + jj, gx * gy).reshape(-1)                  # gx * gy: dropped
-    # Cell centres from indices; x and y kept apart (XLA on CPU is slow on trailing axes of size 2).
-    cx = origin[0] + (ii.astype(jnp.float32) + 0.5) * cs - rc[rid, 0][:, None, None]
-    cy = origin[1] + (jj.astype(jnp.float32) + 0.5) * cs - rc[rid, 1][:, None, None]
-    d = jnp.sqrt(cx * cx + cy * cy).reshape(-1)
-    best_d = jnp.full(gx * gy, jnp.inf, jnp.float32).at[cell].min(d, mode="drop")
-    tie = jnp.where(d == best_d[jnp.clip(cell, 0, gx * gy - 1)], cell, gx * gy)
-    r_fp = (jnp.full(gx * gy, num_r, jnp.int32).at[tie].min(rid.repeat(k * k, 0), mode="drop")
-            .reshape(gx, gy))
+    # Step 1 instance by instance, each on its own k x k window of the grid (no scatter): a cell keeps the
+    # lexicographically smallest (centroid distance, region) over the instances whose footprint meets it.
+    def footprint(n, carry):
+        best_d, best_r = carry
+        ci, cj = corner[n, 0], corner[n, 1]
+        ii, jj = ci + win[:, None], cj + win[None, :]                              # [k, k] cell indices
+        hit = ((ii >= g_lo[n, 0]) & (ii < g_hi[n, 0]) & (jj >= g_lo[n, 1]) & (jj < g_hi[n, 1]) & usable[n])
+        # Cell centres from indices; x and y kept apart (XLA on CPU is slow on trailing axes of size 2).
+        cx = origin[0] + (ii.astype(jnp.float32) + 0.5) * cs - rc[rid[n], 0]
+        cy = origin[1] + (jj.astype(jnp.float32) + 0.5) * cs - rc[rid[n], 1]
+        d = jnp.sqrt(cx * cx + cy * cy)
+        wd = jax.lax.dynamic_slice(best_d, (ci, cj), (k, k))
+        wr = jax.lax.dynamic_slice(best_r, (ci, cj), (k, k))
+        take = hit & ((d < wd) | ((d == wd) & (rid[n] < wr)))
+        return (jax.lax.dynamic_update_slice(best_d, jnp.where(take, d, wd), (ci, cj)),
+                jax.lax.dynamic_update_slice(best_r, jnp.where(take, rid[n], wr), (ci, cj)))
+
+    _, r_fp = jax.lax.fori_loop(0, inst_region.shape[0], footprint,
+                                (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32)))
     init = (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32))
 
     xs, ys = centres[..., 0], centres[..., 1]
