@@ -128,13 +128,13 @@ def lookup(voxels: VoxelMap, keys: Int[Array, "m"]):
     return row, (voxels.keys[row] == keys) & (keys != EMPTY_KEY)
 
 
-def id_probability(voxels: VoxelMap, rows: Int[Array, "m"], found: Bool[Array, "m"], n: int) -> Float[Array, "m n"]:
-    """P(γ | voxel) for the given map rows, as a dense [m, n] table (zero rows where not found)."""
+def id_mass(voxels: VoxelMap, rows: Int[Array, "m"], found: Bool[Array, "m"], n: int) -> Float[Array, "n"]:
+    """Σ_v P(γ | v) over the given map rows (rows not found add nothing), per instance γ < n: the
+    numerator of the association likelihood. One fused compare-and-sum; no [m, n] table or one-hot."""
     ids, w = voxels.ids[rows], voxels.weight[rows]
     w = jnp.where((ids >= 0) & found[:, None], w, 0.0)
     prob = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-12)
-    onehot = jax.nn.one_hot(jnp.where(ids >= 0, ids, n), n + 1)[..., :n]
-    return jnp.einsum("ml,mln->mn", prob, onehot)
+    return jnp.sum(jnp.where(ids[..., None] == jnp.arange(n), prob[..., None], 0.0), axis=(0, 1))
 
 
 def _compact(keep: Bool[Array, "m"], values, fill):
@@ -261,8 +261,7 @@ def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, 
               & (category >= 0) & (category < config.num_categories))
     # Likelihood of each map instance: mean P(γ | v) over the detection's voxels.
     rows, found = lookup(omap.voxels, ukeys)
-    prob = id_probability(omap.voxels, rows, found & uvalid, n)
-    score = jnp.where(inst.valid, prob.sum(0) / jnp.maximum(n_vox, 1), 0.0)
+    score = jnp.where(inst.valid, id_mass(omap.voxels, rows, found & uvalid, n) / jnp.maximum(n_vox, 1), 0.0)
     best = jnp.argmax(score).astype(jnp.int32)
     match = score[best] >= params.assoc_threshold
     free = ~inst.valid
