@@ -77,26 +77,80 @@ def _pools(tpl: world.Template):
     return {int(t): np.flatnonzero(vis & (mj.geom_type == t)) for t in np.unique(mj.geom_type[vis])}
 
 
-def _ray_boxes(size, pnt, vec):
-    """[rays, k] distance to k boxes (slab method; inf on a miss). Same result as MJX's `_ray_box`
-    (nearest face hit at x >= 0, so the exit face from inside) without its per-face gathers."""
-    inv = jnp.where(vec == 0, jnp.inf, 1.0 / jnp.where(vec == 0, 1.0, vec))          # [n, k, 3]
-    t1 = (-size - pnt) * inv
-    t2 = (size - pnt) * inv
-    inside = jnp.abs(pnt) <= size                                                   # [k, 3]
-    # A zero component: the slab holds for every t if the origin is within it, never otherwise.
-    lo = jnp.where(vec == 0, jnp.where(inside, -jnp.inf, jnp.inf), jnp.minimum(t1, t2))
-    hi = jnp.where(vec == 0, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(t1, t2))
-    near, far = lo.max(-1), hi.min(-1)
+def _ray_boxes(size, pnt, xmat, vec):
+    """[rays, k] distance to k boxes (slab method; inf on a miss). size, pnt (the ray origin in each box's
+    frame) [k, 3], xmat the boxes' rotations [k, 3, 3], vec the world ray directions [rays, 3]. Same result
+    as MJX's `_ray_box` (nearest face hit at x >= 0, so the exit face from inside) without its per-face
+    gathers; one [rays, k] array per axis, since XLA on CPU is slow on trailing axes of size 3."""
+    near, far = -jnp.inf, jnp.inf
+    for a in range(3):
+        v = vec @ xmat[:, :, a].T                          # direction component along the box's axis a
+        p, s = pnt[:, a], size[:, a]
+        zero = v == 0
+        inv = 1.0 / jnp.where(zero, 1.0, v)
+        t1, t2 = (-s - p) * inv, (s - p) * inv
+        # A zero component: the slab holds for every t if the origin is within it, never otherwise.
+        inside = jnp.abs(p) <= s
+        near = jnp.maximum(near, jnp.where(zero, jnp.where(inside, -jnp.inf, jnp.inf), jnp.minimum(t1, t2)))
+        far = jnp.minimum(far, jnp.where(zero, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(t1, t2)))
     ok = (near <= far) & (far >= 0)
     return jnp.where(ok, jnp.where(near >= 0, near, far), jnp.inf)
 
 
+_ROUND = tuple(int(g) for g in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                 mujoco.mjtGeom.mjGEOM_ELLIPSOID))
+
+
+def _safe(den):
+    """A denominator as MJX's `math.safe_div` makes it: mjMINVAL where it is 0."""
+    return den + mujoco.mjMINVAL * (den == 0)
+
+
+def _quad(a, b, c):
+    """Both roots of a x^2 + 2 b x + c = 0 that are >= 0, inf otherwise (MJX's `_ray_quad`)."""
+    det = b * b - a * c
+    det_2 = jnp.sqrt(jnp.maximum(det, 0.0))
+    safe = _safe(a)
+    none = det < mujoco.mjMINVAL
+    x0, x1 = (-b - det_2) / safe, (-b + det_2) / safe
+    return jnp.where(none | (x0 < 0), jnp.inf, x0), jnp.where(none | (x1 < 0), jnp.inf, x1)
+
+
+def _ray_round(t: int, size, pnt, xmat, vec):
+    """[rays, k] distance to k spheres, capsules or ellipsoids (type t), MJX's formulas (`_ray_sphere`,
+    `_ray_capsule`, `_ray_ellipsoid`) on one [rays, k] array per axis of the geoms' frames."""
+    v = [vec @ xmat[:, :, a].T for a in range(3)]           # ray direction in the geoms' frames
+    p = [pnt[:, a] for a in range(3)]
+    dot = lambda u, w, axes=(0, 1, 2): sum(u[a] * w[a] for a in axes)
+    first = lambda x0, x1: jnp.where(jnp.isinf(x0), x1, x0)
+    if t == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+        return first(*_quad(dot(v, v), dot(v, p), dot(p, p) - size[:, 0] ** 2))
+    if t == int(mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+        inv = [1.0 / _safe(size[:, a] ** 2) for a in range(3)]
+        sv = [inv[a] * v[a] for a in range(3)]
+        sp = [inv[a] * p[a] for a in range(3)]
+        return first(*_quad(dot(sv, v), dot(sv, p), dot(sp, p) - 1.0))
+    # capsule: the round side between the flat ends, then the two half-sphere caps
+    r, h = size[:, 0], size[:, 1]
+    x = first(*_quad(dot(v, v, (0, 1)), dot(v, p, (0, 1)), dot(p, p, (0, 1)) - r * r))
+    x = jnp.where(jnp.abs(p[2] + x * v[2]) <= h, x, jnp.inf)
+    vv = dot(v, v)
+    for side in (1.0, -1.0):
+        dif = [p[0], p[1], p[2] - side * h]
+        x0, x1 = _quad(vv, dot(v, dif), dot(dif, dif) - r * r)
+        for xi in (x0, x1):
+            z = p[2] + xi * v[2]
+            on_cap = z >= h if side > 0 else z <= -h
+            x = jnp.where(on_cap & (xi < x), xi, x)
+    return x
+
+
 def cast_culled(m: mjx.Model, d: mjx.Data, tpl: world.Template, pose: Pose, camera: Camera, caps: dict[int, int]):
     """`cast` over a culled candidate set: per geom type, the `caps[type]` nearest geoms whose bounding
-    sphere meets the view frustum up to max_depth (plus the floor plane), tested with MJX's own ray-geom
-    functions (`mjx._src.ray.ray_geom`, what `mjx.ray` runs per geom; boxes by the equivalent slab test
-    `_ray_boxes`, 25% faster on CPU). Equal to `cast` / `mujoco.mj_ray` within max_depth whenever no
+    sphere meets the view frustum up to max_depth (plus the floor plane), tested with MJX's ray-geom
+    formulas (what `mjx.ray` runs per geom): boxes by the equivalent slab test `_ray_boxes`, spheres,
+    capsules and ellipsoids by `_ray_round`, both on one [rays, k] array per axis (8x faster than MJX's
+    per-(ray, geom) functions on CPU), other types by `mjx._src.ray.ray_geom`. Equal to `cast` / `mujoco.mj_ray` within max_depth whenever no
     pool overflows (tested). Returns (dist, geom id, overflow)."""
     from mujoco.mjx._src.ray import ray_geom
     rays = geometry.pixel_rays(camera).reshape(-1, 3)
@@ -122,10 +176,12 @@ def cast_culled(m: mjx.Model, d: mjx.Data, tpl: world.Template, pose: Pose, came
         g = pool[sel]
         xmat, size = d.geom_xmat[g], m.geom_size[g]
         lp = jnp.einsum("kji,kj->ki", xmat, pose.trans - d.geom_xpos[g])       # ray origin, geom frames
-        lv = jnp.einsum("kji,nj->nki", xmat, vec)                              # [rays, k, 3]
         if t == int(mujoco.mjtGeom.mjGEOM_BOX):
-            hit = _ray_boxes(size, lp, lv)
+            hit = _ray_boxes(size, lp, xmat, vec)
+        elif t in _ROUND:
+            hit = _ray_round(t, size, lp, xmat, vec)
         else:
+            lv = jnp.einsum("kji,nj->nki", xmat, vec)                          # [rays, k, 3]
             hit = jax.vmap(jax.vmap(lambda s_, p_, v_: ray_geom(s_, p_, v_, t), (0, 0, 0)), (None, None, 0))(size, lp, lv)
         dists.append(jnp.where(ok[None], hit, jnp.inf))
         ids.append(jnp.broadcast_to(g, hit.shape))
