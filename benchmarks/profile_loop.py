@@ -75,6 +75,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=20, help="max_steps of the profiled episodes")
     ap.add_argument("--trace", default=None, help="keep the trace here (default: a temporary folder)")
     ap.add_argument("--record", action="store_true")
+    ap.add_argument("--top", type=int, default=15, help="also list the N costliest HLO ops with their stage")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. memory.voxel_merge=sort")
     a = ap.parse_args(argv)
     methods = len(cfg_mod.load(a.config)["methods"])
@@ -97,11 +98,12 @@ def main(argv=None):
     jax.block_until_ready(fn(*args))
     jax.profiler.stop_trace()
     events, on_gpu = kernel_events(sorted(glob.glob(f"{trace}/**/*.xplane.pb", recursive=True))[-1])
-    ns, cnt = collections.Counter(), collections.Counter()
+    ns, cnt, per_op = collections.Counter(), collections.Counter(), collections.Counter()
     for op, dur in events:
         s = stages.get(op, "(unattributed)")
         ns[s] += dur
         cnt[s] += 1
+        per_op[op] += dur
     total = sum(ns.values())
     body = [[s, f"{ns[s] / steps / 1e6:.3f}", f"{100 * ns[s] / max(total, 1):.1f}", f"{cnt[s] / steps:.0f}"]
             for s, _ in ns.most_common()]
@@ -112,6 +114,9 @@ def main(argv=None):
              f"{'' if on_gpu else ' (CPU thunks: nested and overlapping, rough)'}; first call {first:.0f} s.")
     print(machine())
     print(text, flush=True)
+    if a.top:
+        print(table(["HLO op", "stage", "device ms / step"],
+                    [[op, stages.get(op, "(unattributed)"), f"{t / steps / 1e6:.3f}"] for op, t in per_op.most_common(a.top)]))
     if a.record:
         record(f"Closed-loop device profile (benchmarks/profile_loop.py, {jax.devices()[0].platform})", text)
 
