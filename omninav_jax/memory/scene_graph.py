@@ -120,10 +120,15 @@ def segment_free(p: Float[Array, "2|3"], q: Float[Array, "2|3"], occupied: Bool[
     v = (jnp.asarray(q, jnp.float32)[:2] - origin) / cs
     d = v - u
 
-    ixs, iys, oks = [], [], []
+    def blocked(ix, iy, ok):          # any tested cell that is in the grid, occupied and not an endpoint's own
+        inb = (ix >= 0) & (ix < gx) & (iy >= 0) & (iy < gy)
+        occ = occupied[jnp.clip(ix, 0, gx - 1), jnp.clip(iy, 0, gy - 1)]
+        own = _own_cells(ix, iy, a_min, a_max, origin, cs) | _own_cells(ix, iy, b_min, b_max, origin, cs)
+        return jnp.any(ok & inb & occ & ~own)
+
     end = jnp.floor(jnp.stack([u, v])).astype(jnp.int32)       # the endpoints' own cells
-    ixs.append(end[:, 0]); iys.append(end[:, 1]); oks.append(jnp.ones((2,), bool))
-    for axis, n_lines in ((0, gx), (1, gy)):
+    hit = blocked(end[:, 0], end[:, 1], jnp.ones((2,), bool))
+    for axis, n_lines in ((0, gx), (1, gy)):                   # each part tested alone: no concatenation
         other = 1 - axis
         k = jnp.arange(n_lines + 1, dtype=jnp.float32)
         da = d[axis]
@@ -132,15 +137,8 @@ def segment_free(p: Float[Array, "2|3"], q: Float[Array, "2|3"], occupied: Bool[
         ok = moving & (t > 0) & (t < 1)
         j = jnp.floor(u[other] + t * d[other]).astype(jnp.int32)
         entered = k.astype(jnp.int32) - (da < 0).astype(jnp.int32)   # k moving +, k - 1 moving -
-        ixs.append(entered if axis == 0 else j)
-        iys.append(j if axis == 0 else entered)
-        oks.append(ok)
-    ix, iy, ok = jnp.concatenate(ixs), jnp.concatenate(iys), jnp.concatenate(oks)
-
-    inb = (ix >= 0) & (ix < gx) & (iy >= 0) & (iy < gy)
-    occ = occupied[jnp.clip(ix, 0, gx - 1), jnp.clip(iy, 0, gy - 1)]
-    own = _own_cells(ix, iy, a_min, a_max, origin, cs) | _own_cells(ix, iy, b_min, b_max, origin, cs)
-    return ~jnp.any(ok & inb & occ & ~own)
+        hit = hit | (blocked(entered, j, ok) if axis == 0 else blocked(j, entered, ok))
+    return ~hit
 
 
 def _own_cells(ix, iy, box_min, box_max, origin, cs):
