@@ -46,9 +46,14 @@ def stage_of(op_name: str) -> str:
     return " > ".join(dict.fromkeys(chain)) or "(outside any stage)"
 
 
+def op_names(hlo_text: str) -> dict[str, str]:
+    """HLO instruction name -> its op_name metadata (the JAX call path), from the compiled module."""
+    return {m.group(1): m.group(2) for m in _OP.finditer(hlo_text)}
+
+
 def op_stages(hlo_text: str) -> dict[str, str]:
     """HLO instruction name -> stage, from the compiled module's metadata."""
-    return {m.group(1): stage_of(m.group(2)) for m in _OP.finditer(hlo_text)}
+    return {op: stage_of(name) for op, name in op_names(hlo_text).items()}
 
 
 def kernel_events(xplane: str):
@@ -92,7 +97,8 @@ def main(argv=None):
     jax.block_until_ready(fn(*args))
     wall = time.perf_counter() - t0
     steps = exp.rollout.num_steps
-    stages = op_stages(fn.lower(*args).compile().as_text())
+    hlo = fn.lower(*args).compile().as_text()
+    stages, names = op_stages(hlo), op_names(hlo)
     trace = a.trace or tempfile.mkdtemp(prefix="omninav_prof_")
     jax.profiler.start_trace(trace)
     jax.block_until_ready(fn(*args))
@@ -115,8 +121,10 @@ def main(argv=None):
     print(machine())
     print(text, flush=True)
     if a.top:
-        print(table(["HLO op", "stage", "device ms / step"],
-                    [[op, stages.get(op, "(unattributed)"), f"{t / steps / 1e6:.3f}"] for op, t in per_op.most_common(a.top)]))
+        tail = lambda op: "/".join(names.get(op, "").split("/")[-3:])      # the op's last JAX call-path steps
+        print(table(["HLO op", "stage", "JAX op (end of its path)", "device ms / step"],
+                    [[op, stages.get(op, "(unattributed)"), f"`{tail(op)}`", f"{t / steps / 1e6:.3f}"]
+                     for op, t in per_op.most_common(a.top)]))
     if a.record:
         record(f"Closed-loop device profile (benchmarks/profile_loop.py, {jax.devices()[0].platform})", text)
 

@@ -272,9 +272,8 @@ def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, 
     overflow_inst = omap.overflow_instances | (usable & ~match & ~has_free)
     creating = apply & ~match
 
-    new_voxels, newly, overflow_vox = _add_to_voxels(omap.voxels, ukeys, uvalid, gamma, config.merge_by_scatter)
-    voxels = jax.tree.map(lambda a, b: jnp.where(apply, a, b), new_voxels, omap.voxels)
-    newly = newly & apply
+    # A detection that is not applied adds no voxel, so the map comes back unchanged (no whole-map select).
+    voxels, newly, overflow_vox = _add_to_voxels(omap.voxels, ukeys, uvalid & apply, gamma, config.merge_by_scatter)
 
     g = gamma
     pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], upts, newly, key)
