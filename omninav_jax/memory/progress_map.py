@@ -282,9 +282,8 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
         return (jax.lax.dynamic_update_slice(best_d, jnp.where(take, d, wd), (ci, cj)),
                 jax.lax.dynamic_update_slice(best_r, jnp.where(take, rid[n], wr), (ci, cj)))
 
-    _, r_fp = jax.lax.fori_loop(0, inst_region.shape[0], footprint,
-                                (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32)))
     init = (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32))
+    _, r_fp = jax.lax.fori_loop(0, inst_region.shape[0], footprint, init)
 
     xs, ys = centres[..., 0], centres[..., 1]
 
