@@ -70,14 +70,15 @@ def test_round_geoms_match_mjx(seed, geom_type):
     inside = rng.random(K) < 0.2
     centre[inside] = origin + rng.uniform(-0.02, 0.02, (inside.sum(), 3))
     # Rays aimed near the geoms' centres, so that most hit and many graze.
-    aim = centre[rng.integers(0, K, N)] + rng.normal(0, 0.5, (N, 3))
+    idx = rng.integers(0, K, N)
+    aim = centre[idx] + rng.normal(0, 0.7, (N, 3)) * size[idx, :1]       # within ~ a radius of the centre
     vec = (aim - origin).astype(np.float32)
     vec[: N // 8] = np.eye(3, dtype=np.float32)[rng.integers(0, 3, N // 8)]
     lp = np.einsum("kji,kj->ki", xmat, origin - centre)
     lv = np.einsum("kji,nj->nki", xmat, vec)
     got = np.asarray(ROUND_CAST(geom_type, size, lp, xmat, vec))
     want = np.asarray(MJX_ROUND[geom_type](size, lp, lv))
-    assert np.isfinite(want).mean() > 0.1                  # the case is not vacuous
+    assert np.isfinite(want).any(1).mean() > 0.3           # not vacuous: most rays hit the geom they aim at
     np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
     hit = np.isfinite(want)
     np.testing.assert_allclose(got[hit], want[hit], rtol=1e-4, atol=1e-4)
