@@ -51,11 +51,6 @@ def op_names(hlo_text: str) -> dict[str, str]:
     return {m.group(1): m.group(2) for m in _OP.finditer(hlo_text)}
 
 
-def op_stages(hlo_text: str) -> dict[str, str]:
-    """HLO instruction name -> stage, from the compiled module's metadata."""
-    return {op: stage_of(name) for op, name in op_names(hlo_text).items()}
-
-
 def kernel_events(xplane: str):
     """(hlo_op, duration ns) of every device kernel in a trace (the GPU planes; on the CPU, the XLA thunks)."""
     from jax._src.profiler import ProfileData
@@ -97,8 +92,8 @@ def main(argv=None):
     jax.block_until_ready(fn(*args))
     wall = time.perf_counter() - t0
     steps = exp.rollout.num_steps
-    hlo = fn.lower(*args).compile().as_text()
-    stages, names = op_stages(hlo), op_names(hlo)
+    names = op_names(fn.lower(*args).compile().as_text())
+    stages = {op: stage_of(name) for op, name in names.items()}
     trace = a.trace or tempfile.mkdtemp(prefix="omninav_prof_")
     jax.profiler.start_trace(trace)
     jax.block_until_ready(fn(*args))

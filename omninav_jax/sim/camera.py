@@ -77,14 +77,19 @@ def _pools(tpl: world.Template):
     return {int(t): np.flatnonzero(vis & (mj.geom_type == t)) for t in np.unique(mj.geom_type[vis])}
 
 
+def _axis_components(xmat, vec):
+    """The world ray directions [rays, 3] along each axis of k geom frames (rotations [k, 3, 3]): three
+    [rays, k] arrays."""
+    return [vec @ xmat[:, :, a].T for a in range(3)]
+
+
 def _ray_boxes(size, pnt, xmat, vec):
     """[rays, k] distance to k boxes (slab method; inf on a miss). size, pnt (the ray origin in each box's
     frame) [k, 3], xmat the boxes' rotations [k, 3, 3], vec the world ray directions [rays, 3]. Same result
     as MJX's `_ray_box` (nearest face hit at x >= 0, so the exit face from inside) without its per-face
     gathers; one [rays, k] array per axis, since XLA on CPU is slow on trailing axes of size 3."""
     near, far = -jnp.inf, jnp.inf
-    for a in range(3):
-        v = vec @ xmat[:, :, a].T                          # direction component along the box's axis a
+    for a, v in enumerate(_axis_components(xmat, vec)):
         p, s = pnt[:, a], size[:, a]
         zero = v == 0
         inv = 1.0 / jnp.where(zero, 1.0, v)
@@ -119,7 +124,7 @@ def _quad(a, b, c):
 def _ray_round(t: int, size, pnt, xmat, vec):
     """[rays, k] distance to k spheres, capsules or ellipsoids (type t), MJX's formulas (`_ray_sphere`,
     `_ray_capsule`, `_ray_ellipsoid`) on one [rays, k] array per axis of the geoms' frames."""
-    v = [vec @ xmat[:, :, a].T for a in range(3)]           # ray direction in the geoms' frames
+    v = _axis_components(xmat, vec)                          # ray direction in the geoms' frames
     p = [pnt[:, a] for a in range(3)]
     dot = lambda u, w, axes=(0, 1, 2): sum(u[a] * w[a] for a in axes)
     first = lambda x0, x1: jnp.where(jnp.isinf(x0), x1, x0)
