@@ -38,7 +38,9 @@ _REQUIRED = _Marker("required")
 _FREE = _Marker("free-form mapping")  # a mapping whose keys are not checked here
 
 # Defaults, our choices: 500 steps per subtask is the ObjectNav budget (DESIGN.md, Experiments); 64 x 48
-# head depth the closed-loop benchmark's size; 64-row chunks keep one compiled batch a few minutes on CPU.
+# head depth the closed-loop benchmark's size; chunk_size is the episode pool's slots (rows stepped at once;
+# also the rows per stored chunk), 64 keep one compiled batch a few minutes on CPU; pool_steps the steps
+# between refills of the slots whose episode ended (a finished slot idles 12 steps on average at 25).
 DEFAULTS: dict = {
     "name": None,  # the file stem
     "task": _REQUIRED,
@@ -46,6 +48,7 @@ DEFAULTS: dict = {
     "episodes": 64,
     "max_steps": 500,
     "chunk_size": 64,
+    "pool_steps": 25,
     "seed": 0,
     "houses": {"count": 16, "seed": 0, "min_rooms": 3, "max_rooms": 8},
     "world": {"head": [64, 48]},
@@ -100,6 +103,7 @@ _LEAVES = {
     "episodes": (_pos_int, "an int > 0"),
     "max_steps": (_pos_int, "an int > 0"),
     "chunk_size": (_pos_int, "an int > 0"),
+    "pool_steps": (_pos_int, "an int > 0"),
     "seed": (_is_int, "an int"),
     "houses.count": (_pos_int, "an int > 0"),
     "houses.seed": (_is_int, "an int"),

@@ -9,6 +9,7 @@ sensor noise and detector draws, and a row gives the same record alone or batche
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -51,6 +52,18 @@ class Record:
     resolved: jax.Array = 0.0
 
 
+@struct.dataclass
+class Slot:
+    """One episode in progress: world and agent state, its record so far, its per-step keys, the step."""
+
+    es: object                # brax State of the world
+    ag: policy.AgentState
+    rec: Record
+    keys: jax.Array           # [num_steps, 2]: step t uses keys[t] (common random numbers, however split)
+    t: jax.Array              # int32: steps taken
+    done: jax.Array           # bool: every subtask ended, or num_steps taken
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Rollout:
     """Everything static about a run: the env (with its house bank), agent config, perception models,
@@ -65,12 +78,10 @@ class Rollout:
     num_steps: int             # scan length: max_steps x the most subtasks of the batch's task
     trace: bool = False        # also return per-step traces (base, mode, goal, ...) for pictures and debugging
 
-    def episode(self, ep: Episode, params: AgentParams, key) -> Record:
+    def start(self, ep: Episode, params: AgentParams, key) -> Slot:
+        """An episode at step 0: the world reset to its start, a fresh agent, an empty record."""
         env, cfg = self.env, self.config
         S = ep.goal.shape[0]
-        detector = per.SimDetector(max_detections=cfg.memory.max_new_per_frame)
-        captioner = per.SimCaptioner(self.captions)
-        vlm_model = per.SimVLM(max_nodes=cfg.search.max_subgraph)
         k_reset, k_run = jax.random.split(key)
         es = env.reset_to(k_reset, ep.house, ep.start, schedule=ep.schedule)
         base0 = es.obs["base"]
@@ -79,64 +90,99 @@ class Rollout:
         rec = Record(ended=z, stopped=z, success=z, steps=jnp.zeros(S, jnp.int32), path_length=jnp.zeros(S),
                      start_xy=jnp.zeros((S, 2)).at[0].set(base0[:2]), obj_pos=env.object_positions(es.pipeline_state),
                      overflow=jnp.bool_(False), **_manip_record(ag))
+        return Slot(es=es, ag=ag, rec=rec, keys=jax.random.split(k_run, self.num_steps), t=jnp.int32(0),
+                    done=jnp.bool_(False))
 
-        def body(carry, k):
-            es, ag, rec = carry
-            k_per, k_ag = jax.random.split(k)
-            obs, ws = es.obs, es.info["world"]
-            truth = per.Truth.from_house(ws.house, ws.present)
-            image = Image(depth=obs["depth"], geom=obs["instance"], instance=obs["instance"],
-                          category=obs["category"], rgb=jnp.zeros(obs["depth"].shape + (3,)), pose=obs["camera"],
-                          camera=env.head_camera)
-            dets, _ = per.perceive(k_per, image, truth, self.perception, detector, captioner)
-            vlm = lambda kk, mask: vlm_model(kk, mask, image, truth, self.perception)
-            base = obs["base"]
-            s_now = ag.subtask
-            arm_obs = dict(arm_qpos=obs["arm_qpos"], held=obs["held"]) if cfg.manipulation else None
-            ag, action, info = policy.step(ag, image.frame(), dets, vlm, base, ep.query, ep.num_subtasks,
-                                           ag.t_sub >= self.max_steps - 1, k_ag, params, cfg, self.ctx, arm_obs)
-            # Success of the subtask that ended (habitat-lab: stopped within SUCCESS_DIST of a goal).
-            obj = env.object_positions(es.pipeline_state)
-            lo, hi = _footprints(ws.house, obj)
-            s = jnp.clip(info["ended_subtask"], 0, S - 1)
-            d = nav.box_distance(base[:2], lo, hi)
-            hit = jnp.any(ep.goal[s] & (d <= tasks.SUCCESS_DIST) & jnp.concatenate([ws.house.furn_mask, ws.present]))
-            if cfg.manipulation:
-                hit = jnp.where(ep.task == tasks.PICKPLACE, _pickplace_hit(ep, ws, obj, s), hit)
-            onehot = (jnp.arange(S) == s) & info["ended"]
-            nxt = (jnp.arange(S) == s + 1) & info["ended"]
-            active = (s_now < ep.num_subtasks)
-            cur = (jnp.arange(S) == s_now) & active
-            rec = rec.replace(ended=rec.ended | onehot, stopped=rec.stopped | (onehot & info["stopped"]),
-                              success=rec.success | (onehot & info["stopped"] & hit),
-                              steps=rec.steps + cur.astype(jnp.int32),
-                              start_xy=jnp.where(nxt[:, None], base[None, :2], rec.start_xy))
-            ws = ws.replace(subtask=ag.subtask)
-            with jax.named_scope("world_step"):
-                es2 = env.step(es.replace(info={**es.info, "world": ws}), action)
-            moved = jnp.linalg.norm(es2.obs["base"][:2] - base[:2])
-            rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0),
-                              overflow=rec.overflow | ag.overflow, **_manip_record(ag))
-            out = None
-            if self.trace:
-                out = dict(base=base, action=action, subtask=s_now, mode=info["mode"], goal=info["goal"], waypoint=info["waypoint"],
-                           cand=info["cand"], exhausted=info["exhausted"], s_best=info["s_best"],
-                           stopped=info["stopped"], ended=info["ended"], detections=jnp.sum(dets.valid),
-                           instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0),
-                           manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"],
-                           **_trace_maps(ag, info, params, es2.info["events"]))
-            return (es2, ag, rec), out
-
-        (es, ag, rec), tr = jax.lax.scan(body, (es, ag, rec), jax.random.split(k_run, self.num_steps))
-        rec = rec.replace(obj_pos=env.object_positions(es.pipeline_state))
+    def step(self, slot: Slot, ep: Episode, params: AgentParams):
+        """One closed-loop step (perceive -> agent -> world) of an episode: (slot, trace of the step or
+        None). Once every subtask has ended (or the scan length is reached) the slot is `done` and its
+        record is frozen, so stepping a finished episode further changes nothing the results read."""
+        env, cfg = self.env, self.config
+        S = ep.goal.shape[0]
+        detector = per.SimDetector(max_detections=cfg.memory.max_new_per_frame)
+        captioner = per.SimCaptioner(self.captions)
+        vlm_model = per.SimVLM(max_nodes=cfg.search.max_subgraph)
+        es, ag, rec = slot.es, slot.ag, slot.rec
+        k_per, k_ag = jax.random.split(slot.keys[jnp.minimum(slot.t, self.num_steps - 1)])
+        obs, ws = es.obs, es.info["world"]
+        truth = per.Truth.from_house(ws.house, ws.present)
+        image = Image(depth=obs["depth"], geom=obs["instance"], instance=obs["instance"],
+                      category=obs["category"], rgb=jnp.zeros(obs["depth"].shape + (3,)), pose=obs["camera"],
+                      camera=env.head_camera)
+        dets, _ = per.perceive(k_per, image, truth, self.perception, detector, captioner)
+        vlm = lambda kk, mask: vlm_model(kk, mask, image, truth, self.perception)
+        base = obs["base"]
+        s_now = ag.subtask
+        arm_obs = dict(arm_qpos=obs["arm_qpos"], held=obs["held"]) if cfg.manipulation else None
+        ag, action, info = policy.step(ag, image.frame(), dets, vlm, base, ep.query, ep.num_subtasks,
+                                       ag.t_sub >= self.max_steps - 1, k_ag, params, cfg, self.ctx, arm_obs)
+        # Success of the subtask that ended (habitat-lab: stopped within SUCCESS_DIST of a goal).
+        obj = env.object_positions(es.pipeline_state)
+        lo, hi = _footprints(ws.house, obj)
+        s = jnp.clip(info["ended_subtask"], 0, S - 1)
+        d = nav.box_distance(base[:2], lo, hi)
+        hit = jnp.any(ep.goal[s] & (d <= tasks.SUCCESS_DIST) & jnp.concatenate([ws.house.furn_mask, ws.present]))
         if cfg.manipulation:
+            hit = jnp.where(ep.task == tasks.PICKPLACE, _pickplace_hit(ep, ws, obj, s), hit)
+        live = ~slot.done
+        onehot = (jnp.arange(S) == s) & info["ended"] & live
+        nxt = (jnp.arange(S) == s + 1) & info["ended"] & live
+        active = (s_now < ep.num_subtasks) & live
+        cur = (jnp.arange(S) == s_now) & active
+        rec = rec.replace(ended=rec.ended | onehot, stopped=rec.stopped | (onehot & info["stopped"]),
+                          success=rec.success | (onehot & info["stopped"] & hit),
+                          steps=rec.steps + cur.astype(jnp.int32),
+                          start_xy=jnp.where(nxt[:, None], base[None, :2], rec.start_xy))
+        ws = ws.replace(subtask=ag.subtask)
+        with jax.named_scope("world_step"):
+            es2 = env.step(es.replace(info={**es.info, "world": ws}), action)
+        moved = jnp.linalg.norm(es2.obs["base"][:2] - base[:2])
+        manip = _manip_record(ag)
+        rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0),
+                          overflow=rec.overflow | (ag.overflow & live),
+                          **jax.tree.map(lambda new, old: jnp.where(live, new, old), manip,
+                                         {k: getattr(rec, k) for k in manip}))
+        t = slot.t + 1
+        done = slot.done | (ag.subtask >= ep.num_subtasks) | (t >= self.num_steps)
+        # Object positions when the episode ends (d0 of a relocated target is measured to where it was).
+        rec = rec.replace(obj_pos=jnp.where(live & done, env.object_positions(es2.pipeline_state), rec.obj_pos))
+        out = None
+        if self.trace:
+            out = dict(base=base, action=action, subtask=s_now, mode=info["mode"], goal=info["goal"], waypoint=info["waypoint"],
+                       cand=info["cand"], exhausted=info["exhausted"], s_best=info["s_best"],
+                       stopped=info["stopped"], ended=info["ended"], detections=jnp.sum(dets.valid),
+                       instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0),
+                       manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"],
+                       **_trace_maps(ag, info, params, es2.info["events"]))
+        return Slot(es=es2, ag=ag, rec=rec, keys=slot.keys, t=t, done=done), out
+
+    def finish(self, slot: Slot, ep: Episode) -> Record:
+        """The record of a slot (final once `slot.done`)."""
+        rec = slot.rec
+        if self.config.manipulation:
             # `placed` is the ground truth (the object rests on a goal receptacle when the place ended:
             # success of subtask 1); the skill's own flag only sees its gripper near the place point.
             rec = rec.replace(placed=rec.placed & jnp.where(ep.task == tasks.PICKPLACE, rec.success[1], True))
-        return (rec, tr, ag) if self.trace else rec
+        return rec
 
-    def compiled(self, rows: int):
-        """The jitted, vmapped, sharded program for `rows` rows (a multiple of the device count)."""
+    def episode(self, ep: Episode, params: AgentParams, key) -> Record:
+        """A whole episode: `num_steps` steps from the start (with `trace`: (record, traces, agent state))."""
+        slot = self.start(ep, params, key)
+        slot, tr = jax.lax.scan(lambda s, _: self.step(s, ep, params), slot, None, length=self.num_steps)
+        rec = self.finish(slot, ep)
+        return (rec, tr, slot.ag) if self.trace else rec
+
+    def advance(self, slot: Slot, ep: Episode, params: AgentParams, key, fresh, steps: int):
+        """The episode pool's step: a slot marked `fresh` starts episode (`ep`, `key`) anew, then every
+        slot runs `steps` steps. Returns (slot, record). A row's record is the same as `episode` gives it,
+        however its steps are split into calls."""
+        new = self.start(ep, params, key)
+        slot = jax.tree.map(lambda a, b: jnp.where(fresh, a, b), new, slot)
+        slot, _ = jax.lax.scan(lambda s, _: self.step(s, ep, params), slot, None, length=steps)
+        return slot, self.finish(slot, ep)
+
+    def _sharded(self, rows: int):
+        """(this rollout with its constants replicated over the devices, the batch-axis sharding)."""
         devices = np.array(jax.devices())
         if rows % len(devices):
             raise ValueError(f"{rows} rows do not split over {len(devices)} devices")
@@ -150,7 +196,49 @@ class Rollout:
                 object.__setattr__(obj, name, _replicate(val, rep))
         this = dataclasses.replace(self, ctx=_replicate(self.ctx, rep), perception=_replicate(self.perception, rep),
                                    captions=_replicate(self.captions, rep))
+        return this, sh
+
+    def compiled(self, rows: int):
+        """The jitted, vmapped, sharded whole-episode program for `rows` rows (a multiple of the device
+        count): fn(episodes, params, keys) -> Record."""
+        this, sh = self._sharded(rows)
         return batch_program(jax.jit(jax.vmap(this.episode), in_shardings=(sh, sh, sh), out_shardings=sh), sh)
+
+    def pool(self, rows: int, steps: int) -> "Pool":
+        """The episode pool for `rows` slots (a multiple of the device count), `steps` steps a call."""
+        this, sh = self._sharded(rows)
+        fn = jax.jit(jax.vmap(functools.partial(this.advance, steps=steps)), in_shardings=(sh,) * 5,
+                     out_shardings=sh, donate_argnums=0)
+        return Pool(this, fn, sh, rows, steps)
+
+
+@dataclasses.dataclass
+class Pool:
+    """A fixed number of row slots stepped together, each refilled with the next row as soon as its episode
+    ends, so no slot idles through the rest of the longest episode of a batch (the whole-episode program
+    steps every row `num_steps` times). Slot states stay on the devices between calls; each call's
+    records and done flags come back to the host (every process, multi-host).
+
+    pool.advance(ep, params, keys, fresh) -> (Record, done) as NumPy, [rows] each: slots with `fresh`
+    start rows (ep, params, keys) anew, the others go on (their rows must be passed again: the step reads
+    the episode and the params), then every slot takes `steps` steps."""
+
+    rollout: Rollout
+    fn: object
+    sharding: NamedSharding
+    rows: int
+    steps: int
+    slots: object = None
+
+    def advance(self, ep, params, keys, fresh):
+        put = functools.partial(_put, sharding=self.sharding)
+        args = jax.tree.map(put, (ep, params, keys, np.asarray(fresh, bool)))
+        if self.slots is None:         # zeros of the slots' shapes (every slot starts fresh on the first call)
+            shapes = jax.eval_shape(jax.vmap(self.rollout.start), *args[:3])
+            self.slots = jax.jit(lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes),
+                                 out_shardings=self.sharding)()
+        self.slots, rec = self.fn(self.slots, *args)
+        return _gather(rec), _gather(self.slots.done)
 
 
 TRACE_FRONTIERS = 16   # best-scored frontier cells kept per step in a trace
@@ -216,16 +304,28 @@ def batch_program(fn, sharding: NamedSharding):
     output gathered to every process as NumPy (`process_allgather`): the only communication."""
     if jax.process_count() == 1:
         return fn
-    from jax.experimental import multihost_utils
-
-    def put(x):
-        a = np.asarray(x)
-        return jax.make_array_from_callback(a.shape, sharding, lambda i: a[i])
 
     def call(*args):
-        return multihost_utils.process_allgather(fn(*jax.tree.map(put, args)), tiled=True)
+        return _gather(fn(*jax.tree.map(lambda x: _put(x, sharding), args)))
 
     return call
+
+
+def _put(x, sharding: NamedSharding):
+    """A host array of the whole batch as a global array (one process: jit places it itself)."""
+    if jax.process_count() == 1:
+        return x
+    a = np.asarray(x)
+    return jax.make_array_from_callback(a.shape, sharding, lambda i: a[i])
+
+
+def _gather(tree):
+    """Global arrays of the batch as NumPy on every process."""
+    if jax.process_count() == 1:
+        return jax.tree.map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
 
 
 def _replicate(tree, sharding):

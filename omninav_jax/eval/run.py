@@ -2,17 +2,20 @@
 
   config -> houses (seeded) -> WorldEnv -> episodes (`tasks.sample`) -> method params stacked [M]
          -> rows = every (episode, method) pair, episode-major, so each chunk holds every method
-         -> per chunk: the compiled, vmapped, sharded rollout; d0 and the results table on the host;
-            the chunk is written atomically to the store (an interrupted run resumes at the next chunk)
+         -> an episode pool: the compiled, vmapped, sharded rollout steps chunk_size rows at once and
+            refills a slot with the next row when its episode ends; every chunk_size finished rows, d0 and
+            the results table on the host, written atomically to the store as one chunk (an
+            interrupted run resumes with the rows not yet stored)
          -> results.md / results.csv / plots, wandb (offline by default)
 
-Every row of a chunk is computed independently (vmap), and the last chunk is padded with copies of its
-first row, so the table does not depend on how rows fall into chunks.
+Every row is computed independently (vmap) and gives the same record whichever pool slot and call it
+runs in, so the table does not depend on the pool size or on when a run was interrupted.
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import os
 import sys
 import time
@@ -182,64 +185,70 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
                 overflow=rec.overflow.astype(bool))
 
 
-_PROGRAMS: dict = {}
+_EXPERIMENTS: dict = {}
+_POOLS: dict = {}
+# the config keys the compiled rollout depends on (the rest, e.g. methods, params, episodes, seed, levels,
+# are row data): experiments that agree on these share one episode pool, compiled once
+STATIC_KEYS = ("task", "houses", "world", "memory", "agent", "max_steps")
 
 
 def _program(config: dict, chunk: int, variants=None, tag: str = ""):
-    """(Experiment, compiled rollout) for a config, kept for the process: a resumed or repeated run in the
-    same process (a notebook, a test) compiles once. `tag` names the variants (part of the key)."""
-    key = (store.config_hash(config), chunk, tag)
-    if key not in _PROGRAMS:
-        exp = build(config, variants=variants)
-        _PROGRAMS[key] = (exp, exp.rollout.compiled(chunk))
-    return _PROGRAMS[key]
+    """(Experiment, episode pool) for a config, kept for the process: a resumed or repeated run, another
+    method list, params or a sweep's variants on the same world (a notebook, a test) compile once. `tag`
+    names the variants (part of the experiment's key)."""
+    key = (store.config_hash(config), tag)
+    if key not in _EXPERIMENTS:
+        _EXPERIMENTS[key] = build(config, variants=variants)
+    exp = _EXPERIMENTS[key]
+    captions = hashlib.sha256(np.asarray(exp.rollout.captions.embedding).tobytes()).hexdigest()
+    static = json.dumps({k: config.get(k) for k in STATIC_KEYS}, sort_keys=True)
+    pkey = (static, captions, chunk, config["pool_steps"])
+    if pkey not in _POOLS:
+        _POOLS[pkey] = exp.rollout.pool(chunk, config["pool_steps"])
+    return exp, _POOLS[pkey]
 
 
 def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = None, variants=None,
         variant_key: dict | None = None, report_out: bool = True) -> dict:
-    """Run (or resume) the experiment; returns {"results", "tables", "paths", "out"}. `max_chunks`: stop
-    after computing that many chunks (a time-boxed run; the next call resumes) and return None.
-    `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able, e.g. the sweep
-    grid) goes into the store's hash so a resumed sweep only trusts chunks of the same grid.
-    `report_out` False skips tables, plots and wandb (the sweep reports once for the whole grid).
-    Multi-host (after jax.distributed.initialize): every process must call this; process 0 owns `out` and
-    returns the results, the others return None."""
+    """Run (or resume) the experiment; returns {"results", "tables", "paths", "out"}.
+
+    Rows run in an episode pool of `chunk_size` slots (`Rollout.pool`): every `pool_steps` steps, the
+    slots whose episode ended take the next rows, so a slot never idles while the rest of a batch runs
+    out its steps. Every `chunk_size` finished rows are written as one chunk of the store; a resumed run
+    skips the rows already stored (an episode cut short by a stop runs again from its start).
+    `max_chunks`: stop after writing that many chunks (a time-boxed run; the next call resumes) and
+    return None. `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able,
+    e.g. the sweep grid) goes into the store's hash so a resumed sweep only trusts chunks of the same
+    grid. `report_out` False skips tables, plots and wandb (the sweep reports once for the whole grid).
+    Multi-host (after jax.distributed.initialize): every process must call this; every process steps the
+    same pool (the done flags come back to all), and process 0 alone writes the store and returns the
+    results; the others return None."""
     out = Path(config["out"])
     n_dev = len(jax.devices())
     chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
-    exp, fn = _program(config, chunk, variants, "" if variants is None else repr(variant_key))
+    exp, pool = _program(config, chunk, variants, "" if variants is None else repr(variant_key))
     key = config if variant_key is None else {**config, "methods": exp.methods, "variants": variant_key}
-    n_chunks = int(np.ceil(exp.num_rows / chunk))
-    # Several processes (multi-host): process 0 owns the store and says which chunks are done; every
-    # process runs every remaining chunk (each feeds its own devices), and process 0 writes the results.
     lead = jax.process_index() == 0
     st = store.ResultStore(out, key, fresh=fresh) if lead else None
-    done = np.isin(np.arange(n_chunks), st.done() if lead else [])
+    M = len(exp.methods)
+    done = np.zeros(exp.num_rows, bool)
+    if lead:
+        done[st.rows_done(M)] = True
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
 
         done = np.asarray(multihost_utils.broadcast_one_to_all(done))
         log = log if lead else (lambda *_: None)
-    todo = [i for i in range(n_chunks) if not done[i]]
-    log(f"{config['name']}: {exp.num_rows} rows ({len(exp.infos)} episodes x {len(exp.methods)} methods) in "
-        f"{n_chunks} chunks of {chunk} on {n_dev} device(s); {n_chunks - len(todo)} already done")
-    stop_early = max_chunks is not None and len(todo) > max_chunks
-    todo = todo[:max_chunks] if max_chunks is not None else todo
-    bar = _progress(todo, config.get("progress", True) and lead)
-    for i in bar:
-        idx = np.arange(i * chunk, min((i + 1) * chunk, exp.num_rows))
-        pad = np.concatenate([idx, np.full(chunk - len(idx), idx[0])])
-        ep, pr, keys, e, k = exp.rows(pad)
-        t0 = time.perf_counter()
-        rec = jax.block_until_ready(fn(ep, pr, keys))
-        dt = time.perf_counter() - t0
-        rec = jax.tree.map(lambda x: np.asarray(x)[: len(idx)], rec)
+    todo = np.flatnonzero(~done)
+    log(f"{config['name']}: {exp.num_rows} rows ({len(exp.infos)} episodes x {M} methods) in an episode pool "
+        f"of {chunk} slots on {n_dev} device(s); {exp.num_rows - len(todo)} rows already done")
+
+    def write(rec, rows):
         if lead:
-            st.write(i, results_table(exp, rec, e[: len(idx)], k[: len(idx)]))
-        steps = len(idx) * exp.rollout.num_steps
-        if hasattr(bar, "set_postfix_str"):
-            bar.set_postfix_str(f"{steps / dt:.0f} agent-steps/s")
-    if stop_early or not lead:
+            st.write(st.next_index(), results_table(exp, rec, rows // M, rows % M))
+
+    stopped = _run_pool(exp, pool, todo, write, chunk, max_chunks, config.get("progress", True) and lead)
+    if stopped or not lead:
         return None
     results = st.load()
     if not report_out:
@@ -252,12 +261,55 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     return dict(results=results, tables=tables, paths=paths, out=out)
 
 
-def _progress(items, enabled: bool):
+def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_chunks: int | None,
+              progress: bool) -> bool:
+    """Step the pool until every row of `todo` has finished; `write(records, rows)` gets every `chunk`
+    finished rows (and the rest at the end). Returns True when stopped by `max_chunks` first."""
+    queue = list(todo[::-1])
+    row = np.full(pool.rows, -1)              # the row each slot holds (-1: none yet)
+    live = np.zeros(pool.rows, bool)          # its episode is still running
+    fresh = np.ones(pool.rows, bool)
+    finished, rows_done, written = [], [], 0
+    bar = _progress(len(todo), progress)
+    t0, calls = time.perf_counter(), 0
+    while queue or live.any():
+        for i in np.flatnonzero(fresh):
+            if queue:
+                row[i], live[i] = queue.pop(), True
+            elif row[i] < 0:
+                row[i] = todo[0]              # never filled: runs a copy of a row, whose record is not read
+            else:
+                fresh[i] = False              # nothing left to start: the slot idles on its ended episode
+        ep, pr, keys, _, _ = exp.rows(row)
+        rec, done = pool.advance(ep, pr, keys, fresh)
+        calls += 1
+        end = live & np.asarray(done, bool)
+        for i in np.flatnonzero(end):
+            finished.append(jax.tree.map(lambda x: x[i], rec))
+            rows_done.append(row[i])
+        live &= ~end
+        fresh = end.copy()
+        if bar is not None:
+            bar.update(int(end.sum()))
+            bar.set_postfix_str(f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s")
+        while len(finished) >= chunk or (finished and not queue and not live.any()):
+            batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
+            write(batch, np.asarray(rows_done[:chunk]))
+            del finished[:chunk], rows_done[:chunk]
+            written += 1
+            if max_chunks is not None and written >= max_chunks and (queue or live.any() or finished):
+                return True
+    if bar is not None:
+        bar.close()
+    return False
+
+
+def _progress(total: int, enabled: bool):
     if not enabled:
-        return items
+        return None
     from tqdm import tqdm
 
-    return tqdm(items, desc="chunks", unit="chunk", file=sys.stderr)
+    return tqdm(total=total, desc="episodes", unit="row", file=sys.stderr)
 
 
 def main(argv=None) -> int:

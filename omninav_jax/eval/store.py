@@ -2,7 +2,7 @@
 
 Layout:
   manifest.json      {"config": <the run's config>, "config_hash": config_hash(config)}
-  chunk_00000.npz    one results table (metrics.SCHEMA) per compiled batch, np.savez, no pickles
+  chunk_00000.npz    one results table (metrics.SCHEMA) of finished rows (any rows), np.savez, no pickles
   ...
 
 Every file is written to a temporary file in the same folder and renamed (os.replace is atomic on one
@@ -26,8 +26,9 @@ import numpy as np
 
 from . import metrics
 
-# config keys that do not change any result (where they go, how they are shown)
-NON_RESULT_KEYS = ("out", "wandb", "progress")
+# config keys that do not change any result (where they go, how they are shown, how rows are batched:
+# a row's record is the same in any pool slot, pool size or split into calls)
+NON_RESULT_KEYS = ("out", "wandb", "progress", "chunk_size", "pool_steps")
 MANIFEST = "manifest.json"
 _CHUNK = re.compile(r"^chunk_(\d{5,})\.npz$")
 _TMP = re.compile(r"^\.(chunk_\d{5,}\.npz|manifest\.json)\..+\.tmp$")  # what _atomic_write names
@@ -137,11 +138,25 @@ class ResultStore:
             raise ValueError(f"{path}: {e}") from e
         return out
 
+    def next_index(self) -> int:
+        """The index the next chunk is written under."""
+        idx = self.done()
+        return idx[-1] + 1 if idx else 0
+
+    def rows_done(self, num_methods: int) -> np.ndarray:
+        """Sorted rows (episode * num_methods + method) that some chunk holds."""
+        rows = [self.read(i) for i in self.done()]
+        return np.unique(np.concatenate([np.asarray(c["episode"], np.int64) * num_methods + c["method"]
+                                         for c in rows] or [np.zeros(0, np.int64)]))
+
     def load(self) -> dict:
-        """All chunks concatenated along rows in chunk-index order."""
+        """All chunks' rows, sorted by (episode, method): the order does not depend on how rows fell into
+        chunks (the episode pool writes rows in the order they finish)."""
         idx = self.done()
         if not idx:
             raise ValueError(f"{self.dir}: no result chunks yet")
         chunks = [self.read(i) for i in idx]
         keys = [k for k in chunks[0] if all(k in c for c in chunks)]
-        return {k: np.concatenate([c[k] for c in chunks], axis=0) for k in keys}
+        out = {k: np.concatenate([c[k] for c in chunks], axis=0) for k in keys}
+        order = np.lexsort((out["method"], out["episode"]))
+        return {k: v[order] for k, v in out.items()}

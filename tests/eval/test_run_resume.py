@@ -1,37 +1,136 @@
-"""`omninav run` end to end on a tiny config: a run stopped after one chunk and resumed writes the same
-table as an uninterrupted run; the same config twice gives the same table; results, tables and plots
-are written. Tiny world (16 x 12 depth, 20 steps), one compiled program for the module."""
+"""`omninav run` end to end on a tiny config (16 x 12 depth, 20 steps, 2 episodes x 2 methods), all on
+one compiled episode pool of 2 slots refilled every 7 steps (episodes end mid-call; rows start in slots
+another row left):
+- a run stopped after one chunk and resumed writes the same table as an uninterrupted run; results,
+  tables, plots and the wandb run are written;
+- a row's record does not depend on its slot or on when it starts (the rows again in reverse order);
+- experiments/sweep.py: a params grid runs as extra rows of the same program; each grid point's rows
+  equal a plain run with that override; a stopped sweep resumes to the same table;
+- with 4 (forced host) devices the pool's slots are split over all of them and the table equals the
+  single-device one (a subprocess: XLA fixes the device count at start-up).
+One module, so every run shares the one compiled pool (`run._program` keys it by the world's config)."""
 import copy
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
-from stand_ins import TINY_CONFIG as RAW
+from omninav_jax.sim import perception as per
+from stand_ins import TINY_CONFIG, fake_encode
+
+RAW = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
+ROOT = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("sweep", ROOT / "experiments" / "sweep.py")
+sweep = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(sweep)
+quiet = lambda *_: None
 
 
-
-def config(tmp_path, name):
-    d = copy.deepcopy(RAW)
-    d["out"] = str(tmp_path / name)
-    return cfg_mod.validate(d)
+def config(tmp_path, name, **kw):
+    return cfg_mod.validate(dict(copy.deepcopy(RAW), out=str(tmp_path / name), **kw))
 
 
-def test_resume_after_interruption_gives_the_same_table(tmp_path, monkeypatch):
-    from omninav_jax.sim import perception as per
-    from stand_ins import fake_encode             # consistent stand-in embeddings, no model load
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    """The uninterrupted run (consistent stand-in caption embeddings, no model load)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
+        cfg = config(tmp_path_factory.mktemp("run"), "full")
+        yield cfg, run_mod.run(cfg, log=quiet)
+
+
+@pytest.fixture
+def stand_in_captions(monkeypatch):
     monkeypatch.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
-    full = run_mod.run(config(tmp_path, "full"), log=lambda *_: None)
+
+
+def test_resume_after_interruption_gives_the_same_table(full, tmp_path, stand_in_captions):
+    cfg, out = full
     cut = config(tmp_path, "cut")
-    assert run_mod.run(cut, max_chunks=1, log=lambda *_: None) is None          # "killed" after chunk 0
+    assert run_mod.run(cut, max_chunks=1, log=quiet) is None          # "killed" after chunk 0
     assert len(list((tmp_path / "cut").glob("chunk_*.npz"))) == 1
-    resumed = run_mod.run(cut, log=lambda *_: None)
-    for k, v in full["results"].items():
+    resumed = run_mod.run(cut, log=quiet)
+    for k, v in out["results"].items():
         np.testing.assert_array_equal(v, resumed["results"][k], err_msg=k)
-    assert (tmp_path / "full" / "results.md").read_text().split("\n", 1)[1] == \
+    full_dir = Path(cfg["out"])
+    assert (full_dir / "results.md").read_text().split("\n", 1)[1] == \
         (tmp_path / "cut" / "results.md").read_text().split("\n", 1)[1]
-    assert (tmp_path / "full" / "per_subtask.png").stat().st_size > 0
-    assert list((tmp_path / "full" / "wandb").glob("offline-run-*"))
-    # 2 episodes x 2 methods, episode-major rows
-    np.testing.assert_array_equal(full["results"]["method"], [0, 1, 0, 1])
-    np.testing.assert_array_equal(full["results"]["episode"], [0, 0, 1, 1])
+    assert (full_dir / "per_subtask.png").stat().st_size > 0
+    assert list((full_dir / "wandb").glob("offline-run-*"))
+    # 2 episodes x 2 methods, sorted by (episode, method)
+    np.testing.assert_array_equal(out["results"]["method"], [0, 1, 0, 1])
+    np.testing.assert_array_equal(out["results"]["episode"], [0, 0, 1, 1])
+    assert out["results"]["path_length"].max() > 0                      # the episodes moved
+
+
+def test_row_records_do_not_depend_on_slot_or_start_time(full):
+    cfg, out = full
+    exp, pool = run_mod._program(cfg, cfg["chunk_size"])
+    got = []
+    reverse = np.arange(exp.num_rows)[::-1]
+    run_mod._run_pool(exp, pool, reverse, lambda rec, rows: got.append(
+        run_mod.results_table(exp, rec, rows // 2, rows % 2)), chunk=1, max_chunks=None, progress=False)
+    res = {k: np.concatenate([g[k] for g in got]) for k in got[0]}
+    order = np.lexsort((res["method"], res["episode"]))
+    for k, v in out["results"].items():
+        np.testing.assert_allclose(np.asarray(res[k][order], float), np.asarray(v, float), rtol=1e-6,
+                                   atol=1e-6, err_msg=k)
+
+
+def test_grid_points_are_rows_of_one_program_and_resume(full, tmp_path, stand_in_captions):
+    cfg = config(tmp_path, "s", methods=["omninav"])
+    grid = sweep.parse_grid(["params.search.lam=0.0,0.5"])
+    assert grid == {"params.search.lam": [0.0, 0.5]}
+    assert sweep.sweep(cfg, grid, log=quiet, max_chunks=1) is None            # stopped after one chunk
+    out = sweep.sweep(cfg, grid, log=quiet)
+    assert out["methods"] == ["omninav[lam=0.0]", "omninav[lam=0.5]"]
+    res = out["results"]
+    assert len(res["method"]) == 4 and sorted(set(res["method"].tolist())) == [0, 1]
+    # lam = 0 is the nearest-frontier score: the rows equal the nearest_frontier method's, up to d_max
+    # (nearest_frontier also lifts d_max), so compare with a plain run of lam = 0 instead.
+    plain = run_mod.run(config(tmp_path, "p", methods=["omninav"], params={"search": {"lam": 0.0}}), log=quiet)
+    rows = res["method"] == 0
+    for k in ("success", "steps", "path_length", "d0"):
+        np.testing.assert_array_equal(res[k][rows], plain["results"][k], err_msg=k)
+    assert (tmp_path / "s" / "results.md").read_text().count("omninav[lam=") == 2
+    # lam = 0.5 (OmniNav's default): the rows equal the omninav rows of the uninterrupted run
+    for k in ("success", "steps", "path_length", "d0"):
+        np.testing.assert_array_equal(res[k][res["method"] == 1], full[1]["results"][k][::2], err_msg=k)
+
+
+SHARDED = textwrap.dedent("""
+    import json, sys
+    import jax, numpy as np
+    sys.path.insert(0, "tests")
+    from stand_ins import fake_encode
+    from omninav_jax.eval import config as cfg_mod, run as run_mod
+    from omninav_jax.sim import perception as per
+    cfg = cfg_mod.validate(json.loads(sys.argv[1]))
+    run_mod.caption_table = lambda: per.CaptionTable.build(fake_encode)
+    exp, pool = run_mod._program(cfg, cfg["chunk_size"])
+    res = run_mod.run(cfg, log=lambda *_: None)["results"]
+    devices = sorted(d.id for d in pool.slots.done.sharding.device_set)
+    print(json.dumps({"devices": devices, "n": len(jax.devices()),
+                      "res": {k: np.asarray(v).tolist() for k, v in res.items()}}))
+""")
+
+
+def test_four_devices_share_the_pool_and_give_the_single_device_table(full, tmp_path):
+    raw = dict(copy.deepcopy(RAW), chunk_size=4, out=str(tmp_path / "x"), wandb={"mode": "disabled"})
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", SHARDED, json.dumps(raw)], env=env, capture_output=True, text=True,
+                       timeout=900, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    four = json.loads(r.stdout.strip().splitlines()[-1])
+    assert four["n"] == 4 and four["devices"] == [0, 1, 2, 3]
+    for k, v in full[1]["results"].items():
+        np.testing.assert_allclose(np.asarray(four["res"][k], float), np.asarray(v, float), rtol=1e-5, atol=1e-5,
+                                   err_msg=k)

@@ -18,6 +18,7 @@ def _chunk(seed):
 def test_config_hash_ignores_presentation_keys_only():
     h = config_hash(CFG)
     assert h == config_hash({**CFG, "out": "elsewhere", "wandb": {"mode": "disabled"}, "progress": False})
+    assert h == config_hash({**CFG, "chunk_size": 7, "pool_steps": 3})     # batching changes no result
     assert h == config_hash(dict(reversed(list(CFG.items()))))  # key order does not matter
     assert h != config_hash({**CFG, "seed": 1})
     assert len(h) == 64
@@ -35,11 +36,17 @@ def test_write_done_load_roundtrip(tmp_path):
     assert s.done() == [0, 1, 2]
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert manifest["config"] == CFG and manifest["config_hash"] == config_hash(CFG)
-    # reopen (a resume) and load: rows in chunk-index order, dtypes preserved
-    out = ResultStore(tmp_path / "run", {**CFG, "out": "moved"}).load()
+    # reopen (a resume) and load: rows sorted by (episode, method), ties in chunk-index order, dtypes kept
+    s = ResultStore(tmp_path / "run", {**CFG, "out": "moved"})
+    out = s.load()
+    cat = {k: np.concatenate([c0[k], c1[k], c2[k]]) for k in c0}
+    order = np.lexsort((cat["method"], cat["episode"]))
+    assert (np.diff(out["episode"]) >= 0).all()
     for k, v in c0.items():
-        np.testing.assert_array_equal(out[k], np.concatenate([c0[k], c1[k], c2[k]]))
+        np.testing.assert_array_equal(out[k], cat[k][order])
         assert out[k].dtype == v.dtype
+    assert s.next_index() == 3
+    np.testing.assert_array_equal(s.rows_done(2), np.unique(cat["episode"] * 2 + cat["method"]))
 
 
 def test_write_validates_schema(tmp_path):
