@@ -221,7 +221,8 @@ class Pool:
 
     pool.advance(ep, params, keys, fresh) -> (Record, done) as NumPy, [rows] each: slots with `fresh`
     start rows (ep, params, keys) anew, the others go on (their rows must be passed again: the step reads
-    the episode and the params), then every slot takes `steps` steps."""
+    the episode and the params), then every slot takes `steps` steps. Under vmap the start is computed
+    for every slot and selected where fresh: about one step's cost per call."""
 
     rollout: Rollout
     fn: object

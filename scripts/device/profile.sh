@@ -13,5 +13,5 @@ if [ "${1:-}" = sort ]; then
   timeout 120 python3 benchmarks/profile_loop.py --rows 1024 --steps 20 memory.voxel_merge=sort 2>&1 | tee $OUT/profile_sort.txt
 elif [ "${1:-}" = cmdbuf ]; then
   XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" \
-    timeout 140 python3 benchmarks/profile_loop.py --rows 1024 --steps 20 2>&1 | tee $OUT/profile_cmdbuf.txt
+    timeout 110 python3 benchmarks/profile_loop.py --rows 1024 --steps 20 2>&1 | tee $OUT/profile_cmdbuf.txt
 fi
