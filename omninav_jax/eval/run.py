@@ -1,7 +1,7 @@
 """`omninav run CONFIG [key=value ...]`: one experiment from a YAML config to tables, plots and wandb.
 
   config -> houses (seeded) -> WorldEnv -> episodes (`tasks.sample`) -> method params stacked [M]
-         -> rows = every (episode, method) pair, episode-major, so each chunk holds every method
+         -> rows = every (episode, method) pair (row r: episode r // M, method r % M), started in order
          -> an episode pool: the compiled, vmapped, sharded rollout steps chunk_size rows at once and
             refills a slot with the next row when its episode ends; every chunk_size finished rows, d0 and
             the results table on the host, written atomically to the store as one chunk (an
