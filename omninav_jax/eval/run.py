@@ -271,7 +271,7 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
     fresh = np.ones(pool.rows, bool)
     finished, rows_done, written = [], [], 0
     bar = _progress(len(todo), progress)
-    t0, calls = time.perf_counter(), 0
+    t0, calls = None, 0                      # rate over the calls after the first (which compiles)
     while queue or live.any():
         for i in np.flatnonzero(fresh):
             if queue:
@@ -282,7 +282,7 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                 fresh[i] = False              # nothing left to start: the slot idles on its ended episode
         ep, pr, keys, _, _ = exp.rows(row)
         rec, done = pool.advance(ep, pr, keys, fresh)
-        calls += 1
+        calls, t0 = (calls + 1, t0) if t0 is not None else (0, time.perf_counter())
         end = live & np.asarray(done, bool)
         for i in np.flatnonzero(end):
             finished.append(jax.tree.map(lambda x: x[i], rec))
@@ -291,7 +291,8 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
         fresh = end.copy()
         if bar is not None:
             bar.update(int(end.sum()))
-            bar.set_postfix_str(f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s")
+            if calls:
+                bar.set_postfix_str(f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s")
         while len(finished) >= chunk or (finished and not queue and not live.any()):
             batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
             write(batch, np.asarray(rows_done[:chunk]))
