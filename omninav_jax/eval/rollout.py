@@ -239,7 +239,7 @@ class Pool:
             self.slots = jax.jit(lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes),
                                  out_shardings=self.sharding)()
         self.slots, rec = self.fn(self.slots, *args)
-        return _gather(rec), _gather(self.slots.done)
+        return _gather((rec, self.slots.done))
 
 
 TRACE_FRONTIERS = 16   # best-scored frontier cells kept per step in a trace

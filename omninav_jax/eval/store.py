@@ -145,9 +145,10 @@ class ResultStore:
 
     def rows_done(self, num_methods: int) -> np.ndarray:
         """Sorted rows (episode * num_methods + method) that some chunk holds."""
-        rows = [self.read(i) for i in self.done()]
-        return np.unique(np.concatenate([np.asarray(c["episode"], np.int64) * num_methods + c["method"]
-                                         for c in rows] or [np.zeros(0, np.int64)]))
+        if not self.done():
+            return np.zeros(0, np.int64)
+        r = self.load()
+        return np.unique(np.asarray(r["episode"], np.int64) * num_methods + r["method"])
 
     def load(self) -> dict:
         """All chunks' rows, sorted by (episode, method): the order does not depend on how rows fell into

@@ -34,7 +34,8 @@ class FakePool:
         for _ in range(self.steps):
             live = self.t < self.length[self.row]
             self.t[live] += 1
-            self.ended_at[live & (self.t >= self.length[self.row])] = self.t[live & (self.t >= self.length[self.row])]
+            now = live & (self.t >= self.length[self.row])
+            self.ended_at[now] = self.t[now]
         self.calls += 1
         done = self.t >= self.length[self.row]
         return {"row": self.row.copy(), "ended_at": self.ended_at.copy()}, done
