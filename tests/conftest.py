@@ -5,8 +5,10 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "offline")
 # JAX's persistent compilation cache, in the checkout (git-ignored; a clean clone starts empty): a program
 # compiled by one test module is loaded, not recompiled, by another module, a subprocess or a notebook kernel
-# that builds the same program (tests/test_notebooks.py's notebooks reuse the rollouts of tests/eval/). The
-# environment variable reaches subprocesses and kernels; compiles under 1 s are not stored.
+# that builds the same program (tests/test_notebooks.py's notebooks reuse the rollouts of tests/eval/ when
+# those modules ran first, in either of scripts/test.sh's two workers). The environment variable reaches
+# subprocesses and kernels; compiles under 1 s are not stored. A half-written entry read by the other worker
+# fails to load and is compiled instead (JAX warns).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax_cache"))
 
