@@ -41,7 +41,8 @@ def schedule(frames: int) -> np.ndarray:
 
 def run(out_dir: str | Path = "outputs/memory_demo", frames: int = 16, verbose: bool = True) -> dict:
     cfg = memory.MemoryConfig(max_instances=16, max_points=256, max_voxels=8192, max_regions=8,
-                              world_origin=(-1.0, -3.0, -0.2), world_extent=(5.0, 6.0, 3.0))
+                              world_origin=(-1.0, -3.0, -0.2), world_extent=(5.0, 6.0, 3.0),
+                              voxel_size=0.05)    # a table-top scene 1-3 m away, built with 5 cm voxels
     params = memory.MemoryParams()
     cam = Camera.from_fov(64, 48)
     pose = geometry.camera_pose_from_base(0.0, 0.0, 0.0, 1.0, 0.3)

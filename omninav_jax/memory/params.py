@@ -29,7 +29,10 @@ class MemoryConfig:
     num_categories: int = vocabulary.NUM_CATEGORIES
     embed_dim: int = 384             # MiniLM-L6 sentence embeddings
     num_attributes: int = lexicon.NUM_ATTRIBUTES
-    voxel_size: float = 0.05         # m; OmniMap-scale object voxels
+    # m. Not 5 cm: at 64 x 48 depth a pixel spans ~7 cm at 3 m, so 5 cm voxels rarely overlap between views
+    # and each view of an object starts an instance (ObjectNav episodes 2 and 9 filled all 64 slots; 16 and 41
+    # instances with 10 cm; results/README.md).
+    voxel_size: float = 0.1
     # The world box covered by the voxel keys and the 2D grid: corner (x, y, z) and extent in metres.
     world_origin: tuple[float, float, float] = (-10.0, -10.0, -0.5)
     world_extent: tuple[float, float, float] = (20.0, 20.0, 3.5)

@@ -14,7 +14,8 @@ from omninav_jax.text import vocabulary
 from omninav_jax.types import Camera, DepthFrame
 
 CFG = memory.MemoryConfig(max_instances=8, max_points=128, max_voxels=4096, max_regions=4, embed_dim=8,
-                          world_origin=(-1.0, -2.0, -0.2), world_extent=(5.0, 4.0, 2.0), cell_size=0.1)
+                          world_origin=(-1.0, -2.0, -0.2), world_extent=(5.0, 4.0, 2.0), cell_size=0.1,
+                          voxel_size=0.05)        # the instance counts below were worked out with 5 cm voxels
 PARAMS = memory.MemoryParams()
 CAM = Camera.from_fov(64, 48, hfov_deg=79.0, min_depth=0.3, max_depth=5.0)
 MUG, TABLE, OCCLUDER, WALL = 0, 1, 2, 3
