@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 import os
 import sys
 import time
@@ -187,9 +186,20 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
 
 _EXPERIMENTS: dict = {}
 _POOLS: dict = {}
-# the config keys the compiled rollout depends on (the rest, e.g. methods, params, episodes, seed, levels,
-# are row data): experiments that agree on these share one episode pool, compiled once
-STATIC_KEYS = ("task", "houses", "world", "memory", "agent", "max_steps")
+
+
+def rollout_key(ro: Rollout) -> str:
+    """A digest of everything a compiled rollout is built from: its static configs and the bytes of the
+    arrays it closes over (house bank, world params, context, perception params, caption embeddings).
+    Experiments whose rollouts agree share one episode pool; the rest of a config (methods, params,
+    episodes, seed, levels) is row data."""
+    trees = (ro.env._bank, ro.env.params, ro.ctx, ro.perception, ro.captions)
+    h = hashlib.sha256(repr((ro.config, ro.env.config, ro.max_steps, ro.num_steps, ro.trace,
+                             jax.tree.structure(trees))).encode())
+    for leaf in jax.tree.leaves(trees):
+        a = np.asarray(leaf)
+        h.update(repr((a.dtype.str, a.shape)).encode() + a.tobytes())
+    return h.hexdigest()
 
 
 def _program(config: dict, chunk: int, variants=None, tag: str = ""):
@@ -200,9 +210,7 @@ def _program(config: dict, chunk: int, variants=None, tag: str = ""):
     if key not in _EXPERIMENTS:
         _EXPERIMENTS[key] = build(config, variants=variants)
     exp = _EXPERIMENTS[key]
-    captions = hashlib.sha256(np.asarray(exp.rollout.captions.embedding).tobytes()).hexdigest()
-    static = json.dumps({k: config.get(k) for k in STATIC_KEYS}, sort_keys=True)
-    pkey = (static, captions, chunk, config["pool_steps"])
+    pkey = (rollout_key(exp.rollout), chunk, config["pool_steps"])
     if pkey not in _POOLS:
         _POOLS[pkey] = exp.rollout.pool(chunk, config["pool_steps"])
     return exp, _POOLS[pkey]

@@ -105,3 +105,30 @@ def test_package_import_is_light():
             "print(sorted(m for m in ('jax', 'matplotlib', 'wandb') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_experiments_share_a_compiled_pool_only_when_their_rollouts_agree():
+    """run.rollout_key: row data (methods, params, episodes, seed) keeps the key; anything the rollout is
+    built from (depth size, memory capacity, steps, houses, caption embeddings) changes it."""
+    import copy
+
+    import numpy as np
+
+    from omninav_jax.eval import run as run_mod
+    from omninav_jax.sim import perception as per
+    from stand_ins import TINY_CONFIG, fake_encode
+
+    captions = per.CaptionTable.build(fake_encode)
+
+    def key(captions=captions, **kw):
+        cfg = config.validate(dict(copy.deepcopy(TINY_CONFIG), **kw))
+        return run_mod.rollout_key(run_mod.build(cfg, captions=captions).rollout)
+
+    base = key()
+    assert key(methods=["omninav"], episodes=3, seed=9, params={"search": {"lam": 0.1}}) == base
+    other = dict(world={"head": [24, 12]}, max_steps=21, houses=dict(TINY_CONFIG["houses"], seed=6),
+                 memory=dict(TINY_CONFIG["memory"], max_instances=8))
+    for k, v in other.items():
+        assert key(**{k: v}) != base, k
+    shifted = per.CaptionTable(embedding=np.asarray(captions.embedding)[::-1].copy())
+    assert key(captions=shifted) != base
