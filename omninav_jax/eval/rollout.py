@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 
 import jax
 import jax.numpy as jnp
@@ -180,6 +181,18 @@ class Rollout:
         slot = jax.tree.map(lambda a, b: jnp.where(fresh, a, b), new, slot)
         slot, _ = jax.lax.scan(lambda s, _: self.step(s, ep, params), slot, None, length=steps)
         return slot, self.finish(slot, ep)
+
+    def digest(self) -> str:
+        """A digest of everything the compiled programs are built from: the static configs and the bytes of
+        every array closed over (house bank, world params, context, perception params, caption embeddings).
+        Rollouts with equal digests compile the same programs (`eval.run` shares one episode pool)."""
+        trees = (self.env._bank, self.env.params, self.ctx, self.perception, self.captions)
+        h = hashlib.sha256(repr((self.config, self.env.config, self.max_steps, self.num_steps, self.trace,
+                                 jax.tree.structure(trees))).encode())
+        for leaf in jax.tree.leaves(trees):
+            a = np.asarray(leaf)
+            h.update(repr((a.dtype.str, a.shape)).encode() + a.tobytes())
+        return h.hexdigest()
 
     def _sharded(self, rows: int):
         """(this rollout with its constants replicated over the devices, the batch-axis sharding)."""

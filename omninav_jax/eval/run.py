@@ -188,20 +188,6 @@ _EXPERIMENTS: dict = {}
 _POOLS: dict = {}
 
 
-def rollout_key(ro: Rollout) -> str:
-    """A digest of everything a compiled rollout is built from: its static configs and the bytes of the
-    arrays it closes over (house bank, world params, context, perception params, caption embeddings).
-    Experiments whose rollouts agree share one episode pool; the rest of a config (methods, params,
-    episodes, seed, levels) is row data."""
-    trees = (ro.env._bank, ro.env.params, ro.ctx, ro.perception, ro.captions)
-    h = hashlib.sha256(repr((ro.config, ro.env.config, ro.max_steps, ro.num_steps, ro.trace,
-                             jax.tree.structure(trees))).encode())
-    for leaf in jax.tree.leaves(trees):
-        a = np.asarray(leaf)
-        h.update(repr((a.dtype.str, a.shape)).encode() + a.tobytes())
-    return h.hexdigest()
-
-
 def _program(config: dict, chunk: int, variants=None, tag: str = ""):
     """(Experiment, episode pool) for a config, kept for the process: a resumed or repeated run, another
     method list, params or a sweep's variants on the same world (a notebook, a test) compile once. `tag`
@@ -210,7 +196,7 @@ def _program(config: dict, chunk: int, variants=None, tag: str = ""):
     if key not in _EXPERIMENTS:
         _EXPERIMENTS[key] = build(config, variants=variants)
     exp = _EXPERIMENTS[key]
-    pkey = (rollout_key(exp.rollout), chunk, config["pool_steps"])
+    pkey = (exp.rollout.digest(), chunk, config["pool_steps"])
     if pkey not in _POOLS:
         _POOLS[pkey] = exp.rollout.pool(chunk, config["pool_steps"])
     return exp, _POOLS[pkey]
@@ -280,36 +266,38 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
     finished, rows_done, written = [], [], 0
     bar = _progress(len(todo), progress)
     t0, calls = None, 0                      # rate over the calls after the first (which compiles)
-    while queue or live.any():
-        for i in np.flatnonzero(fresh):
-            if queue:
-                row[i], live[i] = queue.pop(), True
-            elif row[i] < 0:
-                row[i] = todo[0]              # never filled: runs a copy of a row, whose record is not read
-            else:
-                fresh[i] = False              # nothing left to start: the slot idles on its ended episode
-        ep, pr, keys, _, _ = exp.rows(row)
-        rec, done = pool.advance(ep, pr, keys, fresh)
-        calls, t0 = (calls + 1, t0) if t0 is not None else (0, time.perf_counter())
-        end = live & np.asarray(done, bool)
-        for i in np.flatnonzero(end):
-            finished.append(jax.tree.map(lambda x: x[i], rec))
-            rows_done.append(row[i])
-        live &= ~end
-        fresh = end.copy()
+    try:
+        while queue or live.any():
+            for i in np.flatnonzero(fresh):
+                if queue:
+                    row[i], live[i] = queue.pop(), True
+                elif row[i] < 0:
+                    row[i] = todo[0]              # never filled: runs a copy of a row, whose record is not read
+                else:
+                    fresh[i] = False              # nothing left to start: the slot idles on its ended episode
+            ep, pr, keys, _, _ = exp.rows(row)
+            rec, done = pool.advance(ep, pr, keys, fresh)
+            calls, t0 = (calls + 1, t0) if t0 is not None else (0, time.perf_counter())
+            end = live & np.asarray(done, bool)
+            for i in np.flatnonzero(end):
+                finished.append(jax.tree.map(lambda x: x[i], rec))
+                rows_done.append(row[i])
+            live &= ~end
+            fresh = end.copy()
+            if bar is not None:
+                bar.update(int(end.sum()))
+                if calls:
+                    bar.set_postfix_str(f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s")
+            while len(finished) >= chunk or (finished and not queue and not live.any()):
+                batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
+                write(batch, np.asarray(rows_done[:chunk]))
+                del finished[:chunk], rows_done[:chunk]
+                written += 1
+                if max_chunks is not None and written >= max_chunks and (queue or live.any() or finished):
+                    return True
+    finally:
         if bar is not None:
-            bar.update(int(end.sum()))
-            if calls:
-                bar.set_postfix_str(f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s")
-        while len(finished) >= chunk or (finished and not queue and not live.any()):
-            batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
-            write(batch, np.asarray(rows_done[:chunk]))
-            del finished[:chunk], rows_done[:chunk]
-            written += 1
-            if max_chunks is not None and written >= max_chunks and (queue or live.any() or finished):
-                return True
-    if bar is not None:
-        bar.close()
+            bar.close()
     return False
 
 

@@ -108,7 +108,7 @@ def test_package_import_is_light():
 
 
 def test_experiments_share_a_compiled_pool_only_when_their_rollouts_agree():
-    """run.rollout_key: row data (methods, params, episodes, seed) keeps the key; anything the rollout is
+    """Rollout.digest (eval.run's pool key): row data (methods, params, episodes, seed) keeps the key; anything the rollout is
     built from (depth size, memory capacity, steps, houses, caption embeddings) changes it."""
     import copy
 
@@ -122,7 +122,7 @@ def test_experiments_share_a_compiled_pool_only_when_their_rollouts_agree():
 
     def key(captions=captions, **kw):
         cfg = config.validate(dict(copy.deepcopy(TINY_CONFIG), **kw))
-        return run_mod.rollout_key(run_mod.build(cfg, captions=captions).rollout)
+        return run_mod.build(cfg, captions=captions).rollout.digest()
 
     base = key()
     assert key(methods=["omninav"], episodes=3, seed=9, params={"search": {"lam": 0.1}}) == base
