@@ -18,7 +18,9 @@ Fusing one detection (mask, category, caption embedding, attributes) with depth 
    (mean of all fused positions) and axis-aligned box (running min / max) are updated.
 
 Detections are fused one after another (a `lax.scan`), so two detections of one new object in a frame
-merge. Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated
+merge. Every detection's voxels are voxels of the frame's valid points, so those are gathered from the map
+once per frame (`frame_voxels`), the detections read and update that small table, and it is written back
+with one merge of the new voxels per frame (`write_back`): the same map as merging per detection. Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated
 object seen elsewhere has no voxel overlap with its old instance, so it becomes a new instance.
 Capacity: a new instance with no free slot, or voxels beyond V, set `overflow_*` flags; nothing existing
 is ever overwritten.
@@ -128,13 +130,13 @@ def lookup(voxels: VoxelMap, keys: Int[Array, "m"]):
     return row, (voxels.keys[row] == keys) & (keys != EMPTY_KEY)
 
 
-def id_mass(voxels: VoxelMap, rows: Int[Array, "m"], found: Bool[Array, "m"], n: int) -> Float[Array, "n"]:
-    """Σ_v P(γ | v) over the given map rows (rows not found add nothing), per instance γ < n: the
-    numerator of the association likelihood. One fused compare-and-sum; no [m, n] table or one-hot."""
-    ids, w = voxels.ids[rows], voxels.weight[rows]
+def id_mass(ids: Int[Array, "m l"], w: Float[Array, "m l"], found: Bool[Array, "m"], n: int) -> Float[Array, "n"]:
+    """Σ_v P(γ | v) over voxel rows (ids, weights; rows not found add nothing), per instance γ < n: the
+    numerator of the association likelihood, as a scatter-add of the m·L entries into n bins (a
+    compare-and-sum against every γ did m·L·n work and was a third of a detection's fusion on the CPU)."""
     w = jnp.where((ids >= 0) & found[:, None], w, 0.0)
     prob = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-12)
-    return jnp.sum(jnp.where(ids[..., None] == jnp.arange(n), prob[..., None], 0.0), axis=(0, 1))
+    return jnp.zeros(n + 1, prob.dtype).at[jnp.where(ids >= 0, ids, n).ravel()].add(prob.ravel())[:n]
 
 
 def _compact(keep: Bool[Array, "m"], values, fill):
@@ -145,87 +147,108 @@ def _compact(keep: Bool[Array, "m"], values, fill):
     return jnp.full(values.shape, fill, values.dtype).at[pos].set(values, mode="drop")
 
 
-def sorted_frame_keys(pts, config: MemoryConfig):
-    """The voxel keys of a frame's points sorted once (order, sorted keys, sorted inside-mask), for
-    `_unique_voxels` without a sort per detection (config.merge_by_scatter); None otherwise."""
-    if not config.merge_by_scatter:
-        return None
-    keys, inside = voxel_keys(pts, config)
+@struct.dataclass
+class FrameVoxels:
+    """The voxels of one frame's valid points, gathered from the map once so that the frame's detections
+    update them here (no per-detection merge of the whole map) and the map is written once per frame.
+
+    keys  [m]: the frame's distinct voxel keys, ascending, EMPTY_KEY padding (m = H*W points).
+    pixel [m]: each point's index into `keys`, m where it has none (invalid depth, outside the world box).
+    row, in_map [m]: the map row of each key and whether the map held it when the frame began.
+    ids, weight [m, L]: each voxel's current entries (-1 / 0 for one the map does not hold yet).
+    stored [m]: held by the map or inserted by an earlier detection of this frame.
+    n_new []: voxels inserted by this frame so far (they take free map rows at write-back)."""
+
+    keys: Int[Array, "m"]
+    pixel: Int[Array, "m"]
+    row: Int[Array, "m"]
+    in_map: Bool[Array, "m"]
+    ids: Int[Array, "m l"]
+    weight: Float[Array, "m l"]
+    stored: Bool[Array, "m"]
+    n_new: Int[Array, ""]
+
+
+def frame_voxels(voxels: VoxelMap, keys: Int[Array, "m"]) -> FrameVoxels:
+    """Gather the voxels of a frame's point keys (EMPTY_KEY: no voxel) from the map (one sort of m keys)."""
+    m = keys.shape[0]
     order = jnp.argsort(keys, stable=True)
-    return order, keys[order], inside[order]
+    sk = keys[order]
+    start = (sk != EMPTY_KEY) & (sk != jnp.concatenate([jnp.full(1, EMPTY_KEY, sk.dtype), sk[:-1]]))
+    ukeys = _compact(start, sk, EMPTY_KEY)
+    pixel = jnp.zeros(m, jnp.int32).at[order].set(jnp.where(sk != EMPTY_KEY, jnp.cumsum(start) - 1, m).astype(jnp.int32))
+    row, in_map = lookup(voxels, ukeys)
+    return FrameVoxels(keys=ukeys, pixel=pixel, row=row, in_map=in_map,
+                       ids=jnp.where(in_map[:, None], voxels.ids[row], -1),
+                       weight=jnp.where(in_map[:, None], voxels.weight[row], 0.0),
+                       stored=in_map, n_new=jnp.int32(0))
 
 
-def _unique_voxels(pts, pmask, config, frame_keys=None):
-    """Unique voxel keys of the masked points, ascending, padded with EMPTY_KEY, and one representative
-    point each: the first (lowest-index) masked point in the voxel, as `jnp.unique(..., return_index=True)`
-    gives it. With the frame's keys sorted once (`sorted_frame_keys`), without a sort: within a run of
-    equal keys the stable order keeps pixel order, and the first masked member of each run is kept."""
-    m = pts.shape[0]
-    if frame_keys is None:
-        keys, inside = voxel_keys(pts, config)
-        keys = jnp.where(pmask & inside, keys, EMPTY_KEY)
-        ukeys, first = jnp.unique(keys, size=m, fill_value=EMPTY_KEY, return_index=True)
-        return ukeys, ukeys != EMPTY_KEY, pts[jnp.clip(first, 0, m - 1)]
-    order, skeys, sinside = frame_keys
-    ok = pmask[order] & sinside
-    idx = jnp.arange(m)
-    run = jnp.searchsorted(skeys, skeys, side="left")                 # start of each entry's run of equal keys
-    first = jnp.full(m, m, jnp.int32).at[run].min(jnp.where(ok, idx, m).astype(jnp.int32))
-    keep = ok & (first[run] == idx)
-    ukeys = _compact(keep, skeys, EMPTY_KEY)
-    return ukeys, ukeys != EMPTY_KEY, pts[_compact(keep, order.astype(jnp.int32), 0)]
+def detection_voxels(fv: FrameVoxels, pmask: Bool[Array, "m"]):
+    """The distinct voxels of the masked points, ascending, as indices into `fv.keys` (m = padding), and
+    one representative point index each: the first (lowest-index) masked point in the voxel, as
+    `jnp.unique(..., return_index=True)` gives it."""
+    m = pmask.shape[0]
+    u = jnp.where(pmask, fv.pixel, m)
+    first = jnp.full(m + 1, m, jnp.int32).at[u].min(jnp.arange(m, dtype=jnp.int32))[:m]
+    held = first < m
+    return _compact(held, jnp.arange(m, dtype=jnp.int32), m), _compact(held, first, 0)
 
 
-def _add_to_voxels(voxels: VoxelMap, ukeys, uvalid, gamma, scatter: bool = False):
-    """Add weight 1 for instance `gamma` to each unique voxel (`ukeys` ascending, padded with EMPTY_KEY);
-    insert missing voxels while capacity lasts, by a sort or (`scatter`) by a searchsorted merge.
+def _add_to_frame(fv: FrameVoxels, cu: Int[Array, "m"], uvalid: Bool[Array, "m"], gamma, n_free):
+    """Add weight 1 for instance `gamma` to the frame voxels `cu` (ascending, m = padding); a voxel not yet
+    stored is inserted while the map's `n_free` free rows last (in ascending key order).
 
-    Returns the new map, which voxels newly hold gamma, and whether any voxel could not be stored."""
-    v, l = voxels.ids.shape
-    rows, found = lookup(voxels, ukeys)
-    found = found & uvalid
-    ids, w = voxels.ids[rows], voxels.weight[rows]
+    Returns the new frame voxels, which of them newly hold gamma, and whether any could not be stored."""
+    m, l = fv.ids.shape
+    cuc = jnp.clip(cu, 0, m - 1)
+    ids, w = fv.ids[cuc], fv.weight[cuc]
+    found = fv.stored[cuc] & uvalid
+    is_new = uvalid & ~found
+    take = is_new & (jnp.cumsum(is_new) - 1 < n_free - fv.n_new)
+    # Slot to write: gamma's own, else an empty one, else the lightest entry. A voxel just taken has only
+    # empty entries, so it gets (gamma, 1) in slot 0.
     has = ids == gamma
     in_slot = jnp.any(has, -1)
-    # Slot to write: gamma's own, else an empty one, else the lightest entry.
     empty = ids < 0
     slot = jnp.where(in_slot, jnp.argmax(has, -1),
                      jnp.where(jnp.any(empty, -1), jnp.argmax(empty, -1), jnp.argmin(w, -1)))
     cur_w = jnp.take_along_axis(w, slot[:, None], -1)[:, 0]
-    new_w = jnp.where(in_slot, cur_w + 1.0, 1.0)
-    row_upd = jnp.where(found, rows, v)                      # v = out of bounds: dropped
-    voxels = voxels.replace(ids=voxels.ids.at[row_upd, slot].set(gamma, mode="drop"),
-                            weight=voxels.weight.at[row_upd, slot].set(new_w, mode="drop"))
-    # New voxels: keep only as many as there are free rows (existing voxels are never pushed out).
-    is_new = uvalid & ~found
-    n_free = v - voxels.occupied.sum()
-    rank = jnp.cumsum(is_new) - 1
-    take = is_new & (rank < n_free)
-    overflow = jnp.any(is_new & ~take)
-    m = ukeys.shape[0]
+    upd = jnp.where(found | take, cu, m)                     # m = out of bounds: dropped
+    fv = fv.replace(ids=fv.ids.at[upd, slot].set(gamma, mode="drop"),
+                    weight=fv.weight.at[upd, slot].set(jnp.where(in_slot, cur_w + 1.0, 1.0), mode="drop"),
+                    stored=fv.stored.at[jnp.where(take, cu, m)].set(True, mode="drop"),
+                    n_new=fv.n_new + take.sum().astype(jnp.int32))
+    return fv, (found & ~in_slot) | take, jnp.any(is_new & ~take)
+
+
+def write_back(voxels: VoxelMap, fv: FrameVoxels, scatter: bool = False) -> VoxelMap:
+    """The map with the frame's voxels: held rows rewritten in place, inserted ones merged in key order,
+    by a sort or (`scatter`) by a searchsorted merge (there are at least as many free rows as inserted)."""
+    v, l = voxels.ids.shape
+    m = fv.keys.shape[0]
+    at = jnp.where(fv.in_map, fv.row, v)
+    voxels = voxels.replace(ids=voxels.ids.at[at].set(fv.ids, mode="drop"),
+                            weight=voxels.weight.at[at].set(fv.weight, mode="drop"))
+    new = fv.stored & ~fv.in_map
     if scatter:
         # An old row moves down by the number of new keys below it, a new key lands after the old keys at
-        # or below it. Free rows (EMPTY_KEY, at the end) pushed past V are dropped; there are at least as
-        # many as keys taken.
-        nk = _compact(take, ukeys, EMPTY_KEY)
+        # or below it. Free rows (EMPTY_KEY, at the end) pushed past V are dropped.
+        nk = _compact(new, fv.keys, EMPTY_KEY)
         pos_old = jnp.arange(v) + jnp.searchsorted(nk, voxels.keys, side="left")
         pos_new = jnp.where(nk != EMPTY_KEY, jnp.arange(m) + jnp.searchsorted(voxels.keys, nk, side="right"), v)
-        keys = jnp.full(v, EMPTY_KEY, jnp.int32).at[pos_old].set(voxels.keys, mode="drop").at[pos_new].set(
-            nk, mode="drop")
-        ids = jnp.full((v, l), -1, jnp.int32).at[pos_old].set(voxels.ids, mode="drop").at[pos_new, 0].set(
-            gamma, mode="drop")
-        weight = jnp.zeros((v, l), jnp.float32).at[pos_old].set(voxels.weight, mode="drop").at[pos_new, 0].set(
-            1.0, mode="drop")
-        voxels = VoxelMap(keys=keys, ids=ids, weight=weight)
-    else:
-        all_keys = jnp.concatenate([voxels.keys, jnp.where(take, ukeys, EMPTY_KEY)])
-        new_ids = jnp.full((m, l), -1, jnp.int32).at[:, 0].set(jnp.where(take, gamma, -1))
-        new_w = jnp.zeros((m, l), jnp.float32).at[:, 0].set(jnp.where(take, 1.0, 0.0))
-        order = jnp.argsort(all_keys, stable=True)[:v]
-        voxels = VoxelMap(keys=all_keys[order], ids=jnp.concatenate([voxels.ids, new_ids])[order],
-                          weight=jnp.concatenate([voxels.weight, new_w])[order])
-    newly = (found & ~in_slot) | take
-    return voxels, newly, overflow
+
+        def merge(old, added, fill):
+            return jnp.full(old.shape, fill, old.dtype).at[pos_old].set(old, mode="drop").at[pos_new].set(
+                added, mode="drop")
+
+        return VoxelMap(keys=merge(voxels.keys, nk, EMPTY_KEY), ids=merge(voxels.ids, _compact(new, fv.ids, -1), -1),
+                        weight=merge(voxels.weight, _compact(new, fv.weight, 0.0), 0.0))
+    all_keys = jnp.concatenate([voxels.keys, jnp.where(new, fv.keys, EMPTY_KEY)])
+    order = jnp.argsort(all_keys, stable=True)[:v]
+    return VoxelMap(keys=all_keys[order],
+                    ids=jnp.concatenate([voxels.ids, jnp.where(new[:, None], fv.ids, -1)])[order],
+                    weight=jnp.concatenate([voxels.weight, jnp.where(new[:, None], fv.weight, 0.0)])[order])
 
 
 def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
@@ -238,30 +261,34 @@ def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
     j = jax.random.randint(key, c.shape, 0, jnp.maximum(c, 0) + 1)
     target = jnp.where(c < p, c, jnp.where(j < p, j, p))
     target = jnp.where(new_mask, target, p)
-    winner = jnp.full(p + 1, -1, jnp.int32).at[target].max(rank.astype(jnp.int32))[:p]
-    # rank -> index in new_pts
-    idx_of_rank = jnp.full(new_mask.shape[0], 0, jnp.int32).at[jnp.where(new_mask, rank, new_mask.shape[0])].set(
-        jnp.arange(new_mask.shape[0], dtype=jnp.int32), mode="drop")
-    src = idx_of_rank[jnp.clip(winner, 0)]
+    # Among the new positions, a later stream index is a later array index: the latest to land on a slot
+    # is the one of highest index.
+    winner = jnp.full(p + 1, -1, jnp.int32).at[target].max(jnp.arange(c.shape[0], dtype=jnp.int32))[:p]
+    src = jnp.clip(winner, 0)
     hit = winner >= 0
     points = jnp.where(hit[:, None], new_pts[src], points)
     point_valid = point_valid | hit
     return points, point_valid, n_seen + new_mask.sum().astype(jnp.int32)
 
 
-def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, params: MemoryParams,
-              config: MemoryConfig):
+def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_free, t, key,
+              params: MemoryParams, config: MemoryConfig):
+    """One detection against the instances and the frame's voxels `fv` (omap.voxels is not read)."""
     mask, category, embedding, attributes, valid = det
     n = config.max_instances
     inst = omap.instances
     pmask = mask.reshape(-1) & frame_valid
-    ukeys, uvalid, upts = _unique_voxels(frame_pts, pmask, config, frame_keys)
+    cu, first = detection_voxels(fv, pmask)
+    m = pmask.shape[0]
+    uvalid = cu < m
+    upts = frame_pts[first]
     n_vox = uvalid.sum()
     usable = (valid & (pmask.sum() >= params.min_detection_points) & (n_vox > 0)
               & (category >= 0) & (category < config.num_categories))
     # Likelihood of each map instance: mean P(γ | v) over the detection's voxels.
-    rows, found = lookup(omap.voxels, ukeys)
-    score = jnp.where(inst.valid, id_mass(omap.voxels, rows, found & uvalid, n) / jnp.maximum(n_vox, 1), 0.0)
+    cuc = jnp.clip(cu, 0, m - 1)
+    mass = id_mass(fv.ids[cuc], fv.weight[cuc], fv.stored[cuc] & uvalid, n)
+    score = jnp.where(inst.valid, mass / jnp.maximum(n_vox, 1), 0.0)
     best = jnp.argmax(score).astype(jnp.int32)
     match = score[best] >= params.assoc_threshold
     free = ~inst.valid
@@ -272,8 +299,8 @@ def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, 
     overflow_inst = omap.overflow_instances | (usable & ~match & ~has_free)
     creating = apply & ~match
 
-    # A detection that is not applied adds no voxel, so the map comes back unchanged (no whole-map select).
-    voxels, newly, overflow_vox = _add_to_voxels(omap.voxels, ukeys, uvalid & apply, gamma, config.merge_by_scatter)
+    # A detection that is not applied adds no voxel, so the frame's voxels come back unchanged.
+    fv, newly, overflow_vox = _add_to_frame(fv, cu, uvalid & apply, gamma, n_free)
 
     g = gamma
     pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], upts, newly, key)
@@ -304,10 +331,9 @@ def _fuse_one(omap: ObjectMap, det, frame_pts, frame_valid, frame_keys, t, key, 
         belief=row(inst.belief, jnp.where(creating, 1.0, cur.belief)),
         last_check=row(inst.last_check, jnp.where(creating, t, cur.last_check)),
     )
-    return ObjectMap(voxels=voxels, instances=inst,
-                     next_uid=omap.next_uid + creating.astype(jnp.int32),
-                     overflow_instances=overflow_inst,
-                     overflow_voxels=omap.overflow_voxels | (apply & overflow_vox)), jnp.where(apply, gamma, -1)
+    return (ObjectMap(voxels=omap.voxels, instances=inst, next_uid=omap.next_uid + creating.astype(jnp.int32),
+                      overflow_instances=overflow_inst, overflow_voxels=omap.overflow_voxels | (apply & overflow_vox)),
+            fv), jnp.where(apply, gamma, -1)
 
 
 @jax.named_scope("fuse")
@@ -327,15 +353,18 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth)).reshape(-1, 3)
     fvalid = frame.valid.reshape(-1)
     keys = jax.random.split(key, d)
-    fkeys = sorted_frame_keys(pts, config)
+    vkeys, inside = voxel_keys(pts, config)
+    fv = frame_voxels(omap.voxels, jnp.where(fvalid & inside, vkeys, EMPTY_KEY))
+    n_free = omap.voxels.keys.shape[0] - omap.voxels.occupied.sum()
 
-    def body(m, xs):
+    def body(carry, xs):
         det, k = xs
-        return _fuse_one(m, det, pts, fvalid, fkeys, t, k, params, config)
+        return _fuse_one(*carry, det, pts, fvalid, n_free, t, k, params, config)
 
     xs = ((detections.mask, detections.category.astype(jnp.int32), detections.embedding,
            detections.attributes, detections.valid), keys)
-    return jax.lax.scan(body, omap, xs)
+    (omap, fv), assigned = jax.lax.scan(body, (omap, fv), xs)
+    return omap.replace(voxels=write_back(omap.voxels, fv, config.merge_by_scatter)), assigned
 
 
 @jax.named_scope("remove")

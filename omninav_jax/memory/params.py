@@ -38,10 +38,10 @@ class MemoryConfig:
     world_extent: tuple[float, float, float] = (20.0, 20.0, 3.5)
     cell_size: float = 0.1           # m; 2D progress / occupancy grid
     max_footprint_cells: int = 40    # cells per axis of an instance footprint in the cell -> region map
-    # How the sorted voxel map takes new voxels and drops freed ones (instances.py; same results):
-    # "sort" sorts per detection (fastest measured on CPU), "scatter" merges by searchsorted and compacts
-    # by cumsum with one sort per frame (no per-detection sort: for accelerators, where batched sorts of
-    # V + H*W keys dominate), "auto" = "sort" on the CPU backend, "scatter" otherwise (chosen when traced).
+    # How the sorted voxel map takes a frame's new voxels and drops freed ones (instances.py; same results):
+    # "sort" by one argsort of V + H*W keys (fastest measured on CPU), "scatter" by searchsorted merges and
+    # cumsum compaction (no sort: for accelerators, where batched sorts dominate), "auto" = "sort" on the
+    # CPU backend, "scatter" otherwise (chosen when traced).
     voxel_merge: str = "auto"
 
     def __post_init__(self):

@@ -1,6 +1,6 @@
 """The sparse voxel map's insertion merge, removal compaction and per-detection unique voxels, against
 NumPy (np.unique, a sorted dict merge) on random maps (hypothesis), for both ways of keeping the map
-sorted (MemoryConfig.voxel_merge: per-detection sorts, or searchsorted merges and cumsum compaction)."""
+sorted (MemoryConfig.voxel_merge: a sort, or searchsorted merges and cumsum compaction)."""
 import dataclasses
 
 import jax
@@ -31,15 +31,30 @@ def _map(rng, n_occ):
 
 MODES = ("sort", "scatter")
 CFGS = {m: dataclasses.replace(CFG, voxel_merge=m) for m in MODES}
-_add = {m: jax.jit(lambda *a, m=m: instances._add_to_voxels(*a, scatter=m == "scatter")) for m in MODES}
-_uniq = {m: jax.jit(lambda pts, mask, c=CFGS[m]: instances._unique_voxels(pts, mask, c, instances.sorted_frame_keys(pts, c)))
-         for m in MODES}
+
+
+def _add_one(vox, ukeys, gamma, scatter):
+    """A frame whose points fall in the distinct voxels `ukeys` (EMPTY_KEY padding), all in one detection."""
+    fv = instances.frame_voxels(vox, ukeys)
+    cu, _ = instances.detection_voxels(fv, ukeys != EMPTY_KEY)
+    fv, newly, overflow = instances._add_to_frame(fv, cu, cu < ukeys.shape[0], gamma, V - vox.occupied.sum())
+    return instances.write_back(vox, fv, scatter), overflow
+
+
+def _unique(pts, mask):
+    keys, inside = instances.voxel_keys(pts, CFG)
+    fv = instances.frame_voxels(instances.init(CFG).voxels, jnp.where(inside, keys, EMPTY_KEY))
+    cu, first = instances.detection_voxels(fv, mask)
+    return jnp.where(cu < M, fv.keys[jnp.clip(cu, 0, M - 1)], EMPTY_KEY), cu < M, pts[first]
+
+
+_add = {m: jax.jit(lambda v, k, g, m=m: _add_one(v, k, g, m == "scatter")) for m in MODES}
+_uniq = jax.jit(_unique)
 _rm = {m: jax.jit(lambda om, died, c=CFGS[m]: instances.remove(om, died, c)) for m in MODES}
 
 
 def test_auto_merge_is_sort_on_the_cpu():
     assert jax.default_backend() == "cpu" and not CFG.merge_by_scatter and CFGS["scatter"].merge_by_scatter
-    assert instances.sorted_frame_keys(jnp.zeros((4, 3)), CFG) is None
     with pytest.raises(ValueError, match="voxel_merge"):
         dataclasses.replace(CFG, voxel_merge="bubble")
 
@@ -53,7 +68,7 @@ def test_add_merges_like_a_sorted_dict(mode, seed, n_occ, n_new):
     new = np.unique(rng.choice(600, n_new, replace=False)).astype(np.int32) if n_new else np.zeros(0, np.int32)
     ukeys = np.full(M, np.iinfo(np.int32).max, np.int32)
     ukeys[:len(new)] = new
-    out, newly, overflow = _add[mode](vox, jnp.asarray(ukeys), jnp.asarray(ukeys != EMPTY_KEY), jnp.int32(2))
+    out, overflow = _add[mode](vox, jnp.asarray(ukeys), jnp.int32(2))
     # reference: a dict key -> {id: weight}; new keys inserted in ascending order while rows are free
     ref = {int(k): {int(i): float(x) for i, x in zip(ids, w) if i >= 0}
            for k, ids, w in zip(np.asarray(vox.keys)[:n_occ], np.asarray(vox.ids), np.asarray(vox.weight))}
@@ -77,10 +92,71 @@ def test_add_merges_like_a_sorted_dict(mode, seed, n_occ, n_new):
     assert bool(overflow) == dropped
 
 
+D = 4                                                    # detections in one frame
+
+
+def _add_frame(vox, det_keys, gammas, scatter):
+    """One frame of D detections; detection d's points have the keys det_keys[d] (EMPTY_KEY: none)."""
+    fv = instances.frame_voxels(vox, det_keys.reshape(-1))
+    n_free = V - vox.occupied.sum()
+    overflow = []
+    for d in range(D):
+        pmask = jnp.zeros((D, M), bool).at[d].set(det_keys[d] != EMPTY_KEY).reshape(-1)
+        cu, _ = instances.detection_voxels(fv, pmask)
+        fv, _, over = instances._add_to_frame(fv, cu, cu < D * M, gammas[d], n_free)
+        overflow.append(over)
+    return instances.write_back(vox, fv, scatter), jnp.stack(overflow)
+
+
+_add_d = {m: jax.jit(lambda v, k, g, m=m: _add_frame(v, k, g, m == "scatter")) for m in MODES}
+
+
 @pytest.mark.parametrize("mode", MODES)
 @settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(0, V))
+def test_detections_of_a_frame_add_in_turn(mode, seed, n_occ):
+    """Several detections in one frame, with repeated and shared keys, L-slot replacement and the map
+    filling up mid-frame: the map is that of adding them one after another, slot by slot."""
+    rng = np.random.default_rng(seed)
+    vox = _map(rng, n_occ)
+    det_keys = rng.choice(np.concatenate([np.asarray(vox.keys)[:n_occ], np.arange(520, 560)]), (D, M)).astype(np.int32)
+    det_keys[rng.random((D, M)) < 0.3] = EMPTY_KEY
+    gammas = rng.integers(0, 6, D).astype(np.int32)
+    out, overflow = _add_d[mode](vox, jnp.asarray(det_keys), jnp.asarray(gammas))
+    # reference: key -> L [id, weight] slots, updated detection by detection, each detection's distinct
+    # keys in ascending order: gamma's slot + 1, else the first empty slot, else the lightest is replaced
+    ref = {int(k): [[int(i), float(x)] for i, x in zip(ids, w)]
+           for k, ids, w in zip(np.asarray(vox.keys)[:n_occ], np.asarray(vox.ids), np.asarray(vox.weight))}
+    free = V - n_occ
+    for d in range(D):
+        g, dropped = int(gammas[d]), False
+        for k in sorted(set(det_keys[d][det_keys[d] != EMPTY_KEY].tolist())):
+            if k not in ref:
+                if free == 0:
+                    dropped = True
+                    continue
+                ref[k], free = [[-1, 0.0] for _ in range(L)], free - 1
+            slots = ref[k]
+            ids = [i for i, _ in slots]
+            if g in ids:
+                slots[ids.index(g)][1] += 1.0
+            elif -1 in ids:
+                slots[ids.index(-1)] = [g, 1.0]
+            else:
+                slots[int(np.argmin([x for _, x in slots]))] = [g, 1.0]
+        assert bool(overflow[d]) == dropped
+    keys = np.asarray(out.keys)
+    n = len(ref)
+    np.testing.assert_array_equal(keys[:n], sorted(ref))
+    assert np.all(keys[n:] == EMPTY_KEY)
+    for row, k in enumerate(keys[:n]):
+        assert [[int(i), float(x)] for i, x in zip(np.asarray(out.ids)[row], np.asarray(out.weight)[row])] == ref[int(k)]
+    assert np.all(np.asarray(out.ids)[n:] == -1) and np.all(np.asarray(out.weight)[n:] == 0)
+
+
+@settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.floats(0.0, 1.0))
-def test_unique_voxels_as_np_unique(mode, seed, p_mask):
+def test_unique_voxels_as_np_unique(seed, p_mask):
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-1.2, 1.2, (M, 3)).astype(np.float32)
     pts[:, 2] = rng.uniform(-0.1, 1.1, M)
@@ -90,7 +166,7 @@ def test_unique_voxels_as_np_unique(mode, seed, p_mask):
     keys = np.where(mask & np.asarray(inside), np.asarray(keys), np.iinfo(np.int32).max)
     ref_keys, first = np.unique(keys, return_index=True)
     keep = ref_keys != EMPTY_KEY
-    uk, uv, up = _uniq[mode](jnp.asarray(pts), jnp.asarray(mask))
+    uk, uv, up = _uniq(jnp.asarray(pts), jnp.asarray(mask))
     n = int(keep.sum())
     np.testing.assert_array_equal(np.asarray(uk)[:n], ref_keys[keep])
     assert np.all(np.asarray(uk)[n:] == EMPTY_KEY) and int(np.sum(uv)) == n
