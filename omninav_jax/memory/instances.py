@@ -20,8 +20,9 @@ Fusing one detection (mask, category, caption embedding, attributes) with depth 
 Detections are fused one after another (a `lax.scan`), so two detections of one new object in a frame
 merge. Every detection's voxels are voxels of the frame's valid points, so those are gathered from the map
 once per frame (`frame_voxels`), the detections read and update that small table, and it is written back
-with one merge of the new voxels per frame (`write_back`): the same map as merging per detection. Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated
-object seen elsewhere has no voxel overlap with its old instance, so it becomes a new instance.
+with one merge of the new voxels per frame (`write_back`): the same map as merging per detection.
+Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated object
+seen elsewhere has no voxel overlap with its old instance, so it becomes a new instance.
 Capacity: a new instance with no free slot, or voxels beyond V, set `overflow_*` flags; nothing existing
 is ever overwritten.
 """
@@ -176,7 +177,8 @@ def frame_voxels(voxels: VoxelMap, keys: Int[Array, "m"]) -> FrameVoxels:
     sk = keys[order]
     start = (sk != EMPTY_KEY) & (sk != jnp.concatenate([jnp.full(1, EMPTY_KEY, sk.dtype), sk[:-1]]))
     ukeys = _compact(start, sk, EMPTY_KEY)
-    pixel = jnp.zeros(m, jnp.int32).at[order].set(jnp.where(sk != EMPTY_KEY, jnp.cumsum(start) - 1, m).astype(jnp.int32))
+    run = jnp.where(sk != EMPTY_KEY, jnp.cumsum(start) - 1, m).astype(jnp.int32)    # index into ukeys
+    pixel = jnp.zeros(m, jnp.int32).at[order].set(run)
     row, in_map = lookup(voxels, ukeys)
     return FrameVoxels(keys=ukeys, pixel=pixel, row=row, in_map=in_map,
                        ids=jnp.where(in_map[:, None], voxels.ids[row], -1),
