@@ -241,7 +241,7 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
         if lead:
             st.write(st.next_index(), results_table(exp, rec, rows // M, rows % M))
 
-    stopped = _run_pool(exp, pool, todo, write, chunk, max_chunks, config.get("progress", True) and lead)
+    stopped = _run_pool(exp, pool, todo, write, chunk, max_chunks, config.get("progress", True) and lead, log)
     if stopped or not lead:
         return None
     results = st.load()
@@ -256,9 +256,10 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
 
 
 def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_chunks: int | None,
-              progress: bool) -> bool:
+              progress: bool, log=None) -> bool:
     """Step the pool until every row of `todo` has finished; `write(records, rows)` gets every `chunk`
-    finished rows (and the rest at the end). Returns True when stopped by `max_chunks` first."""
+    finished rows (and the rest at the end), and `log` (if given) a line per chunk with the pool's rate.
+    Returns True when stopped by `max_chunks` first."""
     queue = list(todo[::-1])
     row = np.full(pool.rows, -1)              # the row each slot holds (-1: none yet)
     live = np.zeros(pool.rows, bool)          # its episode is still running
@@ -266,6 +267,11 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
     finished, rows_done, written = [], [], 0
     bar = _progress(len(todo), progress)
     t0, calls = None, 0                      # rate over the calls after the first (which compiles)
+    start = time.perf_counter()
+
+    def rate():
+        """Slot-steps per second of the compiled pool (all slots x steps per call, idle ones included)."""
+        return f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s" if calls else "first call"
     try:
         while queue or live.any():
             for i in np.flatnonzero(fresh):
@@ -287,12 +293,15 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
             if bar is not None:
                 bar.update(int(end.sum()))
                 if calls:
-                    bar.set_postfix_str(f"{calls * pool.rows * pool.steps / (time.perf_counter() - t0):.0f} agent-steps/s")
+                    bar.set_postfix_str(rate())
             while len(finished) >= chunk or (finished and not queue and not live.any()):
                 batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
                 write(batch, np.asarray(rows_done[:chunk]))
-                del finished[:chunk], rows_done[:chunk]
                 written += 1
+                if log is not None:
+                    log(f"chunk {written}: {len(rows_done[:chunk])} rows, {time.perf_counter() - start:.0f} s so far; "
+                        f"{rate()} over the {calls} calls after the first ({pool.rows} slots x {pool.steps} steps)")
+                del finished[:chunk], rows_done[:chunk]
                 if max_chunks is not None and written >= max_chunks and (queue or live.any() or finished):
                     return True
     finally:

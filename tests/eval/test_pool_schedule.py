@@ -43,9 +43,11 @@ class FakePool:
 
 def run(n_rows, slots, steps, length, chunk, max_chunks=None):
     pool = FakePool(slots, steps, np.asarray(length))
-    written = []
+    written, lines = [], []
     stopped = run_mod._run_pool(Rows(), pool, np.arange(n_rows), lambda rec, rows: written.append((rec, rows)),
-                                chunk, max_chunks, progress=False)
+                                chunk, max_chunks, progress=False, log=lines.append)
+    # one log line per written chunk, with its row count
+    assert [ln.split(",")[0] for ln in lines] == [f"chunk {i + 1}: {len(r)} rows" for i, (_, r) in enumerate(written)]
     return stopped, written, pool
 
 
