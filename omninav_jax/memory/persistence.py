@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ..types import DepthFrame
+from ..xla import cpu_fusion_barrier
 from .params import MemoryParams
 
 SUPPORT, EMPTY, OCCLUDED = 0, 1, 2
@@ -45,9 +46,7 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams):
     ok = ((d_hat > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height) & point_valid
           & (d_hat <= cam.max_depth))
     pix = jnp.where(ok, v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
-    # Materialise the pixel index: fused into the gather's index computation, the projection runs as an
-    # unvectorised per-element loop on the CPU (1024 x 512 points: 2.6 ms with it fused, 1.4 ms without).
-    pix = jax.lax.optimization_barrier(pix)
+    pix = cpu_fusion_barrier(pix)            # the projection fused into the gather runs unvectorised on CPU
     depth = jnp.where(frame.valid, frame.depth, 0.0).reshape(-1)       # 0 marks an invalid measurement
     d = depth[pix]
     ok = ok & (d > 0)                     # d = 0: invalid pixel (zeroed above), no second gather of `valid`

@@ -35,6 +35,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .. import geometry
 from ..types import DepthFrame
+from ..xla import cpu_fusion_barrier
 from .params import MemoryConfig, MemoryParams
 
 UNKNOWN, OBSERVED, EXPLORED = 0, 1, 2
@@ -136,6 +137,7 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
 
     tx, okx = crossings(0)
     ty, oky = crossings(1)
+    tx, okx, ty, oky = cpu_fusion_barrier((tx, okx, ty, oky))      # see xla.py: 61 -> 47 ms with both
     over_x, over_y = okx[..., -1], oky[..., -1]
     # Parameter of the first crossing that has no slot; entries at or after it are dropped.
     t_cut = jnp.minimum(jnp.where(over_x, tx[..., -1], jnp.inf), jnp.where(over_y, ty[..., -1], jnp.inf))
@@ -184,9 +186,10 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     ncell = shape[0] * shape[1]
     lin_obs = cells[..., 0] * shape[1] + cells[..., 1]
     lin_end = end[..., 0] * shape[1] + end[..., 1]
+    lin_obs = cpu_fusion_barrier(jnp.where(obs_ok, lin_obs, ncell))
     # Marks as scatter-sets of True (every write to a cell writes the same value, so duplicates need no
     # atomics or ordering); masked entries point past the grid and are dropped, so no index wraps or clips.
-    seen = jnp.zeros(ncell, bool).at[jnp.where(obs_ok, lin_obs, ncell).ravel()].set(True, mode="drop")
+    seen = jnp.zeros(ncell, bool).at[lin_obs.ravel()].set(True, mode="drop")
     hit = jnp.zeros(ncell, bool).at[jnp.where(explored, lin_end, ncell).ravel()].set(True, mode="drop")
     upd = jnp.where(hit, EXPLORED, jnp.where(seen, OBSERVED, UNKNOWN)).astype(jnp.int8).reshape(shape)
     state = jnp.maximum(pm.state, upd)
