@@ -290,13 +290,20 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
 
     xs, ys = centres[..., 0], centres[..., 1]
 
-    def nearest(r, carry):
-        best_d, best_r = carry
-        d = jnp.sqrt((xs - rc[r, 0]) ** 2 + (ys - rc[r, 1]) ** 2)
-        better = region_valid[r] & (d <= params.r_max) & (d < best_d)      # strict: ties keep the lower r
-        return jnp.where(better, d, best_d), jnp.where(better, r, best_r)
+    # Step 2 over the valid regions only, in ascending index order (a loop over all R slots cost ~1 ns per
+    # cell and slot, most of this function; few slots are in use). Under vmap the loop runs the batch's
+    # largest count, the rows past their own count unchanged.
+    order = jnp.argsort(~region_valid, stable=True).astype(jnp.int32)
+    count = region_valid.sum()
 
-    _, r_nn = jax.lax.fori_loop(0, num_r, nearest, init, unroll=min(8, max(num_r, 1)))
+    def nearest(carry):
+        i, best_d, best_r = carry
+        r = order[i]
+        d = jnp.sqrt((xs - rc[r, 0]) ** 2 + (ys - rc[r, 1]) ** 2)
+        better = (d <= params.r_max) & (d < best_d)                        # strict: ties keep the lower r
+        return i + 1, jnp.where(better, d, best_d), jnp.where(better, r, best_r)
+
+    _, _, r_nn = jax.lax.while_loop(lambda c: c[0] < count, nearest, (jnp.int32(0),) + init)
     out = jnp.where(r_fp < num_r, r_fp, jnp.where(r_nn < num_r, r_nn, -1))
     return out.astype(jnp.int32)
 
