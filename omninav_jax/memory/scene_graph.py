@@ -34,6 +34,8 @@ ON, NEAR, ABOVE, BELOW = range(len(PREDICATES))
 # Segments are tested in chunks of this many instance pairs (lax.map with batch_size) so that the
 # [pairs, lines] intermediates stay bounded at large N and large grids; below it, one vmap.
 _PAIR_BATCH = 1024
+# Pairs of valid instances per iteration of the loop that tests only those (pairwise_free with `valid`).
+_PAIR_CHUNK = 64
 
 
 @struct.dataclass
@@ -153,12 +155,16 @@ def _own_cells(ix, iy, box_min, box_max, origin, cs):
 
 def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Array, "inst 3"],
                   inst_bbox_max: Float[Array, "inst 3"], occupied: Bool[Array, "gx gy"],
-                  config: MemoryConfig) -> Bool[Array, "inst inst"]:
+                  config: MemoryConfig, valid: Bool[Array, "inst"] | None = None) -> Bool[Array, "inst inst"]:
     """free[a, b] = segment_free(centroid a, centroid b, excluding both boxes); symmetric, True on the
-    diagonal. Each unordered pair is tested once, in chunks of _PAIR_BATCH pairs."""
+    diagonal. Each unordered pair is tested once, in chunks of _PAIR_BATCH pairs.
+
+    With `valid` [N], only pairs of valid instances are tested and the others are False (off the
+    diagonal): the valid instances are put first, and chunks of _PAIR_CHUNK pairs of the first
+    c(c − 1)/2 (pairs ordered by their later member) run while any remain, so the work follows the
+    number of valid pairs. Under vmap the loop runs as many chunks as the row with most valid pairs."""
     n = inst_centroid.shape[0]
-    ia, ib = np.triu_indices(n, k=1)
-    if ia.size == 0:
+    if n < 2:
         return jnp.eye(n, dtype=bool)
 
     def one(ab):
@@ -166,12 +172,35 @@ def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Ar
         return segment_free(inst_centroid[a], inst_centroid[b], occupied, inst_bbox_min[a],
                             inst_bbox_max[a], inst_bbox_min[b], inst_bbox_max[b], config)
 
-    pairs = (jnp.asarray(ia, jnp.int32), jnp.asarray(ib, jnp.int32))
-    if ia.size <= _PAIR_BATCH:
-        free = jax.vmap(one)(pairs)
-    else:
-        free = jax.lax.map(one, pairs, batch_size=_PAIR_BATCH)
-    f = jnp.zeros((n, n), bool).at[pairs].set(free)
+    if valid is None:
+        ia, ib = np.triu_indices(n, k=1)
+        pairs = (jnp.asarray(ia, jnp.int32), jnp.asarray(ib, jnp.int32))
+        if ia.size <= _PAIR_BATCH:
+            free = jax.vmap(one)(pairs)
+        else:
+            free = jax.lax.map(one, pairs, batch_size=_PAIR_BATCH)
+        f = jnp.zeros((n, n), bool).at[pairs].set(free)
+        return f | f.T | jnp.eye(n, dtype=bool)
+
+    valid = jnp.asarray(valid, bool)
+    order = jnp.argsort(~valid, stable=True).astype(jnp.int32)          # valid slots first
+    c = valid.sum().astype(jnp.int32)
+    n_pairs = c * (c - 1) // 2
+    pb, pa = np.tril_indices(n, k=-1)                                    # (a < b), ordered by b, then a
+    chunk = min(_PAIR_CHUNK, pa.size)
+    pad = -pa.size % chunk
+    pa = jnp.asarray(np.concatenate([pa, np.zeros(pad, int)]), jnp.int32)
+    pb = jnp.asarray(np.concatenate([pb, np.ones(pad, int)]), jnp.int32)
+
+    def body(carry):
+        k, f = carry
+        at = k * chunk
+        a = order[jax.lax.dynamic_slice(pa, (at,), (chunk,))]
+        b = order[jax.lax.dynamic_slice(pb, (at,), (chunk,))]
+        ok = jax.vmap(one)((a, b)) & (at + jnp.arange(chunk) < n_pairs)
+        return k + 1, f.at[a, b].max(ok)
+
+    _, f = jax.lax.while_loop(lambda s: s[0] * chunk < n_pairs, body, (jnp.int32(0), jnp.zeros((n, n), bool)))
     return f | f.T | jnp.eye(n, dtype=bool)
 
 
@@ -262,7 +291,7 @@ def update(graph: SceneGraph, inst_valid: Bool[Array, "inst"], inst_centroid: Fl
     # so a region without members is gone.
     region_of = jnp.where(keep, graph.region_of, -1).astype(jnp.int32)
     unplaced = graph.unplaced & keep
-    free = pairwise_free(cen, bmin, bmax, occupied, config)      # [N, N], centroids fixed in this call
+    free = pairwise_free(cen, bmin, bmax, occupied, config, inst_valid)   # [N, N] (valid pairs), centroids fixed
 
     # (2) insertion of up to K new instances, in priority order (fresh by index, then unplaced by index).
     k_new = min(config.max_new_per_frame, n)

@@ -250,6 +250,32 @@ def test_segment_free_matches_reference(seed):
     np.testing.assert_array_equal(got, want)
 
 
+N_PF = 16                                              # 120 pairs: two chunks of the valid-pairs loop
+PAIRS_FULL = jax.jit(lambda c, lo, hi, occ: sg.pairwise_free(c, lo, hi, occ, CFG))
+PAIRS_VALID = jax.jit(lambda c, lo, hi, occ, v: sg.pairwise_free(c, lo, hi, occ, CFG, v))
+
+
+@given(SEEDS, st.sampled_from([0.0, 0.1, 0.5, 0.9, 1.0]))
+def test_pairwise_free_of_valid_pairs(seed, p_valid):
+    """Every pair against the reference segment test; with a valid mask, the valid pairs the same and the
+    others False (diagonal True), whatever their number (0, 1, ..., all 16)."""
+    assert N_PF * (N_PF - 1) // 2 > sg._PAIR_CHUNK
+    rng = np.random.default_rng(seed)
+    occ = random_walls(rng) | (rng.random((GX, GY)) < 0.05)
+    c = rng.uniform(-2.3, 2.3, (N_PF, 3)).astype(np.float32)
+    h = rng.uniform(0.02, 0.3, (N_PF, 3)).astype(np.float32)
+    valid = rng.random(N_PF) < p_valid
+    full = np.asarray(PAIRS_FULL(c, c - h, c + h, occ))
+    part = np.asarray(PAIRS_VALID(c, c - h, c + h, occ, valid))
+    for a in range(N_PF):
+        for b in range(a + 1, N_PF):
+            want = ref.segment_free(c[a, :2], c[b, :2], occ, (c - h)[a, :2], (c + h)[a, :2], (c - h)[b, :2],
+                                    (c + h)[b, :2], ORIGIN, CS)
+            assert full[a, b] == full[b, a] == want
+            assert part[a, b] == part[b, a] == (want and valid[a] and valid[b])
+    assert np.all(np.diag(full)) and np.all(np.diag(part))
+
+
 # ----------------------------------------------------------------------------------- spatial edges
 
 def test_spatial_edges_examples():
