@@ -34,8 +34,11 @@ ON, NEAR, ABOVE, BELOW = range(len(PREDICATES))
 # Segments are tested in chunks of this many instance pairs (lax.map with batch_size) so that the
 # [pairs, lines] intermediates stay bounded at large N and large grids; below it, one vmap.
 _PAIR_BATCH = 1024
-# Pairs of valid instances per iteration of the loop that tests only those (pairwise_free with `valid`).
+# Pairs of valid instances per iteration of the loop that tests only those (pairwise_free with `valid`):
+# 64 measured best on the CPU (64 / 128 / 256 / 512: 10.0 / 10.7 / 10.8 / 14.1 ms per batch of 8); on an
+# accelerator each iteration is a device round trip, so it takes bigger steps (512: not measured there).
 _PAIR_CHUNK = 64
+_PAIR_CHUNK_ACCELERATOR = 512
 
 
 @struct.dataclass
@@ -187,7 +190,7 @@ def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Ar
     c = valid.sum().astype(jnp.int32)
     n_pairs = c * (c - 1) // 2
     pb, pa = np.tril_indices(n, k=-1)                                    # (a < b), ordered by b, then a
-    chunk = min(_PAIR_CHUNK, pa.size)
+    chunk = min(_PAIR_CHUNK if jax.default_backend() == "cpu" else _PAIR_CHUNK_ACCELERATOR, pa.size)
     pad = -pa.size % chunk
     pa = jnp.asarray(np.concatenate([pa, np.zeros(pad, int)]), jnp.int32)
     pb = jnp.asarray(np.concatenate([pb, np.ones(pad, int)]), jnp.int32)
