@@ -186,25 +186,27 @@ def frame_voxels(voxels: VoxelMap, keys: Int[Array, "m"]) -> FrameVoxels:
                        stored=in_map, n_new=jnp.int32(0))
 
 
-def detection_voxels(fv: FrameVoxels, pmask: Bool[Array, "m"]) -> Int[Array, "m"]:
-    """For each frame voxel, the first (lowest-index) masked point in it, m where none is: the detection's
-    voxels are those with one (in `fv.keys` order, ascending), each represented by that point, as
+def detection_voxels(fv: FrameVoxels, pmask: Bool[Array, "m"]):
+    """The distinct voxels of the masked points, ascending, as indices into `fv.keys` (m = padding), and
+    one representative point index each: the first (lowest-index) masked point in the voxel, as
     `jnp.unique(..., return_index=True)` gives it."""
     m = pmask.shape[0]
     u = jnp.where(pmask, fv.pixel, m)
-    return jnp.full(m + 1, m, jnp.int32).at[u].min(jnp.arange(m, dtype=jnp.int32))[:m]
+    first = jnp.full(m + 1, m, jnp.int32).at[u].min(jnp.arange(m, dtype=jnp.int32))[:m]
+    held = first < m
+    return _compact(held, jnp.arange(m, dtype=jnp.int32), m), _compact(held, first, 0)
 
 
-def _add_to_frame(fv: FrameVoxels, sel: Bool[Array, "m"], gamma, n_free):
-    """Add weight 1 for instance `gamma` to the selected frame voxels; one not yet stored is inserted while
-    the map's `n_free` free rows last (in ascending key order). Elementwise over the frame's voxels: no
-    gather or scatter.
+def _add_to_frame(fv: FrameVoxels, cu: Int[Array, "m"], uvalid: Bool[Array, "m"], gamma, n_free):
+    """Add weight 1 for instance `gamma` to the frame voxels `cu` (ascending, m = padding); a voxel not yet
+    stored is inserted while the map's `n_free` free rows last (in ascending key order).
 
     Returns the new frame voxels, which of them newly hold gamma, and whether any could not be stored."""
-    l = fv.ids.shape[1]
-    ids, w = fv.ids, fv.weight
-    found = fv.stored & sel
-    is_new = sel & ~fv.stored
+    m, l = fv.ids.shape
+    cuc = jnp.clip(cu, 0, m - 1)
+    ids, w = fv.ids[cuc], fv.weight[cuc]
+    found = fv.stored[cuc] & uvalid
+    is_new = uvalid & ~found
     take = is_new & (jnp.cumsum(is_new) - 1 < n_free - fv.n_new)
     # Slot to write: gamma's own, else an empty one, else the lightest entry. A voxel just taken has only
     # empty entries, so it gets (gamma, 1) in slot 0.
@@ -213,11 +215,12 @@ def _add_to_frame(fv: FrameVoxels, sel: Bool[Array, "m"], gamma, n_free):
     empty = ids < 0
     slot = jnp.where(in_slot, jnp.argmax(has, -1),
                      jnp.where(jnp.any(empty, -1), jnp.argmax(empty, -1), jnp.argmin(w, -1)))
-    cur_w = jnp.take_along_axis(w, slot[:, None], -1)
-    write = (jnp.arange(l) == slot[:, None]) & (found | take)[:, None]
-    fv = fv.replace(ids=jnp.where(write, gamma, ids),
-                    weight=jnp.where(write, jnp.where(in_slot[:, None], cur_w + 1.0, 1.0), w),
-                    stored=fv.stored | take, n_new=fv.n_new + take.sum().astype(jnp.int32))
+    cur_w = jnp.take_along_axis(w, slot[:, None], -1)[:, 0]
+    upd = jnp.where(found | take, cu, m)                     # m = out of bounds: dropped
+    fv = fv.replace(ids=fv.ids.at[upd, slot].set(gamma, mode="drop"),
+                    weight=fv.weight.at[upd, slot].set(jnp.where(in_slot, cur_w + 1.0, 1.0), mode="drop"),
+                    stored=fv.stored.at[jnp.where(take, cu, m)].set(True, mode="drop"),
+                    n_new=fv.n_new + take.sum().astype(jnp.int32))
     return fv, (found & ~in_slot) | take, jnp.any(is_new & ~take)
 
 
@@ -277,16 +280,16 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
     n = config.max_instances
     inst = omap.instances
     pmask = mask.reshape(-1) & frame_valid
-    # The detection's voxels as a mask over the frame's (ascending keys), each with its first point.
+    cu, first = detection_voxels(fv, pmask)
     m = pmask.shape[0]
-    first = detection_voxels(fv, pmask)
-    uvalid = first < m
-    upts = frame_pts[jnp.minimum(first, m - 1)]
+    uvalid = cu < m
+    upts = frame_pts[first]
     n_vox = uvalid.sum()
     usable = (valid & (pmask.sum() >= params.min_detection_points) & (n_vox > 0)
               & (category >= 0) & (category < config.num_categories))
     # Likelihood of each map instance: mean P(γ | v) over the detection's voxels.
-    mass = id_mass(fv.ids, fv.weight, fv.stored & uvalid, n)
+    cuc = jnp.clip(cu, 0, m - 1)
+    mass = id_mass(fv.ids[cuc], fv.weight[cuc], fv.stored[cuc] & uvalid, n)
     score = jnp.where(inst.valid, mass / jnp.maximum(n_vox, 1), 0.0)
     best = jnp.argmax(score).astype(jnp.int32)
     match = score[best] >= params.assoc_threshold
@@ -299,7 +302,7 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
     creating = apply & ~match
 
     # A detection that is not applied adds no voxel, so the frame's voxels come back unchanged.
-    fv, newly, overflow_vox = _add_to_frame(fv, uvalid & apply, gamma, n_free)
+    fv, newly, overflow_vox = _add_to_frame(fv, cu, uvalid & apply, gamma, n_free)
 
     g = gamma
     pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], upts, newly, key)

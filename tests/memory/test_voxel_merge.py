@@ -36,20 +36,16 @@ CFGS = {m: dataclasses.replace(CFG, voxel_merge=m) for m in MODES}
 def _add_one(vox, ukeys, gamma, scatter):
     """A frame whose points fall in the distinct voxels `ukeys` (EMPTY_KEY padding), all in one detection."""
     fv = instances.frame_voxels(vox, ukeys)
-    first = instances.detection_voxels(fv, ukeys != EMPTY_KEY)
-    fv, newly, overflow = instances._add_to_frame(fv, first < ukeys.shape[0], gamma, V - vox.occupied.sum())
+    cu, _ = instances.detection_voxels(fv, ukeys != EMPTY_KEY)
+    fv, newly, overflow = instances._add_to_frame(fv, cu, cu < ukeys.shape[0], gamma, V - vox.occupied.sum())
     return instances.write_back(vox, fv, scatter), overflow
 
 
 def _unique(pts, mask):
     keys, inside = instances.voxel_keys(pts, CFG)
     fv = instances.frame_voxels(instances.init(CFG).voxels, jnp.where(inside, keys, EMPTY_KEY))
-    first = instances.detection_voxels(fv, mask)
-    # the detection's voxels in key order, padded, with their first points: compacted here for the test
-    held = first < M
-    pos = jnp.where(held, jnp.cumsum(held) - 1, M)
-    comp = lambda x, fill: jnp.full(x.shape, fill, x.dtype).at[pos].set(x, mode="drop")
-    return comp(fv.keys, EMPTY_KEY), comp(held, False), pts[comp(jnp.minimum(first, M - 1), 0)]
+    cu, first = instances.detection_voxels(fv, mask)
+    return jnp.where(cu < M, fv.keys[jnp.clip(cu, 0, M - 1)], EMPTY_KEY), cu < M, pts[first]
 
 
 _add = {m: jax.jit(lambda v, k, g, m=m: _add_one(v, k, g, m == "scatter")) for m in MODES}
@@ -106,8 +102,8 @@ def _add_frame(vox, det_keys, gammas, scatter):
     overflow = []
     for d in range(D):
         pmask = jnp.zeros((D, M), bool).at[d].set(det_keys[d] != EMPTY_KEY).reshape(-1)
-        first = instances.detection_voxels(fv, pmask)
-        fv, _, over = instances._add_to_frame(fv, first < D * M, gammas[d], n_free)
+        cu, _ = instances.detection_voxels(fv, pmask)
+        fv, _, over = instances._add_to_frame(fv, cu, cu < D * M, gammas[d], n_free)
         overflow.append(over)
     return instances.write_back(vox, fv, scatter), jnp.stack(overflow)
 
