@@ -4,6 +4,11 @@ from __future__ import annotations
 import jax
 
 
+def on_cpu() -> bool:
+    """The default backend is the CPU (read when traced: kernels choose a CPU or an accelerator form)."""
+    return jax.default_backend() == "cpu"
+
+
 def cpu_fusion_barrier(x):
     """`x` materialised on the CPU backend (an optimization barrier), unchanged elsewhere.
 
@@ -12,6 +17,4 @@ def cpu_fusion_barrier(x):
     persistence projection before its depth gather 2.6 -> 1.4 ms and the progress map's ray traversal
     61 -> 47 ms (batch 8) once split there. On accelerators the fusion is cheap and the barrier would only
     add memory traffic and footprint, so it is left out (decided when traced)."""
-    if jax.default_backend() == "cpu":
-        return jax.lax.optimization_barrier(x)
-    return x
+    return jax.lax.optimization_barrier(x) if on_cpu() else x

@@ -14,6 +14,7 @@ from jaxtyping import Array, Bool, Float
 
 from ..text import lexicon, vocabulary
 from ..types import f32_field as _f32, bool_field as _bool
+from ..xla import on_cpu
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,9 +63,7 @@ class MemoryConfig:
     @property
     def merge_by_scatter(self) -> bool:
         if self.voxel_merge == "auto":
-            import jax
-
-            return jax.default_backend() != "cpu"
+            return not on_cpu()
         return self.voxel_merge == "scatter"
 
     @property

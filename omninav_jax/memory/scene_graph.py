@@ -26,17 +26,15 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
+from ..xla import on_cpu
 from .params import MemoryConfig, MemoryParams
 
 PREDICATES = ("on", "near", "above", "below")
 ON, NEAR, ABOVE, BELOW = range(len(PREDICATES))
 
-# Segments are tested in chunks of this many instance pairs (lax.map with batch_size) so that the
-# [pairs, lines] intermediates stay bounded at large N and large grids; below it, one vmap.
-_PAIR_BATCH = 1024
-# Pairs of valid instances per iteration of the loop that tests only those (pairwise_free with `valid`):
-# 64 measured best on the CPU (64 / 128 / 256 / 512: 10.0 / 10.7 / 10.8 / 14.1 ms per batch of 8); on an
-# accelerator each iteration is a device round trip, so it takes bigger steps (512: not measured there).
+# Pairs of valid instances per iteration of the loop that tests them (pairwise_free): 64 measured best on
+# the CPU (64 / 128 / 256 / 512: 10.0 / 10.7 / 10.8 / 14.1 ms per batch of 8); on an accelerator each
+# iteration is a device round trip, so it takes bigger steps (512: not measured there).
 _PAIR_CHUNK = 64
 _PAIR_CHUNK_ACCELERATOR = 512
 
@@ -159,11 +157,9 @@ def _own_cells(ix, iy, box_min, box_max, origin, cs):
 def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Array, "inst 3"],
                   inst_bbox_max: Float[Array, "inst 3"], occupied: Bool[Array, "gx gy"],
                   config: MemoryConfig, valid: Bool[Array, "inst"] | None = None) -> Bool[Array, "inst inst"]:
-    """free[a, b] = segment_free(centroid a, centroid b, excluding both boxes); symmetric, True on the
-    diagonal. Each unordered pair is tested once, in chunks of _PAIR_BATCH pairs.
-
-    With `valid` [N], only pairs of valid instances are tested and the others are False (off the
-    diagonal): the valid instances are put first, and chunks of _PAIR_CHUNK pairs of the first
+    """free[a, b] = segment_free(centroid a, centroid b, excluding both boxes) for valid a, b (`valid` [N],
+    default all); symmetric, True on the diagonal, False for a pair with an invalid member. Each pair is
+    tested once: the valid instances are put first, and chunks of _PAIR_CHUNK pairs of the first
     c(c − 1)/2 (pairs ordered by their later member) run while any remain, so the work follows the
     number of valid pairs. Under vmap the loop runs as many chunks as the row with most valid pairs."""
     n = inst_centroid.shape[0]
@@ -175,22 +171,12 @@ def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Ar
         return segment_free(inst_centroid[a], inst_centroid[b], occupied, inst_bbox_min[a],
                             inst_bbox_max[a], inst_bbox_min[b], inst_bbox_max[b], config)
 
-    if valid is None:
-        ia, ib = np.triu_indices(n, k=1)
-        pairs = (jnp.asarray(ia, jnp.int32), jnp.asarray(ib, jnp.int32))
-        if ia.size <= _PAIR_BATCH:
-            free = jax.vmap(one)(pairs)
-        else:
-            free = jax.lax.map(one, pairs, batch_size=_PAIR_BATCH)
-        f = jnp.zeros((n, n), bool).at[pairs].set(free)
-        return f | f.T | jnp.eye(n, dtype=bool)
-
-    valid = jnp.asarray(valid, bool)
+    valid = jnp.ones(n, bool) if valid is None else jnp.asarray(valid, bool)
     order = jnp.argsort(~valid, stable=True).astype(jnp.int32)          # valid slots first
     c = valid.sum().astype(jnp.int32)
     n_pairs = c * (c - 1) // 2
     pb, pa = np.tril_indices(n, k=-1)                                    # (a < b), ordered by b, then a
-    chunk = min(_PAIR_CHUNK if jax.default_backend() == "cpu" else _PAIR_CHUNK_ACCELERATOR, pa.size)
+    chunk = min(_PAIR_CHUNK if on_cpu() else _PAIR_CHUNK_ACCELERATOR, pa.size)
     pad = -pa.size % chunk
     pa = jnp.asarray(np.concatenate([pa, np.zeros(pad, int)]), jnp.int32)
     pb = jnp.asarray(np.concatenate([pb, np.ones(pad, int)]), jnp.int32)
