@@ -67,7 +67,7 @@ def _compare(m, ref):
     got = {}
     for kk, ids, w in zip(keys[occ], np.asarray(vox.ids)[occ], np.asarray(vox.weight)[occ]):
         got[int(kk)] = {int(i): float(x) for i, x in zip(ids, w) if i >= 0}
-    want = {kk: {g: w for g, w in en} for kk, en in ref.vox.items()}
+    want = {kk: {g: w for g, w in en if g >= 0} for kk, en in ref.vox.items()}
     assert got == want
     inst = m.instances
     for g in range(CFG.max_instances):

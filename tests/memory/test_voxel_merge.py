@@ -12,6 +12,7 @@ from hypothesis import given, settings, strategies as st
 from omninav_jax.memory import instances
 from omninav_jax.memory.instances import EMPTY_KEY, VoxelMap
 from omninav_jax.memory.params import MemoryConfig
+from reference.instances import add_slot_weight
 
 CFG = MemoryConfig(max_instances=6, max_voxels=64, voxel_slots=3, world_origin=(-1.0, -1.0, 0.0),
                    world_extent=(2.0, 2.0, 1.0), voxel_size=0.25)
@@ -124,7 +125,7 @@ def test_detections_of_a_frame_add_in_turn(mode, seed, n_occ):
     gammas = rng.integers(0, 6, D).astype(np.int32)
     out, overflow = _add_d[mode](vox, jnp.asarray(det_keys), jnp.asarray(gammas))
     # reference: key -> L [id, weight] slots, updated detection by detection, each detection's distinct
-    # keys in ascending order: gamma's slot + 1, else the first empty slot, else the lightest is replaced
+    # keys in ascending order, by the reference's slot rule
     ref = {int(k): [[int(i), float(x)] for i, x in zip(ids, w)]
            for k, ids, w in zip(np.asarray(vox.keys)[:n_occ], np.asarray(vox.ids), np.asarray(vox.weight))}
     free = V - n_occ
@@ -136,14 +137,7 @@ def test_detections_of_a_frame_add_in_turn(mode, seed, n_occ):
                     dropped = True
                     continue
                 ref[k], free = [[-1, 0.0] for _ in range(L)], free - 1
-            slots = ref[k]
-            ids = [i for i, _ in slots]
-            if g in ids:
-                slots[ids.index(g)][1] += 1.0
-            elif -1 in ids:
-                slots[ids.index(-1)] = [g, 1.0]
-            else:
-                slots[int(np.argmin([x for _, x in slots]))] = [g, 1.0]
+            add_slot_weight(ref[k], g)
         assert bool(overflow[d]) == dropped
     keys = np.asarray(out.keys)
     n = len(ref)

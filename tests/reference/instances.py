@@ -1,7 +1,7 @@
 """Plain-Python reference of the object-centric voxel fusion (Section PIMSSE, Static Fusion Backbone).
 
-Dict-based: voxel key -> list of [instance, weight] entries; instances as dicts. Written from the module
-docstring's rules, independently of the kernel's sorted-array layout. The reservoir's random slot choice
+Dict-based: voxel key -> its L [instance, weight] slots (instance -1: empty); instances as dicts. Written
+from the module docstring's rules, independently of the kernel's sorted-array layout. The reservoir's random slot choice
 is not reproduced; instead the reference records every position ever fused into an instance, and the test
 checks that the kernel's surface points are a subset of those of the right size.
 """
@@ -10,6 +10,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+def add_slot_weight(slots: list, g: int) -> bool:
+    """Weight 1 for instance g in one voxel's L fixed slots ([id, weight], id -1 = empty), kept in place
+    as the kernel keeps them: g's own slot + 1, else the first empty slot, else the lightest entry (the
+    first among equals, in slot order) is replaced. Returns whether g was not held before."""
+    ids = [i for i, _ in slots]
+    if g in ids:
+        slots[ids.index(g)][1] += 1.0
+        return False
+    j = ids.index(-1) if -1 in ids else int(np.argmin([w for _, w in slots]))
+    slots[j] = [g, 1.0]
+    return True
 
 
 class RefMap:
@@ -67,24 +80,14 @@ class RefMap:
         n_free = self.v - len(self.vox)
         for kk in keys:
             pos = pts[first[kk]]
-            if kk in self.vox:
-                entries = self.vox[kk]
-                mine = [en for en in entries if en[0] == g]
-                if mine:
-                    mine[0][1] += 1.0
+            if kk not in self.vox:
+                if n_free == 0:
+                    self.overflow_voxels = True
                     continue
-                if len(entries) < self.l:
-                    entries.append([g, 1.0])
-                else:  # replace the lightest entry (first one among equals, in slot order)
-                    j = int(np.argmin([w for _, w in entries]))
-                    entries[j] = [g, 1.0]
-                ins["fused"].append(pos)
-            elif n_free > 0:
-                self.vox[kk] = [[g, 1.0]]
+                self.vox[kk] = [[-1, 0.0] for _ in range(self.l)]
                 n_free -= 1
+            if add_slot_weight(self.vox[kk], g):
                 ins["fused"].append(pos)
-            else:
-                self.overflow_voxels = True
         upts = np.array([pts[first[kk]] for kk in keys])
         ins["lo"] = np.minimum(ins["lo"], upts.min(0))
         ins["hi"] = np.maximum(ins["hi"], upts.max(0))
@@ -100,6 +103,6 @@ class RefMap:
             if d and self.inst[g] is not None:
                 self.inst[g] = None
                 for kk in list(self.vox):
-                    self.vox[kk] = [en for en in self.vox[kk] if en[0] != g]
-                    if not self.vox[kk]:
+                    self.vox[kk] = [[-1, 0.0] if en[0] == g else en for en in self.vox[kk]]
+                    if all(en[0] < 0 for en in self.vox[kk]):
                         del self.vox[kk]
