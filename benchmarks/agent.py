@@ -3,9 +3,10 @@ and captioner → memory update → region posterior, frontier decision, confirm
 MJX world step), i.e. the compiled, vmapped episode rollout of `omninav run`, at several batch sizes.
 
     python benchmarks/agent.py [--batch 16,256,1024] [--steps 50] [--width 64 --height 48] [--record]
+    python benchmarks/agent.py --task pickplace --batch 8 --steps 200     # + the manipulation skill
 
-Episodes are ObjectNav episodes in generated 3-8 room houses with OmniNav's params and the default
-MemoryConfig (64 instances, 200 x 200 grid). Caption embeddings are hash stand-ins (their values do not
+Episodes are ObjectNav (or level-1 pick-and-place) episodes in generated 3-8 room houses with OmniNav's
+params and the default MemoryConfig (64 instances, 200 x 200 grid). Caption embeddings are hash stand-ins (their values do not
 change the cost). The bar (DESIGN.md / issue 5): >= 20,000 agent-steps/s with 64 x 48 depth on one H100.
 """
 from __future__ import annotations
@@ -34,16 +35,17 @@ def main(argv=None):
     ap.add_argument("--width", type=int, default=64)
     ap.add_argument("--height", type=int, default=48)
     ap.add_argument("--houses", type=int, default=16)
+    ap.add_argument("--task", default="objectnav", choices=["objectnav", "pickplace"])
     ap.add_argument("--record", action="store_true")
     a = ap.parse_args(argv)
     batches = [int(b) for b in a.batch.split(",")]
     rows = []
     captions = per.CaptionTable.build(hash_encode)
     for b in batches:
-        config = cfg_mod.validate({"name": "bench", "task": "objectnav", "episodes": b, "max_steps": a.steps,
-                                   "chunk_size": b, "houses": {"count": a.houses, "seed": 0, "min_rooms": 3,
-                                                               "max_rooms": 8},
-                                   "world": {"head": [a.width, a.height]}, "progress": False})
+        raw = {"name": "bench", "task": a.task, "episodes": b, "max_steps": a.steps, "chunk_size": b,
+               "houses": {"count": a.houses, "seed": 0, "min_rooms": 3, "max_rooms": 8},
+               "world": {"head": [a.width, a.height]}, "progress": False}
+        config = cfg_mod.validate(raw | ({"levels": [1]} if a.task == "pickplace" else {}))
         exp = run_mod.build(config, captions=captions)
         fn = exp.rollout.compiled(b)
         ep, pr, keys, _, _ = exp.rows(np.arange(b))
@@ -58,7 +60,7 @@ def main(argv=None):
         sps = b * a.steps / best
         rows.append([b, a.steps, f"{a.width}x{a.height}", f"{best:.2f}", f"{sps:,.0f}", f"{compile_s:.0f}"])
         print(rows[-1], flush=True)
-    text = table(["batch (episodes)", "steps", "head depth", "rollout (s)", "agent-steps/s", "first call (s)"], rows)
+    text = table([f"batch ({a.task} episodes)", "steps", "head depth", "rollout (s)", "agent-steps/s", "first call (s)"], rows)
     text += ("\n\nThe full loop per agent step: render, detector + captioner, memory.update (persistence, fusion, "
              "progress map, scene graph), region posterior, frontier decision, confirmation of every candidate, "
              "path extraction, control, 5 MJX substeps. Bar: >= 20,000 agent-steps/s on one H100.")

@@ -1,7 +1,9 @@
-"""Workarounds for how XLA compiles our kernels on a given backend."""
+"""How XLA compiles and batches our kernels: a backend-specific fusion barrier, and a conditional whose
+costly branch stays sparse under vmap."""
 from __future__ import annotations
 
 import jax
+from jax.custom_batching import custom_vmap
 
 
 def on_cpu() -> bool:
@@ -18,3 +20,64 @@ def cpu_fusion_barrier(x):
     61 -> 47 ms (batch 8) once split there. On accelerators the fusion is cheap and the barrier would only
     add memory traffic and footprint, so it is left out (decided when traced)."""
     return jax.lax.optimization_barrier(x) if on_cpu() else x
+
+
+def sparse_cond(pred, true_fn, false_fn, operands, chunk: int | None = None):
+    """`lax.cond(pred, true_fn, false_fn, operands)` whose true branch, under `vmap`, runs only on the rows
+    whose predicate holds.
+
+    Batched, `lax.cond` becomes a select: both branches run on every row. For a branch that is costly and
+    rarely taken (an IK solve or a PSO when a skill starts), that is nearly all of a batched step's work.
+    Here the batched rule runs `false_fn` on every row, then `true_fn` on the rows whose predicate holds,
+    `chunk` of them at a time (a while loop, as long as any remain), and writes their results in. Each row
+    gets the result of its own branch, as under `lax.cond`. The rows are split into `jax.local_device_count()` contiguous
+    groups (the rollout shards its batch in such blocks), each compacted on its own, so no row's operands
+    move between devices.
+
+    pred: bool scalar; operands: a pytree of arrays; true_fn / false_fn: operands -> pytrees of one shape
+    and dtype (`lax.cond` checks that, batched or not). Every traced value must reach the branches
+    through `operands`: they may close over Python values and static configs only (closing over a traced
+    array is an error when traced under vmap or scan).
+    chunk: rows per pass (static; default 1 on the CPU, where a row's work is already serial; 32 on
+    accelerators, unmeasured there)."""
+    @custom_vmap
+    def f(pred, operands):
+        return jax.lax.cond(pred, true_fn, false_fn, operands)
+
+    @f.def_vmap
+    def rule(axis_size, in_batched, pred, operands):
+        jnp = jax.numpy
+        pred_b, ops_b = in_batched
+        pred = pred if pred_b else jnp.broadcast_to(pred, (axis_size,))
+        axes = (jax.tree.map(lambda b: 0 if b else None, ops_b),)         # unbatched operands stay unbatched
+        out = jax.vmap(false_fn, in_axes=axes, axis_size=axis_size)(operands)
+        g = jax.local_device_count()
+        g = g if axis_size % g == 0 else 1
+        m = axis_size // g
+        k = min(chunk if chunk is not None else (1 if on_cpu() else 32), m)
+        grp = lambda x: x.reshape((g, m) + x.shape[1:])
+        ops_g = jax.tree.map(lambda x, b: grp(x) if b else x, operands, ops_b)
+        out_g, pred_g = jax.tree.map(grp, out), pred.reshape(g, m)
+        # each group's rows whose predicate holds first, in ascending order, then k entries of padding
+        order = jnp.concatenate([jnp.argsort(~pred_g, axis=1, stable=True).astype(jnp.int32),
+                                 jnp.full((g, k), m, jnp.int32)], axis=1)
+        n = jnp.sum(pred_g, axis=1, dtype=jnp.int32)
+        branch = jax.vmap(jax.vmap(true_fn, in_axes=axes, axis_size=k), in_axes=axes, axis_size=g)
+
+        def body(carry):
+            i, out_g = carry
+            rows = jax.lax.dynamic_slice_in_dim(order, i, k, axis=1)                       # [g, k]
+            take = (i + jnp.arange(k))[None, :] < n[:, None]
+            at = jnp.where(take, rows, 0)
+            sub = jax.tree.map(lambda x, b: jax.vmap(lambda xg, r: xg[r])(x, at) if b else x, ops_g, ops_b)
+            res = branch(sub)                                                                 # [g, k, ...]
+            to = jnp.where(take, rows, m)                                                     # m: dropped
+            out_g = jax.tree.map(lambda o, r: jax.vmap(lambda og, t, rg: og.at[t].set(rg, mode="drop"))(o, to, r),
+                                 out_g, res)
+            return i + k, out_g
+
+        _, out_g = jax.lax.while_loop(lambda c: c[0] < jnp.max(n), body, (jnp.int32(0), out_g))
+        out = jax.tree.map(lambda x: x.reshape((axis_size,) + x.shape[2:]), out_g)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return f(pred, operands)

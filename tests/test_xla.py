@@ -1,10 +1,20 @@
 """`xla.cpu_fusion_barrier`: values pass through unchanged (jit, vmap, grad), and on the CPU backend the
-compiled program has two fusions where it would have one."""
+compiled program has two fusions where it would have one. `xla.sparse_cond`: every row gets its branch
+(against a row-by-row reference), the true branch runs only on the rows that take it, and a sharded batch
+keeps each row on its device."""
+import json
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from omninav_jax.xla import cpu_fusion_barrier
+from omninav_jax.xla import cpu_fusion_barrier, sparse_cond
 
 
 def test_values_pass_through_jit_vmap_and_grad():
@@ -26,3 +36,108 @@ def test_the_cpu_program_splits_the_fusion_there():
 
     assert fusions(lambda r: (r + 1.0) * 2.0) == 1
     assert fusions(lambda r: cpu_fusion_barrier(r + 1.0) * 2.0) == 2
+
+
+# --- sparse_cond -----------------------------------------------------------------------------------
+
+def _true(o):
+    return {"a": o["x"] * 2.0 + jnp.sum(o["y"]), "k": o["k"] + 1}
+
+
+def _false(o):
+    return {"a": o["x"] - 1.0, "k": o["k"]}
+
+
+def _reference(pred, x, y, k):
+    """Row by row, straight from the definition of a conditional."""
+    a = np.where(pred[:, None], x * 2.0 + y.sum(1, keepdims=True), x - 1.0)
+    return a, np.where(pred, k + 1, k)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.booleans(), min_size=1, max_size=9), st.sampled_from([None, 1, 2, 3, 8]), st.integers(0, 2**31 - 1))
+def test_sparse_cond_gives_every_row_its_branch(pred, chunk, seed):
+    rng = np.random.default_rng(seed)
+    b = len(pred)
+    pred = np.asarray(pred)
+    x, y = rng.normal(size=(b, 3)).astype(np.float32), rng.normal(size=(b, 4)).astype(np.float32)
+    k = rng.integers(0, 9, b).astype(np.int32)
+    f = jax.jit(jax.vmap(lambda p, x, y, k: sparse_cond(p, _true, _false, {"x": x, "y": y, "k": k}, chunk)))
+    out = f(pred, x, y, k)
+    a, kk = _reference(pred, x, y, k)
+    np.testing.assert_allclose(np.asarray(out["a"]), a, rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(out["k"]), kk)
+    assert out["k"].dtype == jnp.int32
+    # unbatched: the plain conditional; nested vmap: rows of rows; an unbatched operand is broadcast
+    one = sparse_cond(jnp.bool_(pred[0]), _true, _false, {"x": x[0], "y": y[0], "k": k[0]})
+    np.testing.assert_allclose(np.asarray(one["a"]), a[0], rtol=1e-6, atol=1e-6)
+    if b % 2 == 0:
+        g = jax.jit(jax.vmap(jax.vmap(lambda p, x, y, k: sparse_cond(p, _true, _false, {"x": x, "y": y, "k": k}, chunk))))
+        o2 = g(*(v.reshape((2, b // 2) + v.shape[1:]) for v in (pred, x, y, k)))
+        np.testing.assert_allclose(np.asarray(o2["a"]).reshape(b, 3), a, rtol=1e-6, atol=1e-6)
+    h = jax.vmap(lambda p, x, k: sparse_cond(p, _true, _false, {"x": x, "y": y[0], "k": k}, chunk))(pred, x, k)
+    np.testing.assert_allclose(np.asarray(h["a"]), _reference(pred, x, np.broadcast_to(y[0], y.shape), k)[0],
+                               rtol=1e-6, atol=1e-6)
+    c = jax.vmap(lambda p: sparse_cond(p, _true, _false, {"x": x[0], "y": y[0], "k": k[0]}, chunk))(pred)
+    np.testing.assert_allclose(np.asarray(c["a"]), _reference(pred, np.broadcast_to(x[0], x.shape),
+                                                              np.broadcast_to(y[0], y.shape), k)[0], rtol=1e-6, atol=1e-6)
+
+
+def test_sparse_cond_runs_the_true_branch_only_on_rows_that_take_it():
+    seen = []
+
+    def costly(o):
+        jax.debug.callback(lambda v: seen.append(np.asarray(v).size), o["k"])
+        return _true(o)
+
+    f = jax.jit(jax.vmap(lambda p, x, y, k: sparse_cond(p, costly, _false, {"x": x, "y": y, "k": k}, 2)))
+    x, y, k = jnp.ones((10, 3)), jnp.ones((10, 4)), jnp.arange(10, dtype=jnp.int32)
+    for rows in ([], [4], [0, 3, 9], list(range(10))):
+        seen.clear()
+        pred = np.isin(np.arange(10), rows)
+        out = f(pred, x, y, k)
+        jax.block_until_ready(out)
+        jax.effects_barrier()
+        # passes of 2 rows while any remain: ceil(n / 2) passes, never all 10 rows for a few
+        assert sum(seen) == 2 * (-(-len(rows) // 2)), (rows, seen)
+        np.testing.assert_array_equal(np.asarray(out["k"]), np.where(pred, np.arange(10) + 1, np.arange(10)))
+
+
+def test_sparse_cond_rejects_branches_of_different_types():
+    bad = lambda o: {"a": o["x"], "k": o["k"].astype(jnp.float32)}
+    with pytest.raises(TypeError, match="output types"):
+        jax.vmap(lambda p, x, y, k: sparse_cond(p, _true, bad, {"x": x, "y": y, "k": k}))(
+            jnp.array([True, False]), jnp.ones((2, 3)), jnp.ones((2, 4)), jnp.zeros(2, jnp.int32))
+
+
+SHARDED = r"""
+import json, re
+import jax, jax.numpy as jnp, numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from omninav_jax.xla import sparse_cond
+tf = lambda o: {"a": o["x"] @ o["w"], "b": jnp.sum(o["y"])}
+ff = lambda o: {"a": o["x"][:3], "b": jnp.float32(0)}
+rng = np.random.default_rng(0)
+x, y = (jnp.asarray(rng.normal(size=(16, n)), jnp.float32) for n in (8, 5))
+w, p = jnp.asarray(rng.normal(size=(8, 3)), jnp.float32), jnp.asarray(rng.random(16) < 0.3)
+mesh = Mesh(jax.devices(), ("batch",))
+sh, rep = NamedSharding(mesh, P("batch")), NamedSharding(mesh, P())
+fn = jax.jit(jax.vmap(lambda p, x, y, w: sparse_cond(p, tf, ff, {"x": x, "y": y, "w": w}), in_axes=(0, 0, 0, None)),
+             in_shardings=(sh, sh, sh, rep), out_shardings=sh)
+out = fn(p, x, y, w)
+ref = jax.vmap(lambda p, x, y: jax.lax.cond(p, tf, ff, {"x": x, "y": y, "w": w}))(p, x, y)
+hlo = fn.lower(p, x, y, w).compile().as_text()
+print(json.dumps({"devices": jax.device_count(), "err": max(float(jnp.max(jnp.abs(a - b))) for a, b in
+                  zip(jax.tree.leaves(out), jax.tree.leaves(ref))),
+                  "collectives": sorted(set(re.findall(r"all-gather|all-to-all|collective-permute", hlo)))}))
+"""
+
+
+def test_sparse_cond_keeps_rows_on_their_device_when_the_batch_is_sharded():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["devices"] == 4 and res["err"] == 0.0
+    # no row's operands are gathered from another device (only the loop bound is all-reduced)
+    assert res["collectives"] == [], res

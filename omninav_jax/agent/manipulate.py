@@ -44,6 +44,7 @@ from ..interact.params import InteractConfig, InteractParams
 from ..interact.robot import ArmChain, ee_pose
 from ..interact.shell import Shell
 from ..sim.world import BUMPER_HALF, BUMPER_POS
+from ..xla import sparse_cond
 
 # phases
 ALIGN, REACH_PRE, REACH, CLOSE, OPEN, LIFT, RETRACT, DONE, FAILED = range(9)
@@ -236,13 +237,6 @@ def _pose_gap(a: Float[Array, "3"], b: Float[Array, "3"]):
 def _sel(c, a, b):
     """jnp.where over two pytrees of the same structure."""
     return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
-
-
-def _empty_result() -> base_pose.BasePoseResult:
-    z, f = jnp.float32(0.0), jnp.bool_(False)
-    terms = {k: z for k in ("align", "target", "shell", "reach", "collision", "total")}
-    return base_pose.BasePoseResult(pose=jnp.zeros(3), energy=z, terms=terms, reachable=f, has_obstacles=f,
-                                    clear=f, valid_input=f)
 
 
 def planning_shell(shell: Shell, config: ManipConfig) -> Shell:
@@ -468,6 +462,13 @@ def start(kind, target_xyz: Float[Array, "3"], obstacle_pts: Float[Array, "p 3"]
 
 # ------------------------------------------------------------------------------------------- step
 
+def _pose_and_feasible(key, ms: ManipState, target, shell: Shell, params: InteractParams, config: ManipConfig):
+    """A new endpoint for the skill's target from its stored obstacle points and grids, and its feasibility."""
+    pose, _, _, feasible = endpoint(key, target, ms.obstacle_pts, ms.obstacle_mask, ms.occupied, ms.navigable,
+                                    ms.origin, ms.cell_size, shell, params, config)
+    return pose, feasible
+
+
 def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: ArmChain, shell: Shell,
          params: InteractParams, config: ManipConfig = ManipConfig()):
     """One control step. obs: the env's observation ("base", "arm_qpos", "held"); target_xyz: the target
@@ -484,7 +485,7 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     pick = ms.kind == PICK
     active = ph < DONE
 
-    # --- ALIGN: drive; on arrival solve IK (lax.cond: the solve runs only on that step unbatched)
+    # --- ALIGN: drive; on arrival solve IK (only on that step, batched too: `xla.sparse_cond`)
     vx, vy, wz, arrived = goto_pose(base, ms.endpoint, config)
     in_align = ph == ALIGN
     # stall: no progress from the anchor for stall_steps steps (anchor = inf: the count starts now)
@@ -497,10 +498,10 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     close = (d_end <= config.stall_pos_tol) & (yaw_end <= config.stall_yaw_tol)
     arrive = in_align & (arrived | (stalled & close)) & finite
     timeout = in_align & ~arrive & ((t + 1 >= config.align_steps) | stalled)
-    z6 = jnp.zeros(6)
-    ik_ok, q_pre, q_goal, q_lift, ik_err, appr = jax.lax.cond(
-        arrive, lambda: solve_arm(chain, base, target, q_meas, k_ik, config),
-        lambda: (jnp.bool_(False), z6, z6, z6, jnp.float32(0.0), jnp.int32(-1)))
+    ik_ok, q_pre, q_goal, q_lift, ik_err, appr = sparse_cond(
+        arrive, lambda o: solve_arm(*o, config),
+        lambda o: (jnp.bool_(False),) + (jnp.zeros(6),) * 3 + (jnp.float32(0.0), jnp.int32(-1)),
+        (chain, base, target, q_meas, k_ik))
 
     # --- arm phases: the goal of the phase and whether it has settled
     goal = jnp.select([ph == REACH_PRE, ph == REACH, ph == LIFT, ph == RETRACT, ph == CLOSE, ph == OPEN],
@@ -548,13 +549,12 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     placed = jnp.where((ph == OPEN) & over, placed_now, ms.placed)
 
     # --- failures through recovery; REACH_FAIL re-runs the endpoint search first (its feasibility gates
-    # REOPT_BASE), only on that step (lax.cond)
+    # REOPT_BASE), only on that step (`xla.sparse_cond`)
     failed_ev = (ev == MANIP_FAIL) | (ev == REACH_FAIL) | (ev == TASK_FAIL)
     need_pose = ev == REACH_FAIL
-    new_pose, _, _, new_feasible = jax.lax.cond(
-        need_pose, lambda: endpoint(k_pso, target, ms.obstacle_pts, ms.obstacle_mask, ms.occupied, ms.navigable,
-                                    ms.origin, ms.cell_size, shell, params, config),
-        lambda: (ms.endpoint, jnp.bool_(False), _empty_result(), jnp.bool_(False)))
+    new_pose, new_feasible = sparse_cond(
+        need_pose, lambda o: _pose_and_feasible(*o, config),
+        lambda o: (o[1].endpoint, jnp.bool_(False)), (k_pso, ms, target, shell, params))
     rec_ev = jnp.where(ev == NONE, OK, ev)
     rec2, act = recovery.step(ms.rec, rec_ev, new_feasible, jnp.bool_(True), params)
     report = ev != NONE                                   # only events reach the recovery machine

@@ -38,6 +38,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .. import geometry
 from ..memory import progress_map, scene_graph
 from ..memory import step as memory_step
+from ..memory.instances import Instances
 from ..memory.step import MemoryState
 from ..search import confirm, frontier, geodesic, region_belief
 from ..search.query import QueryGraph
@@ -45,6 +46,7 @@ from ..types import DepthFrame, Detections
 from ..interact import recovery
 from ..interact.robot import ArmChain
 from ..interact.shell import Shell
+from ..xla import sparse_cond
 from . import manipulate, nav
 from .params import AgentConfig, AgentParams
 
@@ -374,14 +376,13 @@ MIN_HALF, MAX_HALF, DEFAULT_HALF = 0.01, 0.2, 0.05   # m: clamp of the held obje
 SUPPORT_RADIUS = 0.4    # m: a memory box this close (xy) under a picked object's centroid may be its support
 
 
-def skill_inputs(mem: MemoryState, target: Float[Array, "3"], exclude, occupied, navigable, origin,
+def skill_inputs(inst: Instances, target: Float[Array, "3"], exclude, occupied, navigable, origin,
                  config: AgentConfig):
-    """What `manipulate.start` needs, from the memory: obstacle points [P, 3] + mask (the valid
-    instances' surface points nearest the target in xy, within OBSTACLE_RADIUS, except those of slot
+    """What `manipulate.start` needs, from the memory's instances and grids: obstacle points [P, 3] + mask
+    (the valid instances' surface points nearest the target in xy, within OBSTACLE_RADIUS, except those of slot
     `exclude`: a pick's own target is not an obstacle), and windows of the occupancy / navigable grids
     (`manip_window` cells a side, clipped to the grid) around the target with their origin. A non-finite
     target gives an all-false mask (the skill then fails it as TASK_FAIL)."""
-    inst = mem.objects.instances
     n, p = inst.point_valid.shape
     finite = jnp.all(jnp.isfinite(target))
     t = jnp.where(finite, target, 0.0)
@@ -496,12 +497,14 @@ def _step_manipulation(state: AgentState, mem: MemoryState, base, num_subtasks, 
     tgt0 = jnp.where(is_pick, inst.centroid[cc], place_point(lo, hi, base[:2], held_half))
     navig = plan & jnp.isfinite(dist)
 
-    def _start():
-        pts, msk, ow, nw, orig = skill_inputs(mem, tgt0, jnp.where(is_pick, cc, -1), occ, navig, origin, config)
+    def _start(o):          # the endpoint search (PSO): only on a start's step, batched too (`sparse_cond`)
+        inst, tgt0, is_pick, cc, occ, navig, origin, key, shell, ip, ms = o
+        pts, msk, ow, nw, orig = skill_inputs(inst, tgt0, jnp.where(is_pick, cc, -1), occ, navig, origin, config)
         return manipulate.start(jnp.where(is_pick, manipulate.PICK, manipulate.PLACE), tgt0, pts, msk, ow, nw, orig,
-                                config.memory.cell_size, k_start, ctx.shell, params.interact, mc, slot=-1, rec=tr.ms.rec)
+                                config.memory.cell_size, key, shell, ip, mc, slot=-1, rec=ms.rec)
 
-    ms_started = jax.lax.cond(begin_ok, _start, lambda: tr.ms)
+    ms_started = sparse_cond(begin_ok, _start, lambda o: o[-1],
+                             (inst, tgt0, is_pick, cc, occ, navig, origin, k_start, ctx.shell, params.interact, tr.ms))
 
     # ---- run the skill; the pick's target is the candidate as the memory sees it now
     c = jnp.clip(state.cand, 0, n - 1)

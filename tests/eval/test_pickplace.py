@@ -8,7 +8,7 @@ The house: seed 11 of a 2-room generator (a mug on a 0.53 m table; cabinets of 0
 hand-sized object on a low top (`level1_episode`; within the arm's reach of ~0.8 m height at <= 0.64 m
 forward), the start facing it.
 
-One compiled program: the episode, jitted unbatched (lax.cond inside the skill then runs its IK / PSO
+One compiled program: the episode, jitted unbatched (`xla.sparse_cond` inside the skill then runs its IK / PSO
 branches only on the steps that need them), 64 x 48 head depth (the experiments'; at 32 x 24 a mug 1.5 m
 away covers under the detector's 3 pixels), small memory."""
 import functools
@@ -207,7 +207,7 @@ def test_place_point_and_skill_inputs_from_memory():
     g = CFG.memory.grid_shape
     occ = jnp.zeros(g, bool).at[110, 110].set(True)
     origin = jnp.asarray(CFG.memory.world_origin[:2], jnp.float32)
-    sel, msk, ow, nw, o = policy.skill_inputs(mem, jnp.array([1.0, 1.2, 0.5]), 1, occ, ~occ, origin, CFG)
+    sel, msk, ow, nw, o = policy.skill_inputs(mem.objects.instances, jnp.array([1.0, 1.2, 0.5]), 1, occ, ~occ, origin, CFG)
     assert sel.shape == (CFG.manip_points, 3) and ow.shape == (CFG.manip_window,) * 2
     got = {tuple(np.round(np.asarray(x, np.float64), 2).tolist()) for x in np.asarray(sel)[np.asarray(msk)]}
     assert got == {(1.0, 1.0, 0.7), (1.1, 1.0, 0.7)}, got
@@ -228,7 +228,7 @@ def test_place_point_and_skill_inputs_from_memory():
     far = mi.replace(bbox_min=mi.bbox_min.at[1].set([0.5, 0.0, 0.0]), bbox_max=mi.bbox_max.at[1].set([1.5, 0.5, 0.52]))
     assert abs(float(policy.held_half_height(far, 0)) - 0.03) < 1e-5
     # a non-finite target masks every point
-    _, msk, *_ = policy.skill_inputs(mem, jnp.array([np.nan, 1.0, 0.5]), -1, occ, ~occ, origin, CFG)
+    _, msk, *_ = policy.skill_inputs(mem.objects.instances, jnp.array([np.nan, 1.0, 0.5]), -1, occ, ~occ, origin, CFG)
     assert not bool(jnp.any(msk))
 
 
