@@ -39,6 +39,9 @@ class MemoryConfig:
     world_extent: tuple[float, float, float] = (20.0, 20.0, 3.5)
     cell_size: float = 0.1           # m; 2D progress / occupancy grid
     max_footprint_cells: int = 40    # cells per axis of an instance footprint in the cell -> region map
+    # Gridline crossings per valid ray, on average over a frame, that the progress map packs into one flat
+    # budget (progress_map.integrate); a frame needing more takes the every-slot traversal: same map.
+    ray_crossings: int = 32
     # How the sorted voxel map takes a frame's new voxels and drops freed ones (instances.py; same results):
     # "sort" by one argsort of V + H*W keys (fastest measured on CPU), "scatter" by searchsorted merges and
     # cumsum compaction (no sort: for accelerators, where batched sorts dominate), "auto" = "sort" on the
@@ -47,7 +50,8 @@ class MemoryConfig:
 
     def __post_init__(self):
         for f in ("max_instances", "max_points", "max_voxels", "voxel_slots", "max_regions",
-                  "max_new_per_frame", "num_categories", "embed_dim", "num_attributes", "max_footprint_cells"):
+                  "max_new_per_frame", "num_categories", "embed_dim", "num_attributes", "max_footprint_cells",
+                  "ray_crossings"):
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ValueError(f"MemoryConfig.{f} must be a positive int, got {v!r}")

@@ -20,6 +20,9 @@ diagonally and does not mark the two cells it only touches at a point; the endpo
 floor(max_range / c) + 1, from a static bound `max_range` on the ray's horizontal length; a longer valid ray
 keeps only its cells up to its first dropped crossing (plus its endpoint cell: nothing off the ray is ever
 marked) and sets the map's sticky `overflow` flag (DESIGN: capacity overflow is reported, never silent).
+A frame's rays mostly cross far fewer gridlines than the slots allow: when a frame's crossings fit a budget
+of `MemoryConfig.ray_crossings` per ray, they are packed into that budget instead (`packed_crossing_cells`,
+the same cells from the same float expressions); other frames use every slot.
 
 The height layer keeps, per cell, the highest endpoint z (m, world frame) among valid endpoints inside the
 obstacle band [obstacle_min_height, obstacle_max_height]; HEIGHT_NONE marks "no such endpoint".
@@ -35,7 +38,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .. import geometry
 from ..types import DepthFrame
-from ..xla import cpu_fusion_barrier
+from ..xla import cpu_fusion_barrier, sparse_cond
 from .params import MemoryConfig, MemoryParams
 
 UNKNOWN, OBSERVED, EXPLORED = 0, 1, 2
@@ -77,6 +80,11 @@ def crossing_slots(config: MemoryConfig, max_range: float = DEFAULT_MAX_RANGE) -
 def _dfloor(v, s):
     """Index of the cell a coordinate v lies in just after v when moving with sign s (floor unless s < 0)."""
     return jnp.where(s < 0, jnp.ceil(v) - 1.0, jnp.floor(v))
+
+
+def _first_line(g0, s):
+    """The first gridline ahead of g0 on each axis in the direction s."""
+    return jnp.where(s < 0, jnp.ceil(g0) - 1.0, jnp.floor(g0) + 1.0)
 
 
 def _count_crossings_le(first, s, g0, d, n_valid, num_slots: int, v):
@@ -124,8 +132,7 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
     m = jnp.arange(num_slots + 1, dtype=g0.dtype)
     start = _dfloor(g0, s)
 
-    # the first gridline ahead of g0 on each axis
-    first = [jnp.where(s[..., a] < 0, jnp.ceil(g0[..., a]) - 1.0, jnp.floor(g0[..., a]) + 1.0) for a in (0, 1)]
+    first = [_first_line(g0, s)[..., a] for a in (0, 1)]
 
     def crossings(a):
         line = first[a][..., None] + s[..., a, None] * m                                          # [..., K+1]
@@ -159,6 +166,62 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
     return cells, jnp.concatenate([ones, okx, oky], -1), over_x | over_y
 
 
+def crossing_counts(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"]) -> Int[Array, "... 2"]:
+    """Gridline crossings of the segments g0 -> g1 (cell units) per axis: the integers strictly between
+    the ends, ceil / floor of the ends, exact. These are `segment_cells`' valid crossing entries, counted
+    without making them: its slot test s (g1 − line) > 0 on the lines ahead of g0 holds for exactly these."""
+    s = jnp.sign(g1 - g0)
+    first = _first_line(g0, s)
+    n = jnp.where(s > 0, jnp.ceil(g1) - first, jnp.where(s < 0, first - jnp.floor(g1), 0.0))
+    return jnp.maximum(n, 0.0).astype(jnp.int32)
+
+
+def packed_crossing_cells(g0: Float[Array, "r 2"], g1: Float[Array, "r 2"], counts: Int[Array, "r 2"],
+                          budget: int, num_slots: int):
+    """The crossing entries of `segment_cells` for r segments, packed: segment after segment, its x
+    crossings then its y crossings, `budget` entries in all, instead of 2 num_slots per segment.
+
+    counts [r, 2]: the crossings to take per segment and axis (`crossing_counts`; 0 leaves a segment out);
+    each must be <= num_slots (no overflow) and their sum <= budget for the result to be complete. Returns
+    (cell x int32 [budget], cell y int32 [budget], mask bool [budget]): entry by entry the cell
+    `segment_cells` gives that crossing, from the same float expressions, so the cells are the same to the
+    bit. (x and y apart: XLA's CPU backend is slow on a trailing axis of size 2.)"""
+    c = jnp.sum(counts, -1)
+    off = jnp.cumsum(c) - c
+    e = jnp.arange(budget, dtype=jnp.int32)
+    # the segment of every entry: how many segments start at or before it, less one
+    seg = jnp.cumsum(jnp.zeros(budget, jnp.int32).at[off].add(1, mode="drop")) - 1
+    seg = jnp.clip(seg, 0, c.shape[0] - 1)
+    # Per entry, only its segment's ends, counts and offset are gathered (one vector each: XLA's CPU backend
+    # is slow on gathers of records and on trailing axes of size 2); the rest is recomputed from them by
+    # the expressions of `segment_cells`, so every value is the same float.
+    cols = cpu_fusion_barrier((g0[:, 0], g0[:, 1], g1[:, 0], g1[:, 1], counts[:, 0], counts[:, 1], off, seg))
+    seg = cols[-1]
+    g0x, g0y, g1x, g1y, nx, ny, o = cpu_fusion_barrier(tuple(v[seg] for v in cols[:-1]))
+    j = e - o
+    on_y = j >= nx
+    k = jnp.where(on_y, j - nx, j)
+    # the crossed axis a and the other one b, per entry
+    a0, a1 = jnp.where(on_y, g0y, g0x), jnp.where(on_y, g1y, g1x)
+    b0, b1 = jnp.where(on_y, g0x, g0y), jnp.where(on_y, g1x, g1y)
+    da, db = a1 - a0, b1 - b0
+    sa, sb = jnp.sign(da), jnp.sign(db)
+    t = (_first_line(a0, sa) + sa * k.astype(g0.dtype) - a0) / jnp.where(da == 0, 1.0, da)
+    nb = _count_crossings_le(_first_line(b0, sb), sb, b0, db, jnp.where(on_y, nx, ny), num_slots, t[:, None])[:, 0]
+    cell_a = _dfloor(a0, sa).astype(jnp.int32) + sa.astype(jnp.int32) * (k + 1)
+    cell_b = _dfloor(b0, sb).astype(jnp.int32) + sb.astype(jnp.int32) * nb
+    return jnp.where(on_y, cell_b, cell_a), jnp.where(on_y, cell_a, cell_b), e < jnp.sum(c)
+
+
+def _mark(ncell, shape, ix, iy, ok):
+    """Scatter-set of True at the in-grid cells (ix, iy) where `ok` (as one flat bool grid)."""
+    ok = ok & (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])
+    lin = cpu_fusion_barrier(jnp.where(ok, ix * shape[1] + iy, ncell))
+    # Every write to a cell writes the same value, so duplicates need no atomics or ordering; masked
+    # entries point past the grid and are dropped, so no index wraps or clips.
+    return jnp.zeros(ncell, bool).at[lin.ravel()].set(True, mode="drop")
+
+
 @jax.named_scope("progress_map")
 def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: MemoryConfig,
               max_range: float = DEFAULT_MAX_RANGE) -> ProgressMap:
@@ -168,7 +231,12 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     masks NaN / inf / <= 0 / out-of-range depths); pose camera-to-world. A pixel is central when
     |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's).
     max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
-    longer than it are truncated and set `overflow` (module docstring)."""
+    longer than it are truncated and set `overflow` (module docstring).
+
+    Two ways to the same cells: a frame whose valid rays cross at most `config.ray_crossings` gridlines per
+    ray on average (and none more than the static slots) packs its crossings into that budget
+    (`packed_crossing_cells`); any other frame takes every ray's 2 num_slots entries (`segment_cells`).
+    Batched, the second way runs only on the frames that need it (`xla.sparse_cond`)."""
     cam = frame.camera
     pts = geometry.transform(frame.pose, geometry.backproject(cam, frame.depth))            # [h, w, 3]
     origin = jnp.asarray(config.world_origin[:2], jnp.float32)
@@ -176,20 +244,32 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     g0 = (frame.pose.trans[:2] - origin) / config.cell_size
     g1 = (pts[..., :2] - origin) / config.cell_size
     g0 = jnp.broadcast_to(g0, g1.shape)
-    cells, mask, over = segment_cells(g0, g1, crossing_slots(config, max_range))          # [h, w, E, 2]
-    end = geometry.world_to_cell(pts[..., :2], origin, config.cell_size)                   # same as cells[..., 1, :]
+    end = geometry.world_to_cell(pts[..., :2], origin, config.cell_size)                   # = floor(g1)
     valid = frame.valid
     central = jnp.abs(geometry.pixel_azimuth(cam)) <= jnp.deg2rad(params.central_fov_deg) / 2   # [w]
     explored = valid & central[None, :] & geometry.cells_in_bounds(end, shape)
-
-    obs_ok = mask & valid[..., None] & geometry.cells_in_bounds(cells, shape)
     ncell = shape[0] * shape[1]
-    lin_obs = cells[..., 0] * shape[1] + cells[..., 1]
+    slots = crossing_slots(config, max_range)
+    counts = jnp.where(valid[..., None], crossing_counts(g0, g1), 0)                       # [h, w, 2]
+    over = jnp.any(counts > slots, -1)
+    budget = valid.size * config.ray_crossings
+    exact = jnp.any(over) | (jnp.sum(counts) > budget)
+
+    def every_slot(o):
+        g0, g1, valid = o
+        cells, mask, _ = segment_cells(g0, g1, slots)                                        # [h, w, E, 2]
+        return _mark(ncell, shape, cells[..., 0], cells[..., 1], mask & valid[..., None])
+
+    def packed(o):
+        g0, g1, valid, counts = o
+        st = _dfloor(g0, jnp.sign(g1 - g0)).astype(jnp.int32)
+        ends = jnp.stack([st, jnp.floor(g1).astype(jnp.int32)], -2)                            # [h, w, 2, 2]
+        cx, cy, mask = packed_crossing_cells(g0.reshape(-1, 2), g1.reshape(-1, 2), counts.reshape(-1, 2),
+                                             budget, slots)
+        return _mark(ncell, shape, ends[..., 0], ends[..., 1], valid[..., None]) | _mark(ncell, shape, cx, cy, mask)
+
+    seen = sparse_cond(exact, lambda o: every_slot(o[:3]), packed, (g0, g1, valid, counts))
     lin_end = end[..., 0] * shape[1] + end[..., 1]
-    lin_obs = cpu_fusion_barrier(jnp.where(obs_ok, lin_obs, ncell))
-    # Marks as scatter-sets of True (every write to a cell writes the same value, so duplicates need no
-    # atomics or ordering); masked entries point past the grid and are dropped, so no index wraps or clips.
-    seen = jnp.zeros(ncell, bool).at[lin_obs.ravel()].set(True, mode="drop")
     hit = jnp.zeros(ncell, bool).at[jnp.where(explored, lin_end, ncell).ravel()].set(True, mode="drop")
     upd = jnp.where(hit, EXPLORED, jnp.where(seen, OBSERVED, UNKNOWN)).astype(jnp.int8).reshape(shape)
     state = jnp.maximum(pm.state, upd)

@@ -1,6 +1,8 @@
 """The 2D exploration-progress map against its loop-by-loop reference, plus the paper's invariants
 (Section 2D_Exploration_map: monotone states, EXPLORED = endpoints of central rays) and region aggregation
 (Section ExpProg)."""
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -24,6 +26,13 @@ R, N = 4, 6
 
 _integrate = jax.jit(chex.assert_max_traces(lambda m, f, p: pm.integrate(m, f, p, CFG), n=1))
 _vintegrate = jax.jit(jax.vmap(lambda m, f, p: pm.integrate(m, f, p, CFG), in_axes=(0, 0, None)))
+# The same grid with a budget of one crossing per ray, which random frames exceed (the every-slot
+# traversal), and one of 2K, which every frame without overflow fits (packed).
+CFG_SLOTS = dataclasses.replace(CFG, ray_crossings=1)
+CFG_PACKED = dataclasses.replace(CFG, ray_crossings=2 * K)
+_integrate_as = {c: jax.jit(lambda m, f, p, c=c: pm.integrate(m, f, p, c)) for c in (CFG_SLOTS, CFG_PACKED)}
+_vintegrate_slots = jax.jit(jax.vmap(lambda m, f, p: pm.integrate(m, f, p, CFG_SLOTS), in_axes=(0, 0, None)))
+_packed = jax.jit(pm.packed_crossing_cells, static_argnums=(3, 4))
 _segments = jax.jit(chex.assert_max_traces(lambda a, b: pm.segment_cells(a, b, K), n=1))
 _frontier = jax.jit(pm.frontier)
 _cell_regions = jax.jit(lambda *a: pm.cell_regions(*a, CFG))
@@ -160,6 +169,36 @@ def test_segment_overflow_flag():
     assert got[1] == set(ref.amanatides_woo(g0[1], g1[1]))
 
 
+@settings(max_examples=20)
+@given(seed=st.integers(0, 2**32 - 1), extra=st.integers(0, 40))
+def test_packed_crossings_are_the_crossing_entries_of_segment_cells(seed, extra):
+    rng = np.random.default_rng(seed)
+    g0 = rng.uniform(-4, 36, (NSEG, 2)).astype(np.float32)
+    ang = rng.uniform(-np.pi, np.pi, NSEG)
+    length = rng.uniform(0, 7.4 / CFG.cell_size, NSEG)
+    snap = rng.random(NSEG) < 0.25                                   # ends on lattice points / gridlines
+    g1 = (g0 + length[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)).astype(np.float32)
+    g0[snap] = np.round(g0[snap] * 2) / 2
+    g1[snap] = np.round(g1[snap])
+    g1[0] = g0[0]                                                    # a point; and an axis-parallel one
+    g1[1] = (g0[1, 0] + 9.5, g0[1, 1])
+    cells, mask, over = (np.asarray(v) for v in _segments(jnp.asarray(g0), jnp.asarray(g1)))
+    assert not over.any()
+    counts = np.asarray(pm.crossing_counts(jnp.asarray(g0), jnp.asarray(g1)))
+    np.testing.assert_array_equal(counts[:, 0], mask[:, 2:2 + K].sum(1))
+    np.testing.assert_array_equal(counts[:, 1], mask[:, 2 + K:].sum(1))
+    use = rng.random(NSEG) < 0.8                                     # the others are left out (count 0)
+    cnt = np.where(use[:, None], counts, 0).astype(np.int32)
+    total = int(cnt.sum())
+    gx, gy, ok = (np.asarray(v) for v in _packed(jnp.asarray(g0), jnp.asarray(g1), jnp.asarray(cnt), total + extra, K))
+    got = np.stack([gx, gy], -1)
+    assert ok.shape == (total + extra,) and ok[:total].all() and not ok[total:].any()
+    # segment after segment: its x crossings, then its y crossings, each in slot order
+    want = np.concatenate([np.concatenate([cells[i, 2:2 + cnt[i, 0]], cells[i, 2 + K:2 + K + cnt[i, 1]]])
+                           for i in range(NSEG)])
+    np.testing.assert_array_equal(got[:total], want)
+
+
 # --------------------------------------------------------------------------- integrate vs the reference
 
 @settings(max_examples=15)
@@ -291,6 +330,48 @@ def test_explored_cells_are_central_endpoint_cells(seed, fov):
     assert got == expect
     if fov == 10.0:      # only the two centre columns (±2.5°) are central
         assert len(expect) <= 2 * CAM.height
+
+
+@settings(max_examples=10)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_packed_and_every_slot_traversals_make_the_same_map(seed):
+    rng = np.random.default_rng(seed)
+    m = pm.init(CFG)
+    for _ in range(3):
+        frame = _random_frame(rng, CAM_FAR if rng.random() < 0.3 else CAM)      # far: rays overflow
+        a = _integrate(m, frame, PARAMS)
+        for c in (CFG_SLOTS, CFG_PACKED):
+            b = _integrate_as[c](m, frame, PARAMS)
+            np.testing.assert_array_equal(np.asarray(b.state), np.asarray(a.state))
+            np.testing.assert_array_equal(np.asarray(b.height), np.asarray(a.height))
+            assert bool(b.overflow) == bool(a.overflow)
+        m = a
+
+
+def _mean_crossings(frame):
+    """Gridline crossings per valid ray of a frame, as `integrate` counts them for its budget."""
+    pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth))
+    o = jnp.asarray(CFG.world_origin[:2], jnp.float32)
+    g1 = (pts[..., :2] - o) / CFG.cell_size
+    n = pm.crossing_counts(jnp.broadcast_to((frame.pose.trans[:2] - o) / CFG.cell_size, g1.shape), g1)
+    return float(jnp.sum(jnp.where(frame.valid[..., None], n, 0)) / jnp.sum(frame.valid))
+
+
+def test_batched_frames_take_their_own_traversal():
+    """A batch of a frame within the crossing budget and one beyond it: each row gets the map it gets
+    alone, and the one the every-slot traversal makes."""
+    near = _frame(np.full((12, 16), 0.7), 0.1, 0.2, 0.3)
+    far = _frame(np.full((12, 16), 4.6), -0.4, 0.3, 2.0, pitch=0.0)
+    assert _mean_crossings(near) < CFG.ray_crossings < _mean_crossings(far)
+    stack = lambda xs: jax.tree.map(lambda *a: jnp.stack(a), *xs)
+    maps = stack([pm.init(CFG)] * 2)
+    out, slots = _vintegrate(maps, stack([near, far]), PARAMS), _vintegrate_slots(maps, stack([near, far]), PARAMS)
+    for b, f in enumerate((near, far)):
+        one = _integrate(pm.init(CFG), f, PARAMS)
+        for got in (out, slots):
+            np.testing.assert_array_equal(np.asarray(got.state[b]), np.asarray(one.state))
+            np.testing.assert_array_equal(np.asarray(got.height[b]), np.asarray(one.height))
+    assert (np.asarray(out.state[1]) >= pm.OBSERVED).sum() > (np.asarray(out.state[0]) >= pm.OBSERVED).sum()
 
 
 def test_vmap_over_maps_and_frames():
