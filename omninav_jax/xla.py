@@ -27,12 +27,13 @@ def sparse_cond(pred, true_fn, false_fn, operands, chunk: int | None = None):
     whose predicate holds.
 
     Batched, `lax.cond` becomes a select: both branches run on every row. For a branch that is costly and
-    rarely taken (an IK solve or a PSO when a skill starts), that is nearly all of a batched step's work.
+    rarely taken (an IK solve or a PSO when a skill starts; the progress map's every-slot traversal of a
+    frame beyond its packed budget), that is nearly all of a batched step's work.
     Here the batched rule runs `false_fn` on every row, then `true_fn` on the rows whose predicate holds,
     `chunk` of them at a time (a while loop, as long as any remain), and writes their results in. Each row
-    gets the result of its own branch, as under `lax.cond`. The rows are split into `jax.local_device_count()` contiguous
-    groups (the rollout shards its batch in such blocks), each compacted on its own, so no row's operands
-    move between devices.
+    gets the result of its own branch, as under `lax.cond`. The rows are split into
+    `jax.local_device_count()` contiguous groups (the rollout shards its batch in such blocks), each
+    compacted on its own, so no row's operands move between devices.
 
     pred: bool scalar; operands: a pytree of arrays; true_fn / false_fn: operands -> pytrees of one shape
     and dtype (`lax.cond` checks that, batched or not). Every traced value must reach the branches

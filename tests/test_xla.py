@@ -72,15 +72,16 @@ def test_sparse_cond_gives_every_row_its_branch(pred, chunk, seed):
     one = sparse_cond(jnp.bool_(pred[0]), _true, _false, {"x": x[0], "y": y[0], "k": k[0]})
     np.testing.assert_allclose(np.asarray(one["a"]), a[0], rtol=1e-6, atol=1e-6)
     if b % 2 == 0:
-        g = jax.jit(jax.vmap(jax.vmap(lambda p, x, y, k: sparse_cond(p, _true, _false, {"x": x, "y": y, "k": k}, chunk))))
+        row = lambda p, x, y, k: sparse_cond(p, _true, _false, {"x": x, "y": y, "k": k}, chunk)
+        g = jax.jit(jax.vmap(jax.vmap(row)))
         o2 = g(*(v.reshape((2, b // 2) + v.shape[1:]) for v in (pred, x, y, k)))
         np.testing.assert_allclose(np.asarray(o2["a"]).reshape(b, 3), a, rtol=1e-6, atol=1e-6)
     h = jax.vmap(lambda p, x, k: sparse_cond(p, _true, _false, {"x": x, "y": y[0], "k": k}, chunk))(pred, x, k)
     np.testing.assert_allclose(np.asarray(h["a"]), _reference(pred, x, np.broadcast_to(y[0], y.shape), k)[0],
                                rtol=1e-6, atol=1e-6)
     c = jax.vmap(lambda p: sparse_cond(p, _true, _false, {"x": x[0], "y": y[0], "k": k[0]}, chunk))(pred)
-    np.testing.assert_allclose(np.asarray(c["a"]), _reference(pred, np.broadcast_to(x[0], x.shape),
-                                                              np.broadcast_to(y[0], y.shape), k)[0], rtol=1e-6, atol=1e-6)
+    same = lambda v: np.broadcast_to(v[0], v.shape)
+    np.testing.assert_allclose(np.asarray(c["a"]), _reference(pred, same(x), same(y), k)[0], rtol=1e-6, atol=1e-6)
 
 
 def test_sparse_cond_runs_the_true_branch_only_on_rows_that_take_it():
