@@ -261,14 +261,15 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
         return _mark(ncell, shape, cells[..., 0], cells[..., 1], mask & valid[..., None])
 
     def packed(o):
-        g0, g1, valid, counts = o
-        st = _dfloor(g0, jnp.sign(g1 - g0)).astype(jnp.int32)
-        ends = jnp.stack([st, jnp.floor(g1).astype(jnp.int32)], -2)                            # [h, w, 2, 2]
+        g0, g1, valid, counts, end = o
+        st = _dfloor(g0, jnp.sign(g1 - g0)).astype(jnp.int32)            # the start cell (segment_cells' entry 0)
+        ends = jnp.stack([st, end], -2)                                                       # [h, w, 2, 2]
         cx, cy, mask = packed_crossing_cells(g0.reshape(-1, 2), g1.reshape(-1, 2), counts.reshape(-1, 2),
                                              budget, slots)
+        # two scatters, not one over a concatenation of their indices: that was ~3x slower on XLA's CPU
         return _mark(ncell, shape, ends[..., 0], ends[..., 1], valid[..., None]) | _mark(ncell, shape, cx, cy, mask)
 
-    seen = sparse_cond(exact, lambda o: every_slot(o[:3]), packed, (g0, g1, valid, counts))
+    seen = sparse_cond(exact, lambda o: every_slot(o[:3]), packed, (g0, g1, valid, counts, end))
     lin_end = end[..., 0] * shape[1] + end[..., 1]
     hit = jnp.zeros(ncell, bool).at[jnp.where(explored, lin_end, ncell).ravel()].set(True, mode="drop")
     upd = jnp.where(hit, EXPLORED, jnp.where(seen, OBSERVED, UNKNOWN)).astype(jnp.int8).reshape(shape)
