@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import geometry
+from .. import geometry, xla
 from ..types import DepthFrame, Detections
 from .params import MemoryConfig, MemoryParams
 
@@ -359,14 +359,31 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     fv = frame_voxels(omap.voxels, jnp.where(fvalid & inside, vkeys, EMPTY_KEY))
     n_free = omap.voxels.keys.shape[0] - omap.voxels.occupied.sum()
 
+    def fuse_one(ops):
+        carry, det, k, pts, fvalid, n_free, t, params = ops
+        return _fuse_one(*carry, det, pts, fvalid, n_free, t, k, params, config)
+
+    def skip(ops):
+        return ops[0], jnp.int32(-1)
+
     def body(carry, xs):
         det, k = xs
-        return _fuse_one(*carry, det, pts, fvalid, n_free, t, k, params, config)
+        ops = (carry, det, k, pts, fvalid, n_free, t, params)
+        if not xla.on_cpu():
+            return fuse_one(ops)
+        # Most detection slots are padding (16 of 64 valid on 8 house frames), and a detection that cannot
+        # be used changes nothing, so on the CPU only the rows whose detection may be usable fuse it (the
+        # map's voxels stay out of the operands: a detection reads the frame's table `fv` alone). Batched
+        # on an accelerator every row runs every slot, as before (a pass per few rows: unmeasured there).
+        mask, category, _, _, valid = det
+        may = (valid & ((mask.reshape(-1) & fvalid).sum() >= params.min_detection_points)
+               & (category >= 0) & (category < config.num_categories))
+        return xla.sparse_cond(may, fuse_one, skip, ops)
 
     xs = ((detections.mask, detections.category.astype(jnp.int32), detections.embedding,
            detections.attributes, detections.valid), keys)
-    (omap, fv), assigned = jax.lax.scan(body, (omap, fv), xs)
-    return omap.replace(voxels=write_back(omap.voxels, fv, config.merge_by_scatter)), assigned
+    (objects, fv), assigned = jax.lax.scan(body, (omap.replace(voxels=None), fv), xs)
+    return objects.replace(voxels=write_back(omap.voxels, fv, config.merge_by_scatter)), assigned
 
 
 @jax.named_scope("remove")

@@ -122,6 +122,38 @@ def test_fusion_matches_reference_over_a_sequence(seed, mode):
     assert most >= 2                                             # the sequence built several instances
 
 
+def test_batched_fusion_equals_row_by_row():
+    """vmapped, a row fuses only the detections it may use (xla.sparse_cond on the CPU): each row's map is
+    the one it gets alone, bit for bit, in a batch mixing usable, padding, unknown-category and too-small
+    detections and a row with no detection at all."""
+    rng = np.random.default_rng(11)
+    lo, hi = _boxes(rng)
+    rows = []
+    for r in range(4):
+        m = instances.init(CFG)
+        for t in range(2):
+            frame, dets = _frame_and_dets(rng, lo, hi, np.ones(4, bool))
+            if t == 1 and r == 2:
+                dets = dets.replace(valid=jnp.zeros(4, bool))                     # nothing to fuse
+            if t == 1 and r == 3:                                                # a 2-pixel detection
+                dets = dets.replace(mask=dets.mask.at[0].set(False).at[0, 12, 10:12].set(True))
+            key = jax.random.PRNGKey(10 * r + t)
+            if t == 0:
+                m, _ = _fuse(m, dets, frame, t, key, PARAMS, CFG)
+        rows.append((m, dets, frame, key))
+    stack = lambda i: jax.tree.map(lambda *x: jnp.stack(x), *[row[i] for row in rows])
+    batched = jax.jit(jax.vmap(lambda m, d, f, k: instances.fuse(m, d, f, 1, k, PARAMS, CFG)))
+    got_map, got_assigned = batched(stack(0), stack(1), stack(2), stack(3))
+    assigned = []
+    for i, (m, dets, frame, key) in enumerate(rows):
+        want_map, want = _fuse(m, dets, frame, 1, key, PARAMS, CFG)
+        assigned += np.asarray(want).tolist()
+        np.testing.assert_array_equal(np.asarray(got_assigned[i]), np.asarray(want))
+        for g, w in zip(jax.tree.leaves(jax.tree.map(lambda x: x[i], got_map)), jax.tree.leaves(want_map)):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    assert -1 in assigned and max(assigned) >= 0                     # both kinds of slot were in the batch
+
+
 def test_reservoir_is_uniform():
     """Every streamed position is kept with probability P / n, whatever the batch it came in."""
     p, n, batch, trials = 8, 64, 16, 400
