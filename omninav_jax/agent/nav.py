@@ -119,11 +119,16 @@ def box_distance(xy: Float[Array, "... 2"], lo: Float[Array, "2"], hi: Float[Arr
     return jnp.sqrt(jnp.sum(d * d, -1))
 
 
-def approach_cell(dist: Float[Array, "gx gy"], centres: Float[Array, "gx gy 2"], lo: Float[Array, "2"],
-                  hi: Float[Array, "2"], radius):
+def approach_cell(dist: Float[Array, "gx gy"], xs: Float[Array, "gx"], ys: Float[Array, "gy"],
+                  lo: Float[Array, "2"], hi: Float[Array, "2"], radius):
     """The reachable cell (finite dist) within `radius` of the box [lo, hi] nearest the robot along the
-    grid. Returns (cell [2], found)."""
-    near = box_distance(centres, lo, hi) <= radius
+    grid; xs, ys: the cells' centre coordinates per row and column (`progress_map.cell_axes`).
+    Returns (cell [2], found)."""
+    # box_distance of every centre, from its per-axis parts (the same floats: a [gx, gy, 2] array of
+    # centres cost ~0.7 ms per agent step on the CPU, a trailing axis of 2 being slow there).
+    dx = jnp.maximum(jnp.maximum(lo[0] - xs, xs - hi[0]), 0.0)
+    dy = jnp.maximum(jnp.maximum(lo[1] - ys, ys - hi[1]), 0.0)
+    near = jnp.sqrt((dx * dx)[:, None] + (dy * dy)[None, :]) <= radius
     d = jnp.where(near, dist, jnp.inf)
     idx = jnp.argmin(d)
     gy = dist.shape[1]

@@ -237,7 +237,7 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     origin = jnp.asarray(mc.world_origin[:2], jnp.float32)
     cs = mc.cell_size
     shape = mc.grid_shape
-    centres = progress_map.cell_centres(mc)
+    xs, ys = progress_map.cell_axes(mc)
 
     # ---- maps and the geodesic field from the robot
     occ, trav, rc, plan = planning(pm, base, params, config)
@@ -293,7 +293,7 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     mode = jnp.where(reject, EXPLORE, mode)
 
     # ---- motion: a waypoint on the grid path to the goal cell
-    app, app_ok = nav.approach_cell(dist, centres, lo, hi, pn.stop_dist - 0.5 * cs)
+    app, app_ok = nav.approach_cell(dist, xs, ys, lo, hi, pn.stop_dist - 0.5 * cs)
     to_cand = (mode == APPROACH) & app_ok
     goal = jnp.where(to_cand, app, fcell)
     has_goal = to_cand | ~exhausted

@@ -306,12 +306,19 @@ def frontier(pm: ProgressMap, params: MemoryParams) -> Bool[Array, "gx gy"]:
     return traversable(pm, params) & (pm.state == OBSERVED) & nb
 
 
+def cell_axes(config: MemoryConfig) -> tuple[Float[Array, "gx"], Float[Array, "gy"]]:
+    """World x of every grid row's cell centres and world y of every column's (m): the grid is separable,
+    so a per-cell quantity of x and y alone can be built from these (gx + gy values, not gx * gy * 2)."""
+    gx, gy = config.grid_shape
+    ox, oy = config.world_origin[:2]
+    return ((jnp.arange(gx, dtype=jnp.float32) + 0.5) * config.cell_size + jnp.float32(ox),
+            (jnp.arange(gy, dtype=jnp.float32) + 0.5) * config.cell_size + jnp.float32(oy))
+
+
 def cell_centres(config: MemoryConfig) -> Float[Array, "gx gy 2"]:
     """World (x, y) of every cell centre (m)."""
-    gx, gy = config.grid_shape
-    ix, iy = jnp.meshgrid(jnp.arange(gx, dtype=jnp.float32), jnp.arange(gy, dtype=jnp.float32), indexing="ij")
-    origin = jnp.asarray(config.world_origin[:2], jnp.float32)
-    return jnp.stack([ix + 0.5, iy + 0.5], -1) * config.cell_size + origin
+    xs, ys = cell_axes(config)
+    return jnp.stack(jnp.meshgrid(xs, ys, indexing="ij"), -1)
 
 
 def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array, "r"],

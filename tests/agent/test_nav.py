@@ -76,12 +76,25 @@ def test_approach_cell_is_the_reachable_cell_near_the_box_closest_to_the_robot()
     dist[:, :10] = np.arange(gx)[:, None] * 0.1 + np.arange(10)[None, :] * 0.1   # a made-up field
     centres = np.stack(np.meshgrid(np.arange(gx) * 0.1 + 0.05, np.arange(gy) * 0.1 + 0.05, indexing="ij"), -1)
     lo, hi = np.array([1.0, 1.2]), np.array([1.4, 1.6])
-    cell, found = nav.approach_cell(jnp.asarray(dist), jnp.asarray(centres), jnp.asarray(lo), jnp.asarray(hi), 0.3)
+    xs = ys = jnp.asarray(centres[:, 0, 0])
+    cell, found = nav.approach_cell(jnp.asarray(dist), xs, ys, jnp.asarray(lo), jnp.asarray(hi), 0.3)
     near = np.asarray(nav.box_distance(jnp.asarray(centres), jnp.asarray(lo), jnp.asarray(hi))) <= 0.3
     d = np.where(near, dist, np.inf)
     assert bool(found) and tuple(np.asarray(cell)) == np.unravel_index(np.argmin(d), d.shape)
-    _, found = nav.approach_cell(jnp.asarray(dist), jnp.asarray(centres), jnp.asarray(lo + 0.9), jnp.asarray(hi + 0.9), 0.1)
+    _, found = nav.approach_cell(jnp.asarray(dist), xs, ys, jnp.asarray(lo + 0.9), jnp.asarray(hi + 0.9), 0.1)
     assert not bool(found)
+    rng = np.random.default_rng(0)                       # random fields and boxes against the plain definition
+    for _ in range(20):
+        dist = np.where(rng.random((gx, gy)) < 0.7, rng.random((gx, gy)), np.inf).astype(np.float32)
+        lo = rng.uniform(0.0, 1.8, 2)
+        hi = lo + rng.uniform(0.0, 0.5, 2)
+        r = rng.uniform(0.05, 0.6)
+        d = np.where(np.sqrt((np.maximum(np.maximum(lo - centres, centres - hi), 0) ** 2).sum(-1)) <= r, dist, np.inf)
+        cell, found = nav.approach_cell(jnp.asarray(dist), xs, ys, jnp.asarray(lo, jnp.float32),
+                                        jnp.asarray(hi, jnp.float32), r)
+        assert bool(found) == bool(np.isfinite(d).any())
+        if found:
+            assert d[tuple(np.asarray(cell))] == d.min()
 
 
 @settings(max_examples=30, deadline=None)
@@ -91,7 +104,7 @@ def test_drive_turns_towards_the_point_and_never_exceeds_limits(yaw, x, y):
     vx, wz = nav.drive(jnp.array([0.0, 0.0, yaw]), jnp.array([x, y]), 0.5, 1.0, 2.0)
     err = float(nav.wrap(math.atan2(y, x) - yaw))
     assert 0.0 <= float(vx) <= 0.5 + 1e-6 and abs(float(wz)) <= 1.0 + 1e-6
-    if abs(err) > 1e-3:
+    if 1e-3 < abs(err) < math.pi - 1e-3:      # straight behind (|err| = pi) either turn is right
         assert np.sign(float(wz)) == np.sign(err)
     if abs(err) >= math.pi / 3:
         assert float(vx) == 0.0
