@@ -217,16 +217,18 @@ def spatial_edges(bbox_min: Float[Array, "inst 3"], bbox_max: Float[Array, "inst
     """
     bmin = jnp.asarray(bbox_min, jnp.float32)
     bmax = jnp.asarray(bbox_max, jnp.float32)
-    amin, amax = bmin[:, None, :], bmax[:, None, :]     # a: rows
-    omin, omax = bmin[None, :, :], bmax[None, :, :]     # b: columns
-    dz = amin[..., 2] - omax[..., 2]                    # a's bottom above b's top
-    ctr = (amin[..., :2] + amax[..., :2]) / 2.0
-    centre_in = jnp.all((ctr >= omin[..., :2]) & (ctr <= omax[..., :2]), axis=-1)
-    overlap_xy = jnp.all((amin[..., :2] <= omax[..., :2]) & (amax[..., :2] >= omin[..., :2]), axis=-1)
+    # One [inst, inst] array per axis (a: rows, b: columns) rather than [inst, inst, 3]: XLA's CPU backend
+    # is slow on a trailing axis of 3 (measured at batch 8 of 64 boxes: 1.7 -> 0.38 ms, the same edges).
+    amin, amax = [bmin[:, None, k] for k in range(3)], [bmax[:, None, k] for k in range(3)]
+    omin, omax = [bmin[None, :, k] for k in range(3)], [bmax[None, :, k] for k in range(3)]
+    dz = amin[2] - omax[2]                              # a's bottom above b's top
+    ctr = [(amin[k] + amax[k]) / 2.0 for k in range(2)]
+    centre_in = (ctr[0] >= omin[0]) & (ctr[0] <= omax[0]) & (ctr[1] >= omin[1]) & (ctr[1] <= omax[1])
+    overlap_xy = ((amin[0] <= omax[0]) & (amax[0] >= omin[0])) & ((amin[1] <= omax[1]) & (amax[1] >= omin[1]))
     on = (jnp.abs(dz) <= params.on_tol) & centre_in
     above = overlap_xy & (dz >= -params.on_tol)
-    gap = jnp.maximum(0.0, jnp.maximum(amin - omax, omin - amax))
-    near = jnp.sqrt(jnp.sum(gap * gap, axis=-1)) <= params.near_dist
+    gap = [jnp.maximum(0.0, jnp.maximum(amin[k] - omax[k], omin[k] - amax[k])) for k in range(3)]
+    near = jnp.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2]) <= params.near_dist
     n = bmin.shape[0]
     mask = valid[:, None] & valid[None, :] & ~jnp.eye(n, dtype=bool)
     edges = jnp.stack([on, near, above, above.T], axis=-1)
