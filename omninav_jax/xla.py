@@ -1,5 +1,5 @@
-"""How XLA compiles and batches our kernels: a backend-specific fusion barrier, and a conditional whose
-costly branch stays sparse under vmap."""
+"""How XLA compiles and batches our kernels: a backend-specific fusion barrier, a conditional whose
+costly branch stays sparse under vmap, and a loop range that stays one range under vmap."""
 from __future__ import annotations
 
 import jax
@@ -82,3 +82,27 @@ def sparse_cond(pred, true_fn, false_fn, operands, chunk: int | None = None):
         return out, jax.tree.map(lambda _: True, out)
 
     return f(pred, operands)
+
+
+def batch_span(lo, hi):
+    """A loop range [lo, hi] (int scalars) that stays one range under `vmap`: unbatched it is (lo, hi);
+    batched, the smallest range holding every row's, (min lo, max hi) over the batch, unbatched.
+
+    A `fori_loop` whose bounds differ per row becomes, batched, a while loop that selects its whole carry
+    every iteration (rows past their own end keep their values); with one range it stays a plain loop
+    that updates its carry in place. For a loop whose iterations outside a row's own range leave that
+    row unchanged (the geodesic sweeps over rows holding no traversable cell), the union range gives every
+    row its own result. Nested vmaps take the union over every batched axis. On a sharded batch the min /
+    max are one all-reduce of two integers."""
+    @custom_vmap
+    def f(lo, hi):
+        return lo, hi
+
+    @f.def_vmap
+    def rule(axis_size, in_batched, lo, hi):
+        lo_b, hi_b = in_batched
+        lo = jax.numpy.min(lo) if lo_b else lo
+        hi = jax.numpy.max(hi) if hi_b else hi
+        return f(lo, hi), (False, False)        # f again: an outer vmap takes the union over its axis too
+
+    return f(lo, hi)

@@ -1,7 +1,7 @@
 """`xla.cpu_fusion_barrier`: values pass through unchanged (jit, vmap, grad), and on the CPU backend the
 compiled program has two fusions where it would have one. `xla.sparse_cond`: every row gets its branch
 (against a row-by-row reference), the true branch runs only on the rows that take it, and a sharded batch
-keeps each row on its device."""
+keeps each row on its device. `xla.batch_span`: the union range over the batch, one loop."""
 import json
 import os
 import subprocess
@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from omninav_jax.xla import cpu_fusion_barrier, sparse_cond
+from omninav_jax.xla import batch_span, cpu_fusion_barrier, sparse_cond
 
 
 def test_values_pass_through_jit_vmap_and_grad():
@@ -142,3 +142,40 @@ def test_sparse_cond_keeps_rows_on_their_device_when_the_batch_is_sharded():
     assert res["devices"] == 4 and res["err"] == 0.0
     # no row's operands are gathered from another device (only the loop bound is all-reduced)
     assert res["collectives"] == [], res
+
+
+# --- batch_span ------------------------------------------------------------------------------------
+
+@settings(max_examples=20)
+@given(st.lists(st.tuples(st.integers(0, 9), st.integers(0, 9)), min_size=1, max_size=6))
+def test_batch_span_is_the_union_range_and_keeps_each_rows_loop_result(ranges):
+    lo = jnp.asarray([min(a, b) for a, b in ranges], jnp.int32)
+    hi = jnp.asarray([max(a, b) for a, b in ranges], jnp.int32)
+    a, b = jax.jit(jax.vmap(batch_span))(lo, hi)
+    assert np.all(np.asarray(a) == int(lo.min())) and np.all(np.asarray(b) == int(hi.max()))
+    assert tuple(map(int, batch_span(lo[0], hi[0]))) == (int(lo[0]), int(hi[0]))       # unbatched: as given
+    # nested vmap: the union over both axes
+    a2, b2 = jax.vmap(jax.vmap(batch_span))(jnp.stack([lo, lo + 3]), jnp.stack([hi, hi + 3]))
+    assert np.all(np.asarray(a2) == int(lo.min())) and np.all(np.asarray(b2) == int(hi.max()) + 3)
+
+    # a loop over the union range whose steps outside a row's own range leave it unchanged
+    def row_sum(l, h):
+        s, e = batch_span(l, h)
+        return jax.lax.fori_loop(s, e + 1, lambda i, acc: acc + jnp.where((i >= l) & (i <= h), i * i, 0), 0)
+
+    got = jax.jit(jax.vmap(row_sum))(lo, hi)
+    want = [sum(i * i for i in range(int(l), int(h) + 1)) for l, h in zip(lo, hi)]
+    assert np.asarray(got).tolist() == want
+
+
+def test_a_loop_over_a_batch_span_keeps_an_unbatched_trip_count():
+    """The point of batch_span: batched, the loop's bounds stay unbatched, so its predicate is a scalar
+    (a loop over per-row bounds would carry a batched predicate and select its carry every iteration)."""
+    def row(l, h, x):
+        s, e = batch_span(l, h)
+        return jax.lax.fori_loop(s, e, lambda i, v: v.at[i].add(1.0), x)
+
+    jaxpr = jax.make_jaxpr(jax.vmap(row))(jnp.zeros(3, jnp.int32), jnp.full(3, 2, jnp.int32), jnp.zeros((3, 4)))
+    loops = [e for e in jaxpr.eqns if e.primitive.name == "while"]
+    assert len(loops) == 1
+    assert loops[0].params["cond_jaxpr"].out_avals[0].shape == ()

@@ -24,21 +24,23 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Int
 
+from .. import xla
+
 _SQRT2 = math.sqrt(2.0)
 _TOL = 1e-4
 _INF = float("inf")
 
 
-def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed):
-    """One sweep over rows, in place: for i in order (step +1: 1..h-1, step -1: h-2..0), relax row i from
-    row i - step: d[i, j] <- min(d[i, j], d[i-step, j] + c_from, d[i-step, j-1] + c_diag_lo,
+def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi):
+    """One sweep over rows lo..hi, in place: for i in order (step +1: lo+1..hi, step -1: hi-1..lo), relax
+    row i from row i - step: d[i, j] <- min(d[i, j], d[i-step, j] + c_from, d[i-step, j-1] + c_diag_lo,
     d[i-step, j+1] + c_diag_hi) (costs inf where a move is forbidden). A cell is written only when it
-    improves by more than _TOL; `changed` accumulates whether any did."""
-    h = d.shape[0]
+    improves by more than _TOL; `changed` accumulates whether any did. Rows outside [lo, hi] must hold no
+    traversable cell (every move into them forbidden), so skipping them changes nothing."""
 
     def body(k, s):
         d, ch = s
-        i = k if step > 0 else h - 1 - k
+        i = k if step > 0 else lo + hi - k
         prev = jax.lax.dynamic_index_in_dim(d, i - step, 0, keepdims=False)
         old = jax.lax.dynamic_index_in_dim(d, i, 0, keepdims=False)
         pp = jnp.pad(prev, 1, constant_values=_INF)
@@ -49,7 +51,7 @@ def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed):
         better = cand < old - _TOL
         return jax.lax.dynamic_update_index_in_dim(d, jnp.where(better, cand, old), i, 0), ch | jnp.any(better)
 
-    return jax.lax.fori_loop(1, h, body, (d, changed))
+    return jax.lax.fori_loop(lo + 1, hi + 1, body, (d, changed))
 
 
 def move_costs(traversable: Bool[Array, "gx gy"]):
@@ -89,29 +91,34 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     # to the end of the left sweep: two transposes per cycle instead of four.
     mt = {k: v.T for k, v in m.items()}
     square = h == w
+    # Sweep only the rows / columns spanning the traversable cells (and the source): nothing outside is
+    # reachable. Batched, the span is the union over the batch (xla.batch_span), so each sweep stays one
+    # in-place loop; the house fills ~half of the default 20 m grid's rows and columns.
+    occ = trav | is_src
+    def span(any_):
+        n = any_.shape[0]
+        return jnp.argmax(any_).astype(jnp.int32), (n - 1 - jnp.argmax(any_[::-1])).astype(jnp.int32)
+    r_lo, r_hi = xla.batch_span(*span(jnp.any(occ, 1)))
+    c_lo, c_hi = xla.batch_span(*span(jnp.any(occ, 0)))
 
-    plan = [((m["-1,0"], m["-1,-1"], m["-1,1"]), +1, False, False),                    # down
-            ((m["1,0"], m["1,-1"], m["1,1"]), -1, False, square),                     # up
-            ((mt["0,-1"], mt["-1,-1"], mt["1,-1"]), +1, not square, not square),      # right
-            ((mt["0,1"], mt["-1,1"], mt["1,1"]), -1, not square, True)]               # left
+    plan = [((m["-1,0"], m["-1,-1"], m["-1,1"]), +1, False, False, (r_lo, r_hi)),                 # down
+            ((m["1,0"], m["1,-1"], m["1,1"]), -1, False, square, (r_lo, r_hi)),                  # up
+            ((mt["0,-1"], mt["-1,-1"], mt["1,-1"]), +1, not square, not square, (c_lo, c_hi)),   # right
+            ((mt["0,1"], mt["-1,1"], mt["1,1"]), -1, not square, True, (c_lo, c_hi))]            # left
 
     # A sweep is idempotent, so once the three sweeps after the last change changed nothing, every
     # direction is at its fixed point. `idle` counts sweeps since the last change; the start counts as
-    # a change (idle = -1), so all four directions run at least once. Unbatched, `lax.cond` skips the
-    # sweeps of the last cycle once idle reaches 3 (a skipped sweep still keeps the layout); under vmap
-    # the cond becomes a select, and a cycle is simply four sweeps (no `lax.switch` over a batched
-    # index, which would run all four sweeps every step).
+    # a change (idle = -1), so all four directions run at least once. Once idle reaches 3 a sweep's range
+    # is empty (skipped; the layout is kept). Batched, the range is the union over the rows still
+    # sweeping: a row at its fixed point is swept unchanged. (No `lax.cond`: batched, it broadcasts the
+    # bounds it closes over, and a loop with per-row bounds selects its whole carry every iteration.)
     def body(s):
         d, idle, n = s
-        for costs, step, enter, leave in plan:
-            def run(d, costs=costs, step=step, enter=enter, leave=leave):
-                d, ch = _rows(d.T if enter else d, *costs, step, jnp.bool_(False))
-                return (d.T if leave else d), ch
-
-            def skip(d, enter=enter, leave=leave):
-                return (d.T if enter != leave else d), jnp.bool_(False)
-
-            d, ch = jax.lax.cond(idle < 3, run, skip, d)
+        for costs, step, enter, leave, (lo, hi) in plan:
+            on = idle < 3
+            a, b = xla.batch_span(jnp.where(on, lo, max(h, w)), jnp.where(on, hi, -1))
+            d, ch = _rows(d.T if enter else d, *costs, step, jnp.bool_(False), a, b)
+            d = d.T if leave else d
             idle = jnp.where(ch, 0, idle + 1)
         return d, idle, n + 1
 

@@ -63,6 +63,31 @@ def test_geodesic_square_grid_matches_dijkstra(seed):
     d = _check_geodesic(GEO_SQUARE, t, src)
 
 
+GEO_BATCH = jax.jit(jax.vmap(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes)))
+
+
+@given(SEEDS)
+def test_batched_geodesic_equals_each_row_alone(seed):
+    """Batched, the sweeps cover the union of the rows' traversable spans (xla.batch_span) and a row at its
+    fixed point is swept unchanged: every row still gets its own field, flag and pass count, also when
+    the rows are confined to different sub-boxes and one holds nothing but its source."""
+    rng = np.random.default_rng(seed)
+    grids, srcs = [], []
+    for k in range(4):
+        box = np.zeros((H, W), bool)
+        i0, j0 = rng.integers(0, H - 1), rng.integers(0, W - 1)
+        box[i0:i0 + rng.integers(1, H - i0 + 1), j0:j0 + rng.integers(1, W - j0 + 1)] = True
+        grids.append(random_grid(rng) & box & (k < 3))
+        srcs.append((int(rng.integers(i0, min(i0 + 3, H))), int(rng.integers(j0, min(j0 + 3, W)))))
+    d, conv, n = GEO_BATCH(jnp.asarray(np.stack(grids)), jnp.asarray(srcs, jnp.int32))
+    for k in range(4):
+        d1, c1, n1 = GEO(jnp.asarray(grids[k]), jnp.asarray(srcs[k], jnp.int32))
+        np.testing.assert_array_equal(np.asarray(d[k]), np.asarray(d1))
+        assert bool(conv[k]) == bool(c1) and int(n[k]) == int(n1)
+        _check_geodesic(GEO, grids[k], srcs[k])
+    assert np.isinf(np.asarray(d[3])).sum() == H * W - 1                 # only the source is reachable
+
+
 def test_geodesic_open_grid_and_corners():
     t = np.ones((H, W), bool)
     d = np.asarray(GEO(jnp.asarray(t), jnp.array([0, 0], jnp.int32))[0]) / CS
