@@ -388,7 +388,15 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
 
 @jax.named_scope("remove")
 def remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> ObjectMap:
-    """Global map consistency: drop dead instances from Γ_t and clear all their voxel entries."""
+    """Global map consistency: drop dead instances from Γ_t and clear all their voxel entries.
+
+    A map where nothing died is returned as it is (every stored voxel holds an entry, so there is nothing
+    to free); batched, only the rows where something died do the work (`xla.sparse_cond`): deaths are rare,
+    and the work is a pass over all V voxels and a sort of their keys."""
+    return xla.sparse_cond(jnp.any(died), lambda ops: _remove(*ops, config), lambda ops: ops[0], (omap, died))
+
+
+def _remove(omap: ObjectMap, died: Bool[Array, "n"], config: MemoryConfig) -> ObjectMap:
     vox = omap.voxels
     gone = (vox.ids >= 0) & died[jnp.clip(vox.ids, 0)]
     ids = jnp.where(gone, -1, vox.ids)

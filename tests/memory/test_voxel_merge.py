@@ -183,3 +183,24 @@ def test_remove_compacts_in_order(mode, seed, n_occ):
     np.testing.assert_array_equal(np.asarray(out.ids)[:n, 0], ids[survive])
     assert np.all(np.asarray(out.keys)[n:] == EMPTY_KEY) and np.all(np.asarray(out.ids)[n:] == -1)
     assert np.all(np.asarray(out.weight)[n:] == 0)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_batched_remove_equals_the_full_pass_row_by_row(mode):
+    """`remove` does its pass only where something died (xla.sparse_cond, batched): a batch mixing rows
+    with and without deaths gets, row by row, what the unconditional pass gives, and a row where nothing
+    died keeps its map as it was (every stored voxel holds an entry, so there is nothing to free)."""
+    rng = np.random.default_rng(3)
+    maps = [instances.init(CFG).replace(voxels=_map(rng, n)) for n in (10, 40, 0, 64)]
+    died = np.array([[1, 0, 0, 1, 0, 0], [0] * 6, [0, 1, 0, 0, 0, 0], [0] * 6], bool)
+    stack = jax.tree.map(lambda *x: jnp.stack(x), *maps)
+    got = jax.jit(jax.vmap(lambda om, d: instances.remove(om, d, CFGS[mode])))(stack, jnp.asarray(died))
+    full = jax.jit(lambda om, d: instances._remove(om, d, CFGS[mode]))
+    for i, om in enumerate(maps):
+        want = full(om, jnp.asarray(died[i]))
+        for g, w in zip(jax.tree.leaves(jax.tree.map(lambda x: x[i], got)), jax.tree.leaves(want)):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+        if not died[i].any():
+            for g, w in zip(jax.tree.leaves(want), jax.tree.leaves(om)):
+                np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    assert not np.array_equal(np.asarray(got.voxels.keys[0]), np.asarray(maps[0].voxels.keys))   # row 0 changed
