@@ -168,6 +168,27 @@ def _wandb_records(path):
     return out
 
 
+def test_a_processs_first_wandb_run_is_complete_on_return(tmp_path):
+    """The first run of a fresh process: `log_run` returns only once its transaction log is written.
+    wandb 0.31's finish() sometimes returned while the .wandb file held only its 7-byte header (a race:
+    seen once in CI and once in ~10 tries here), which `log_run`'s teardown now waits out."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (f"import sys; sys.path[:0] = {[str(Path(__file__).parent), str(Path(__file__).parents[1])]!r}\n"
+            "import test_report as tr\n"
+            "from omninav_jax.eval import logging as L, report\n"
+            "cfg = {'task': 'objectnav', 'name': 'on', 'wandb': {'mode': 'offline', 'project': 'p'}}\n"
+            "r = tr._objectnav()\n"
+            f"d = L.log_run(cfg, r, ['a', 'b'], report.tables(r, ['a', 'b'], cfg), {str(tmp_path)!r})\n"
+            "(f,) = d.glob('run-*.wandb')\n"
+            "print(sorted({rec.WhichOneof('record_type') for rec in tr._wandb_records(f)}))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    kinds = eval(out.strip().splitlines()[-1])
+    assert {"run", "summary", "history", "exit"} <= set(kinds), kinds
+
+
 def test_wandb_offline_run_holds_summary_and_table(tmp_path):
     import json
 
