@@ -315,12 +315,6 @@ def cell_axes(config: MemoryConfig) -> tuple[Float[Array, "gx"], Float[Array, "g
             (jnp.arange(gy, dtype=jnp.float32) + 0.5) * config.cell_size + jnp.float32(oy))
 
 
-def cell_centres(config: MemoryConfig) -> Float[Array, "gx gy 2"]:
-    """World (x, y) of every cell centre (m)."""
-    xs, ys = cell_axes(config)
-    return jnp.stack(jnp.meshgrid(xs, ys, indexing="ij"), -1)
-
-
 def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array, "r"],
                  inst_bbox_min: Float[Array, "n 3"], inst_bbox_max: Float[Array, "n 3"],
                  inst_region: Int[Array, "n"], inst_valid: Bool[Array, "n"],
@@ -344,7 +338,6 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
     k = min(config.max_footprint_cells, gx, gy)
     cs = config.cell_size
     origin = jnp.asarray(config.world_origin[:2], jnp.float32)
-    centres = cell_centres(config)
     rid = jnp.clip(inst_region, 0, num_r - 1)
     usable = inst_valid & (inst_region >= 0) & (inst_region < num_r) & region_valid[rid]
     # Cells whose square meets the open footprint: indices [floor(lo / c), ceil(hi / c)) per axis.
@@ -376,7 +369,8 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
     init = (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32))
     _, r_fp = jax.lax.fori_loop(0, inst_region.shape[0], footprint, init)
 
-    xs, ys = centres[..., 0], centres[..., 1]
+    xs, ys = cell_axes(config)
+    xs, ys = xs[:, None], ys[None, :]                    # broadcast to [gx, gy] where used
 
     # Step 2 over the valid regions only, in ascending index order (a loop over all R slots cost ~1 ns per
     # cell and slot, most of this function; few slots are in use). Under vmap the loop runs the batch's

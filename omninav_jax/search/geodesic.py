@@ -92,14 +92,15 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     mt = {k: v.T for k, v in m.items()}
     square = h == w
     # Sweep only the rows / columns spanning the traversable cells (and the source): nothing outside is
-    # reachable. Batched, the span is the union over the batch (xla.batch_span), so each sweep stays one
-    # in-place loop; the house fills ~half of the default 20 m grid's rows and columns.
+    # reachable. The house fills ~half of the default 20 m grid's rows and columns.
     occ = trav | is_src
+
     def span(any_):
         n = any_.shape[0]
         return jnp.argmax(any_).astype(jnp.int32), (n - 1 - jnp.argmax(any_[::-1])).astype(jnp.int32)
-    r_lo, r_hi = xla.batch_span(*span(jnp.any(occ, 1)))
-    c_lo, c_hi = xla.batch_span(*span(jnp.any(occ, 0)))
+
+    r_lo, r_hi = span(jnp.any(occ, 1))
+    c_lo, c_hi = span(jnp.any(occ, 0))
 
     plan = [((m["-1,0"], m["-1,-1"], m["-1,1"]), +1, False, False, (r_lo, r_hi)),                 # down
             ((m["1,0"], m["1,-1"], m["1,1"]), -1, False, square, (r_lo, r_hi)),                  # up
@@ -109,8 +110,9 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     # A sweep is idempotent, so once the three sweeps after the last change changed nothing, every
     # direction is at its fixed point. `idle` counts sweeps since the last change; the start counts as
     # a change (idle = -1), so all four directions run at least once. Once idle reaches 3 a sweep's range
-    # is empty (skipped; the layout is kept). Batched, the range is the union over the rows still
-    # sweeping: a row at its fixed point is swept unchanged. (No `lax.cond`: batched, it broadcasts the
+    # is empty (skipped; the layout is kept). Batched, the range is the union of the spans of the rows
+    # still sweeping (xla.batch_span), so each sweep stays one in-place loop; a row at its fixed point is
+    # swept unchanged. (No `lax.cond`: batched, it broadcasts the
     # bounds it closes over, and a loop with per-row bounds selects its whole carry every iteration.)
     def body(s):
         d, idle, n = s
