@@ -30,6 +30,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from . import robot
+from . import unrolled as U
 
 FORMAT_VERSION = 2
 
@@ -132,69 +133,88 @@ def orientation_set(n: int) -> np.ndarray:
 
 # --- IK ---------------------------------------------------------------------------------------------
 
-def rotation_error(r_goal: Float[Array, "3 3"], r: Float[Array, "3 3"]) -> Float[Array, ""]:
-    """Geodesic angle between two rotations (rad)."""
-    c = (jnp.trace(r_goal @ r.T) - 1.0) / 2.0
-    return jnp.arccos(jnp.clip(c, -1.0, 1.0))
-
-
 def _spd_solve(a, b):
-    """Solve a x = b for a small symmetric positive-definite a by an unrolled Cholesky factorisation:
-    under vmap these are elementwise ops over the batch, which XLA fuses (faster on CPU than a batched
-    LAPACK solve; a + λ²I is SPD for λ > 0)."""
-    n = a.shape[-1]
+    """Solve a x = b for a small symmetric positive-definite a (nested lists of same-shaped arrays) by an
+    unrolled Cholesky factorisation: elementwise over the batch, which XLA fuses (faster on CPU than a
+    batched LAPACK solve; a + λ²I is SPD for λ > 0). Returns x as a list."""
+    n = len(b)
     L = [[None] * n for _ in range(n)]
     for j in range(n):
-        d = a[j, j] - sum(L[j][k] * L[j][k] for k in range(j))
+        d = a[j][j] - sum(L[j][k] * L[j][k] for k in range(j))
         L[j][j] = jnp.sqrt(jnp.maximum(d, 1e-20))
         for i in range(j + 1, n):
-            L[i][j] = (a[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+            L[i][j] = (a[i][j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
     y = [None] * n
     for i in range(n):
         y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
     x = [None] * n
     for i in reversed(range(n)):
         x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
-    return jnp.stack(x)
+    return x
 
 
 _FLIP = np.diag([1.0, -1.0, -1.0]).astype(np.float32)     # 180° about the approach (EE x) axis
 
 
-def _ik_one(chain, p_goal, r_goal, q0, iters, damping, rot_weight, max_step, symmetric):
-    lo, hi = chain.lower, chain.upper
-    r_flip = r_goal @ _FLIP
+def _rot_err(r_goal, r, symmetric):
+    """Geodesic angle between r_goal and r (nested lists); `symmetric`: the smaller one to r_goal and to
+    its half turn about the approach axis (r_goal·diag(1, −1, −1))."""
+    t0 = add_cols(r_goal, r, (0,))
+    t12 = add_cols(r_goal, r, (1, 2))
+    tr = jnp.where(symmetric, t0 + jnp.abs(t12), t0 + t12)
+    return jnp.arccos(jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0))
 
-    def step(_, q):
-        pos, _, axes, p, r = robot.fk(chain, q)
-        jp = jnp.cross(axes, p[None, :] - pos[1:]).T           # [3, 6]
-        jr = axes.T
-        e_p = p_goal - p
-        # 0.5 Σ r_i × r*_i = sin(θ)·axis: a smooth rotation error whose DLS step turns r toward r*. A
-        # parallel gripper is symmetric under a half turn about its approach axis: aim at the nearer twin.
-        rg = jnp.where(symmetric & (jnp.trace(r_flip @ r.T) > jnp.trace(r_goal @ r.T)), r_flip, r_goal)
-        e_r = 0.5 * jnp.sum(jnp.cross(r.T, rg.T), axis=0)
-        J = jnp.concatenate([jp, rot_weight * jr], 0)
-        e = jnp.concatenate([e_p, rot_weight * e_r])
-        a = J @ J.T + (damping ** 2) * jnp.eye(6)
-        dq = J.T @ _spd_solve(a, e)
-        dq = dq * jnp.minimum(1.0, max_step / (jnp.max(jnp.abs(dq)) + 1e-12))
-        return jnp.clip(q + dq, lo, hi)
 
-    q = jax.lax.fori_loop(0, iters, step, q0)
-    p, r = robot.ee_pose(chain, q)
-    rot_err = rotation_error(r_goal, r)
-    rot_err = jnp.where(symmetric, jnp.minimum(rot_err, rotation_error(r_flip, r)), rot_err)
-    return q, jnp.linalg.norm(p - p_goal), rot_err
+def add_cols(a, b, cols):
+    """Σ_i Σ_{j ∈ cols} a_ij b_ij: the columns' part of tr(a bᵀ)."""
+    return U.add(*(U.mul(a[i][j], b[i][j]) for i in range(3) for j in cols))
+
+
+def _ik_lists(chain, p_goal, r_goal, qs, iters, damping, rot_weight, max_step, symmetric):
+    """DLS IK on per-joint arrays (lists of same-shaped arrays, `unrolled`); returns (qs, pos_err, rot_err)."""
+    lo, hi = U.const(chain.lower), U.const(chain.upper)
+
+    def step(_, qs):
+        pos, _, axes, p, r = robot.fk_lists(chain, list(qs))
+        jp = [U.cross(axes[i], U.vsub(p, pos[i + 1])) for i in range(6)]       # column i: a_i × (p − o_i)
+        e_p = U.vsub(p_goal, p)
+        # 0.5 Σ_k r_k × r*_k = sin(θ)·axis (r_k the columns): a smooth rotation error whose DLS step
+        # turns r toward r*. A parallel gripper is symmetric under a half turn about its approach axis
+        # (r*·diag(1, −1, −1)): aim at the nearer twin, the one with the larger tr(r* rᵀ).
+        sign = jnp.where(symmetric & (add_cols(r_goal, r, (1, 2)) < 0.0), -1.0, 1.0)
+        c = [U.cross(U.col(r, k), U.col(r_goal, k)) for k in range(3)]
+        e_r = [0.5 * (c[0][i] + sign * (c[1][i] + c[2][i])) for i in range(3)]
+        J = [[jp[i][a] for i in range(6)] for a in range(3)] + \
+            [[rot_weight * axes[i][a] for i in range(6)] for a in range(3)]     # rows of the 6x6 Jacobian
+        e = e_p + [rot_weight * x for x in e_r]
+        A = [[None] * 6 for _ in range(6)]
+        for a in range(6):
+            for b in range(a, 6):
+                A[a][b] = A[b][a] = U.add(U.dot(J[a], J[b]), damping ** 2 if a == b else 0.0)
+        x = _spd_solve(A, e)
+        dq = [U.dot([J[a][i] for a in range(6)], x) for i in range(6)]
+        m = functools.reduce(jnp.maximum, [jnp.abs(d) for d in dq])
+        k = jnp.minimum(1.0, max_step / (m + 1e-12))
+        return tuple(jnp.clip(qs[i] + dq[i] * k, lo[i], hi[i]) for i in range(6))
+
+    qs = jax.lax.fori_loop(0, iters, step, tuple(qs))
+    _, _, _, p, r = robot.fk_lists(chain, list(qs))
+    pe = jnp.sqrt(U.dot(U.vsub(p, p_goal), U.vsub(p, p_goal)))
+    return qs, pe, _rot_err(r_goal, r, symmetric)
 
 
 def solve_ik(chain: robot.ArmChain, p_goal: Float[Array, "n 3"], r_goal: Float[Array, "n 3 3"],
              q0: Float[Array, "n 6"], iters: int, damping=0.005, rot_weight=0.3, max_step=1.0, symmetric=False):
     """Batched damped least squares (Jᵀ(JJᵀ + λ²I)⁻¹e) with joint-limit projection and a step clamp.
     Returns (q, pos_err, rot_err) per problem. `symmetric`: the goal rotation and its half turn about
-    the approach axis are equivalent (a parallel gripper). `iters` is static; the rest may be traced."""
-    f = lambda p, r, q: _ik_one(chain, p, r, q, iters, damping, rot_weight, max_step, jnp.asarray(symmetric))
-    return jax.vmap(f)(p_goal, r_goal, q0)
+    the approach axis are equivalent (a parallel gripper). `iters` is static; the rest may be traced.
+    Leading axes of the inputs are batch axes (one problem: p_goal [3], r_goal [3, 3], q0 [6])."""
+    p_goal, r_goal, q0 = jnp.asarray(p_goal), jnp.asarray(r_goal), jnp.asarray(q0)
+    pg = [p_goal[..., a] for a in range(3)]
+    rg = [[r_goal[..., a, b] for b in range(3)] for a in range(3)]
+    qs, pe, re_ = _ik_lists(chain, pg, rg, [q0[..., i] for i in range(6)], iters, damping, rot_weight, max_step,
+                            jnp.asarray(symmetric))
+    return jnp.stack(qs, -1), pe, re_
 
 
 def seed_configs(chain: robot.ArmChain, key, p_goal: Float[Array, "n 3"], k: Array) -> Float[Array, "n 6"]:

@@ -22,6 +22,8 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
+from . import unrolled as U
+
 MODEL_PATH = Path(__file__).resolve().parents[1] / "sim" / "assets" / "go2_x5.xml"
 ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
@@ -160,33 +162,43 @@ class ArmChain:
                    box_names=tuple(box_names))
 
 
-def _axis_angle(axis, angle):
-    """Rodrigues' rotation about a unit axis."""
-    k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
-
-
-def fk(chain: ArmChain, q: Float[Array, "6"]):
-    """Link frames in the base frame. Returns (pos [7, 3], rot [7, 3, 3]) for links 0..6 (0 = base),
-    the joint axes in the base frame [6, 3], and the end-effector pose (pos [3], rot [3, 3])."""
-    pos, rot = [jnp.zeros(3)], [jnp.eye(3)]
-    axes = []
+def fk_lists(chain: ArmChain, qs):
+    """`fk` on per-joint arrays: qs is a list of 6 arrays of one batch shape. Returns (pos, rot, axes,
+    ee_p, ee_r) as nested lists (`unrolled`): pos / rot of links 0..6, the 6 joint axes, the EE pose.
+    Everything is elementwise over the batch (the IK loop's form)."""
+    off_p, off_r, ax = U.const(chain.offset_pos), U.const(chain.offset_rot), U.const(chain.axis)
+    pos, rot, axes = [[0.0, 0.0, 0.0]], [U.IDENTITY], []
     for i in range(6):
-        p = pos[-1] + rot[-1] @ chain.offset_pos[i]
-        r = rot[-1] @ chain.offset_rot[i]
-        axes.append(r @ chain.axis[i])
-        r = r @ _axis_angle(chain.axis[i], q[i])
-        pos.append(p)
-        rot.append(r)
-    ee_p = pos[-1] + rot[-1] @ chain.ee_pos
-    ee_r = rot[-1] @ chain.ee_rot
-    return jnp.stack(pos), jnp.stack(rot), jnp.stack(axes), ee_p, ee_r
+        pos.append(U.vadd(pos[-1], U.matvec(rot[-1], off_p[i])))
+        r = U.matmul(rot[-1], off_r[i])
+        axes.append(U.matvec(r, ax[i]))
+        rot.append(U.matmul(r, U.axis_angle(ax[i], jnp.cos(qs[i]), jnp.sin(qs[i]))))
+    ee_p = U.vadd(pos[-1], U.matvec(rot[-1], U.const(chain.ee_pos)))
+    ee_r = U.matmul(rot[-1], U.const(chain.ee_rot))
+    return pos, rot, axes, ee_p, ee_r
 
 
-def ee_pose(chain: ArmChain, q: Float[Array, "6"]):
+def _stack(x, shape, dtype):
+    """Nested lists of entries (Python floats among them) -> one array [*shape, *nesting]."""
+    if isinstance(x, list):
+        return jnp.stack([_stack(e, shape, dtype) for e in x], len(shape))
+    return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
+
+
+def fk(chain: ArmChain, q: Float[Array, "... 6"]):
+    """Link frames in the base frame. Returns (pos [7, 3], rot [7, 3, 3]) for links 0..6 (0 = base),
+    the joint axes in the base frame [6, 3], and the end-effector pose (pos [3], rot [3, 3]); leading
+    batch axes of q are kept."""
+    q = jnp.asarray(q)
+    out = fk_lists(chain, [q[..., i] for i in range(6)])
+    return tuple(_stack(x, q.shape[:-1], q.dtype) for x in out)
+
+
+def ee_pose(chain: ArmChain, q: Float[Array, "... 6"]):
     """End-effector (pos [3], rot [3, 3]) in the base frame."""
-    _, _, _, p, r = fk(chain, q)
-    return p, r
+    q = jnp.asarray(q)
+    _, _, _, p, r = fk_lists(chain, [q[..., i] for i in range(6)])
+    return _stack(p, q.shape[:-1], q.dtype), _stack(r, q.shape[:-1], q.dtype)
 
 
 def jacobian(chain: ArmChain, q: Float[Array, "6"]) -> Float[Array, "6 6"]:

@@ -239,3 +239,31 @@ def recovery_run(events, feasible, candidates, p):
         s["pending"] = 0
         actions.append(TERMINATE)
     return actions, s
+
+
+def dls_ik(model, data, site, qpos_index, dof_index, lower, upper, p_goal, r_goal, q0, iters, damping,
+           rot_weight, max_step, symmetric):
+    """Damped least squares IK by MuJoCo's own FK and site Jacobian: e = [p* − p; w·½ Σ_k r_k × r*_k]
+    (r_k the columns; with `symmetric`, r* is the goal or its half turn about the EE x axis, whichever has
+    the larger tr(r* rᵀ)), J = [J_p; w·J_r], Δq = Jᵀ(JJᵀ + λ²I)⁻¹e scaled to max |Δq| ≤ max_step, then
+    clipped to the joint limits."""
+    import mujoco
+
+    q = np.asarray(q0, float).copy()
+    flip = r_goal @ np.diag([1.0, -1.0, -1.0])
+    for _ in range(iters):
+        data.qpos[:] = 0
+        data.qpos[qpos_index] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        p, r = data.site_xpos[site].copy(), data.site_xmat[site].reshape(3, 3).copy()
+        jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        mujoco.mj_jacSite(model, data, jp, jr, site)
+        rg = flip if symmetric and np.trace(flip @ r.T) > np.trace(r_goal @ r.T) else r_goal
+        e_r = 0.5 * sum(np.cross(r[:, k], rg[:, k]) for k in range(3))
+        J = np.concatenate([jp[:, dof_index], rot_weight * jr[:, dof_index]])
+        e = np.concatenate([p_goal - p, rot_weight * e_r])
+        dq = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
+        dq = dq * min(1.0, max_step / (np.abs(dq).max() + 1e-12))
+        q = np.clip(q + dq, lower, upper)
+    return q
