@@ -190,23 +190,22 @@ def _pk_solve(urdf, lower, upper, T, retries, device="cpu"):
 
 def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=1024, torch_devices=("cpu",)):
     p, r = ik_problems(chain, n)
-    run_ik = R._compiled(chain, R.ShellConfig(chunk=chunk, ik_iters=our_iters, symmetric_gripper=False))[0]
 
-    def ours():
+    def ours(run_ik, restarts):
         """Restarts run only on still-unsolved problems; once they are fewer than a chunk, each is copied
         over the chunk so that one call tries many seeds of it at once (as PseudoInverseIK's retries).
-        A problem gets at most `our_restarts` seeds in all."""
+        A problem gets at most `restarts` seeds in all."""
         solved = np.zeros(n, bool)
         tries = np.zeros(n, np.int64)
         sol = np.zeros((n, 6), np.float32)
         rounds = 0
-        for k in range(our_restarts):
-            todo = np.nonzero(~solved & (tries < our_restarts))[0]
+        for k in range(restarts):
+            todo = np.nonzero(~solved & (tries < restarts))[0]
             if len(todo) == 0:
                 break
             rounds += 1
             if len(todo) < chunk:
-                todo = np.repeat(todo, min(chunk // len(todo), our_restarts - tries[todo].max()))
+                todo = np.repeat(todo, min(chunk // len(todo), restarts - tries[todo].max()))
             np.add.at(tries, todo, 1)
             for s in range(0, len(todo), chunk):
                 ii = todo[s:s + chunk]
@@ -218,18 +217,26 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
                 solved[ii[ok]] = True
         return sol, solved, rounds
 
-    ours()
-    t0 = time.perf_counter()
-    sol, _, rounds = ours()
-    t_ours = time.perf_counter() - t0
-    ok_ours = check(chain, sol, p, r)
+    rows, t_ref = [], None
+    plat = jax.devices()[0].platform
+    for method in ("closed_form", "dls"):
+        cfg = R.ShellConfig(chunk=chunk, ik_iters=our_iters, symmetric_gripper=False, ik_method=method)
+        run_ik = R._compiled(chain, cfg)[0]
+        ours(run_ik, our_restarts)
+        t0 = time.perf_counter()
+        sol, _, rounds = ours(run_ik, our_restarts)
+        t = time.perf_counter() - t0
+        t_ref = t if t_ref is None else t_ref
+        name = (f"JAX closed form (ours, {plat}), {rounds} round(s)" if method == "closed_form" else
+                f"JAX DLS (ours, {plat}), {our_iters} iterations, {rounds} rounds")
+        rows.append([name, f"{t:.4f}", f"{n / t:,.0f}", f"{check(chain, sol, p, r).mean():.1%}",
+                     "1.0x" if t == t_ref else f"{t / t_ref:.0f}x slower"])
+    t_ours = t_ref
 
     T = np.tile(np.eye(4, dtype=np.float32), (n, 1, 1))
     T[:, :3, :3], T[:, :3, 3] = r, p
     # In a fresh process: after JAX has run here, its CPU thread pool slows torch ~10x on 2 cores.
     ctx = multiprocessing.get_context("spawn")
-    rows = [[f"JAX DLS (ours, {jax.devices()[0].platform})", f"{t_ours:.3f}", f"{n / t_ours:,.0f}",
-             f"{ok_ours.mean():.1%}", "1.0x"]]
     for dev in torch_devices:
         with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as ex:
             t_pk, sols, pk_iters = ex.submit(_pk_solve, robot.urdf_text(robot.load_model()), np.asarray(chain.lower),
@@ -239,11 +246,13 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
             ok_pk |= check(chain, sols[:, k], p, r)
         rows.append([f"pytorch-kinematics PseudoInverseIK (torch {dev})", f"{t_pk:.3f}", f"{n / t_pk:,.0f}",
                      f"{ok_pk.mean():.1%}", f"{t_pk / t_ours:.0f}x slower"])
-    txt = (f"Shell IK, {n} reachable EE poses (random collision-free X5 configurations). Ours: DLS, {our_iters} "
-           f"iterations per restart, up to {our_restarts} seeds per problem, in {rounds} rounds on the still-unsolved ones, "
-           f"copied over a {chunk}-problem call once fewer remain (seed 0 aims joint 1, later seeds uniform); PseudoInverseIK: 50 iterations, {retries} retries in parallel, joint "
-           f"limits, its default early stop (it stopped after {pk_iters} iterations). Success for both: a returned solution within "
-           f"the joint limits and 1 mm / 0.01 rad by the same FK. Bar: >= 100x at the same success.\n\n"
+    txt = (f"Shell IK, {n} reachable EE poses (random collision-free X5 configurations). Ours, closed form "
+           f"(`analytic_ik`): restart k takes the k-th best of the 8 branches; DLS: {our_iters} iterations per restart "
+           f"(seed 0 aims joint 1, later seeds uniform). Both: up to {our_restarts} restarts per problem on the "
+           f"still-unsolved ones, copied over a {chunk}-problem call once fewer remain. PseudoInverseIK: 50 iterations, "
+           f"{retries} retries in parallel, joint limits, its default early stop (it stopped after {pk_iters} iterations). "
+           f"Success for all: a returned solution within the joint limits and 1 mm / 0.01 rad by the same FK. "
+           f"Bar: >= 100x at the same success.\n\n"
            + table(["solver", "s", "problems / s", "success", "relative"], rows))
     return txt
 

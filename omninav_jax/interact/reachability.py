@@ -2,7 +2,8 @@
 outer_ellipsoid, inner_ellipsoid, reachability_shell).
 
 Build: end-effector positions p on a grid in the base frame; N_IK = 20 orientations each (`orientation_set`);
-batched damped-least-squares IK (`solve_ik`) from several seeds, with joint limits and a self-collision
+batched IK, closed-form (`closed_form_ik`, every branch) or damped least squares (`solve_ik`) from several
+seeds, with joint limits and a self-collision
 check of the arm against itself, the base and the floor (`self_collision_distance`); ψ(p) = N_valid / N_IK;
 W = {ψ ≥ ψ_th}; a dual-ellipsoid shell fitted to W (`fit_shell`). Saved as a plain npz (no pickle)
 keyed by a hash of the MJCF text and the build settings.
@@ -29,7 +30,7 @@ import optax
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
-from . import robot
+from . import analytic_ik, robot
 from . import unrolled as U
 
 FORMAT_VERSION = 2
@@ -50,6 +51,9 @@ class ShellConfig:
       mount (0.05, 0, 0.33) (X5 links sum to ~0.8 m) and stops at the floor. 8 cm: 7,000 positions,
       4,600 within the reach bound, 92,000 hypotheses at N_IK = 20 (the paper gives no grid).
     n_ik: N_IK, orientation hypotheses per position (paper: 20).
+    ik_method: "closed_form" (`analytic_ik`: restart k takes the k-th best of the 8 / 16 closed-form
+      branches, so a hypothesis fails only when no branch is within the limits and collision-free) or
+      "dls" (damped least squares from seeds, for arms without the closed form's structure).
     seeds: IK restarts per hypothesis; restart k only runs on hypotheses still unsolved.
     ik_iters: DLS iterations per restart: 12, since on the grid's hypotheses 93% of what 30 iterations
       solve is solved within 10 (DLS converges quadratically near a solution); restarts buy more. damping: λ of the DLS step (m). rot_weight: metres per radian
@@ -70,6 +74,7 @@ class ShellConfig:
     grid_hi: tuple[float, float, float] = (0.90, 0.80, 1.25)
     grid_step: float = 0.08
     n_ik: int = 20
+    ik_method: str = "closed_form"
     seeds: int = 3
     ik_iters: int = 12
     damping: float = 0.005
@@ -93,6 +98,8 @@ class ShellConfig:
                 raise ValueError(f"ShellConfig.{f} must be positive")
         if self.grid_step <= 0 or self.pos_tol <= 0 or self.rot_tol <= 0 or self.damping < 0:
             raise ValueError("ShellConfig: grid_step, pos_tol, rot_tol must be > 0 and damping >= 0")
+        if self.ik_method not in ("closed_form", "dls"):
+            raise ValueError(f"ShellConfig.ik_method must be 'closed_form' or 'dls', not {self.ik_method!r}")
         if not 0.0 < self.psi_th <= 1.0:
             raise ValueError("ShellConfig.psi_th must be in (0, 1]")
 
@@ -217,6 +224,25 @@ def solve_ik(chain: robot.ArmChain, p_goal: Float[Array, "n 3"], r_goal: Float[A
     return jnp.stack(qs, -1), pe, re_
 
 
+def closed_form_ik(chain: robot.ArmChain, p_goal: Float[Array, "... 3"], r_goal: Float[Array, "... 3 3"], k,
+                   symmetric=False):
+    """The k-th (from 0) closed-form branch (`analytic_ik.branches`) that has a real solution within the
+    joint limits, in branch order, with its position and rotation errors by FK (as `solve_ik`; a
+    degenerate branch, at a wrist singularity, shows there). Where fewer than k + 1 branches qualify,
+    the errors are inf. k may be traced."""
+    qb, solvable = analytic_ik.branches(chain, p_goal, r_goal, symmetric)                 # [..., K, 6]
+    ok = solvable & jnp.all((qb >= chain.lower - 1e-6) & (qb <= chain.upper + 1e-6), -1)
+    hit = ok & (jnp.cumsum(ok, -1) == k + 1)
+    q = jnp.sum(jnp.where(hit[..., None], qb, 0.0), -2)
+    p, r = robot.fk_lists(chain, [q[..., i] for i in range(6)])[3:]
+    pg = [jnp.asarray(p_goal)[..., a] for a in range(3)]
+    rg = [[jnp.asarray(r_goal)[..., a, b] for b in range(3)] for a in range(3)]
+    found = jnp.any(hit, -1)
+    pe = jnp.where(found, jnp.sqrt(U.dot(U.vsub(p, pg), U.vsub(p, pg))), jnp.inf)
+    re_ = jnp.where(found, _rot_err(rg, r, jnp.asarray(symmetric)), jnp.inf)
+    return q, pe, re_
+
+
 def seed_configs(chain: robot.ArmChain, key, p_goal: Float[Array, "n 3"], k: Array) -> Float[Array, "n 6"]:
     """IK seed k: restart 0 turns joint 1 toward the goal (the arm's only yaw joint) with the other joints
     mid-range; later restarts are uniform within the limits."""
@@ -296,10 +322,17 @@ def self_collision_distance(chain: robot.ArmChain, q: Float[Array, "6"], n_box_s
     return jnp.minimum(jnp.minimum(cc, cb), floor)
 
 
-def check_hypotheses(chain, p_goal, r_goal, q0, cfg: ShellConfig):
-    """IK + validity for a batch: (q, valid, pos_err, rot_err, clearance)."""
-    q, pe, re_ = solve_ik(chain, p_goal, r_goal, q0, cfg.ik_iters, cfg.damping, cfg.rot_weight, cfg.max_step,
-                          cfg.symmetric_gripper)
+def _shell_ik(chain, p_goal, r_goal, q0, k, cfg: ShellConfig):
+    """Restart k of the build's IK: the k-th closed-form branch, or DLS from the seed q0."""
+    if cfg.ik_method == "closed_form":
+        return closed_form_ik(chain, p_goal, r_goal, k, cfg.symmetric_gripper)
+    return solve_ik(chain, p_goal, r_goal, q0, cfg.ik_iters, cfg.damping, cfg.rot_weight, cfg.max_step,
+                    cfg.symmetric_gripper)
+
+
+def check_hypotheses(chain, p_goal, r_goal, q0, cfg: ShellConfig, k=0):
+    """IK (restart k) + validity for a batch: (q, valid, pos_err, rot_err, clearance)."""
+    q, pe, re_ = _shell_ik(chain, p_goal, r_goal, q0, k, cfg)
     clear = jax.vmap(lambda x: self_collision_distance(chain, x))(q)
     valid = kinematic_ok(chain, q, pe, re_, cfg) & (clear >= cfg.collision_margin)
     return q, valid, pe, re_, clear
@@ -388,8 +421,7 @@ def _compiled(chain, cfg: ShellConfig):
         def run_ik(pg, rg, k_seed, offset):
             key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), k_seed), offset)
             q0 = seed_configs(chain, key, pg, k_seed)
-            q, pe, re_ = solve_ik(chain, pg, rg, q0, cfg.ik_iters, cfg.damping, cfg.rot_weight, cfg.max_step,
-                                  cfg.symmetric_gripper)
+            q, pe, re_ = _shell_ik(chain, pg, rg, q0, k_seed, cfg)
             return q, kinematic_ok(chain, q, pe, re_, cfg)
 
         @jax.jit

@@ -10,6 +10,7 @@ of axis-aligned joint axes and offsets cost nothing.
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -104,3 +105,24 @@ def axis_angle(axis, c, s):
 def trace_ab_t(a, b):
     """tr(a bᵀ) = Σ_ij a_ij b_ij."""
     return add(*(mul(a[i][j], b[i][j]) for i in range(3) for j in range(3)))
+
+
+def transpose(m):
+    return [[m[j][i] for j in range(3)] for i in range(3)]
+
+
+def norm(v):
+    return jnp.sqrt(jnp.maximum(dot(v, v), 1e-30))
+
+
+def hstack_cols(c0, c1, c2):
+    """The matrix with columns c0, c1, c2."""
+    return [[c0[i], c1[i], c2[i]] for i in range(3)]
+
+
+def angle_about(axis, q):
+    """The angle θ of a rotation q = R(axis, θ) about a known unit axis: cos θ = (tr q − 1)/2 and
+    sin θ = ½ axis · vee(q − qᵀ)."""
+    s = mul(0.5, dot(axis, [sub(q[2][1], q[1][2]), sub(q[0][2], q[2][0]), sub(q[1][0], q[0][1])]))
+    c = mul(0.5, sub(add(q[0][0], q[1][1], q[2][2]), 1.0))
+    return jnp.arctan2(s, c)
