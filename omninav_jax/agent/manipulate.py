@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
-from ..interact import base_pose, reachability, recovery
+from ..interact import analytic_ik, base_pose, reachability, recovery
 from ..interact.params import InteractConfig, InteractParams
 from ..interact.robot import ArmChain, ee_pose
 from ..interact.shell import Shell
@@ -78,8 +78,10 @@ class ManipConfig:
     Arm: arm_tol (rad): a phase ends early once every joint is within this of its goal (after
       min_arm_steps); k_bias: gain of the integral correction of the position servos' gravity sag
       (DESIGN.md: ~0.05 rad at joint 3), bias_max (rad) its clamp.
-    IK: ik_iters DLS iterations, ik_seeds restarts per approach orientation (restart 0 turns joint 1
-      toward the goal, restart 1 starts from the measured joints, the rest are uniform), ik_pos_tol (m) /
+    IK: ik_method "closed_form" (`interact.analytic_ik`: every branch of every approach, the valid one
+      nearest the measured joints; the pre and lift poses the valid branch nearest the grasp joints) or
+      "dls": ik_iters DLS iterations, ik_seeds restarts per approach orientation (restart 0 turns joint 1
+      toward the goal, restart 1 starts from the measured joints, the rest are uniform); ik_pos_tol (m) /
       ik_rot_tol (rad): a solution counts within these (the env grasps within 0.06 m, so 1 cm is ample);
       damping / rot_weight as `reachability.ShellConfig`. Approaches, in order of preference: top-down,
       45° down toward the target, horizontal toward the target (the parallel gripper's fingers close
@@ -127,6 +129,7 @@ class ManipConfig:
     min_arm_steps: int = 5
     k_bias: float = 0.3
     bias_max: float = 0.15
+    ik_method: str = "closed_form"
     ik_iters: int = 40
     ik_seeds: int = 4
     ik_pos_tol: float = 0.01
@@ -150,6 +153,8 @@ class ManipConfig:
             raise ValueError("ManipConfig.ik_seeds must be >= 2 (the turned seed and the measured joints)")
         if not 0.0 <= self.shell_margin < 1.0:
             raise ValueError("ManipConfig.shell_margin must be in [0, 1)")
+        if self.ik_method not in ("closed_form", "dls"):
+            raise ValueError(f"ManipConfig.ik_method must be 'closed_form' or 'dls', not {self.ik_method!r}")
         for f in ("k_lin", "k_ang", "v_max", "w_max", "pos_tol", "yaw_tol", "stall_move", "stall_turn",
                   "stall_pos_tol", "stall_yaw_tol", "arm_tol", "ik_pos_tol", "ik_rot_tol",
                   "place_tol", "reach_tol"):
@@ -295,43 +300,72 @@ def approach_rotations(p_base: Float[Array, "3"], chain: ArmChain) -> Float[Arra
 def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"], q_now: Float[Array, "6"], key,
               config: ManipConfig = ManipConfig()):
     """IK for the grasp / place point `target` (world) from base pose `base`: the point between the
-    fingers at the target, one of the three approaches (`approach_rotations`, first valid in order), with
-    `ik_seeds` restarts; and the pre pose `pre_dist` back along the same approach, seeded from it.
-    and the lift pose, the point `lift_height` straight up with the same orientation (both seeded from it).
+    fingers at the target, one of the three approaches (`approach_rotations`, first valid in order); the
+    pre pose `pre_dist` back along the same approach and the lift pose `lift_height` straight up with the
+    same orientation, both near the grasp joints. `config.ik_method`: closed form (every branch; the one
+    nearest q_now) or DLS (`ik_seeds` restarts, the least error).
     Valid: within ik_pos_tol / ik_rot_tol, inside the joint limits, no self-collision
     (`reachability.self_collision_distance` ≥ 0). Returns (ok, q_pre [6], q_goal [6], q_lift [6], pos_err,
     approach index); a pre / lift pose without a valid solution falls back to the grasp joints."""
     p = base_pose.to_base_frame(base, target)
     rots = approach_rotations(p, chain)                                   # [3, 3, 3]
-    n_o, n_s = 3, config.ik_seeds
+    n_o = 3
     a = rots[:, :, 0]                                                     # approach axes [3, 3]
     ee_goal = p[None] + EE_TO_GRASP * a                                   # EE site goal per approach
-    pg = jnp.repeat(ee_goal, n_s, 0)                                      # [3 S, 3], orientation-major
-    rg = jnp.repeat(rots, n_s, 0)
-    ks = jnp.tile(jnp.arange(n_s), n_o)
-    q_turn = reachability.seed_configs(chain, key, pg, jnp.int32(0))
-    q_rand = reachability.seed_configs(chain, key, pg, jnp.int32(1))
-    q0 = jnp.where((ks == 0)[:, None], q_turn, jnp.where((ks == 1)[:, None], q_now[None], q_rand))
-    q0 = jnp.clip(q0, chain.lower, chain.upper)
-    args = (config.ik_iters, config.ik_damping, config.ik_rot_weight, 1.0, True)
-    q, pe, re_ = reachability.solve_ik(chain, pg, rg, q0, *args)
 
     def valid(q, pe, re_):
         clear = jax.vmap(lambda x: reachability.self_collision_distance(chain, x))(q)
-        lim = jnp.all((q >= chain.lower - 1e-6) & (q <= chain.upper + 1e-6), -1)
-        return (pe <= config.ik_pos_tol) & (re_ <= config.ik_rot_tol) & lim & (clear >= 0.0)
+        return (pe <= config.ik_pos_tol) & (re_ <= config.ik_rot_tol) & reachability.within_limits(chain, q) & \
+            (clear >= 0.0)
 
-    ok = valid(q, pe, re_)
-    # first valid approach in preference order, least error within it
-    rank = jnp.where(ok, (jnp.arange(n_o * n_s) // n_s) + pe, jnp.inf)
-    i = jnp.argmin(rank)
+    def branches(pg, rg):
+        """Every closed-form branch of each goal, flattened goal-major: (q [m K, 6], pos err, rot err)."""
+        qb, _ = analytic_ik.branches(chain, pg, rg, symmetric=True)        # [m, K, 6]
+        pe, re_ = reachability.pose_errors(chain, qb, pg[:, None], rg[:, None], True)
+        return qb.reshape(-1, 6), pe.reshape(-1), re_.reshape(-1), qb.shape[1]
+
+    def nearest(q, ok, q_ref):
+        """Index of the valid configuration nearest q_ref (joint space), and whether there is one."""
+        d = jnp.where(ok, jnp.sum((q - q_ref) ** 2, -1), jnp.inf)
+        return jnp.argmin(d), jnp.any(ok)
+
+    if config.ik_method == "closed_form":
+        q, pe, re_, k = branches(ee_goal, rots)
+        ok = valid(q, pe, re_)
+        d = jnp.sum((q - q_now) ** 2, -1)
+        # first valid approach in preference order, nearest the measured joints within it
+        rank = jnp.where(ok, (jnp.arange(n_o * k) // k) + d / (1.0 + d), jnp.inf)
+        i = jnp.argmin(rank)
+        o = i // k
+    else:
+        n_s = config.ik_seeds
+        pg = jnp.repeat(ee_goal, n_s, 0)                                  # [3 S, 3], orientation-major
+        rg = jnp.repeat(rots, n_s, 0)
+        ks = jnp.tile(jnp.arange(n_s), n_o)
+        q_turn = reachability.seed_configs(chain, key, pg, jnp.int32(0))
+        q_rand = reachability.seed_configs(chain, key, pg, jnp.int32(1))
+        q0 = jnp.where((ks == 0)[:, None], q_turn, jnp.where((ks == 1)[:, None], q_now[None], q_rand))
+        q0 = jnp.clip(q0, chain.lower, chain.upper)
+        args = (config.ik_iters, config.ik_damping, config.ik_rot_weight, 1.0, True)
+        q, pe, re_ = reachability.solve_ik(chain, pg, rg, q0, *args)
+        ok = valid(q, pe, re_)
+        # first valid approach in preference order, least error within it
+        rank = jnp.where(ok, (jnp.arange(n_o * n_s) // n_s) + pe, jnp.inf)
+        i = jnp.argmin(rank)
+        o = i // n_s
     ok_g = ok[i]
-    o = i // n_s
     pre_goal = ee_goal[o] - config.pre_dist * a[o]
     lift_goal = ee_goal[o] + jnp.array([0.0, 0.0, config.lift_height])
-    qp, pep, rep = reachability.solve_ik(chain, jnp.stack([pre_goal, lift_goal]), jnp.stack([rots[o], rots[o]]),
-                                         jnp.stack([q[i], q[i]]), *args)
-    ok_p = valid(qp, pep, rep)
+    goals, goal_rots = jnp.stack([pre_goal, lift_goal]), jnp.stack([rots[o], rots[o]])
+    if config.ik_method == "closed_form":
+        qb, peb, reb, k = branches(goals, goal_rots)
+        okb = valid(qb, peb, reb)
+        picks = [nearest(qb[j * k:(j + 1) * k], okb[j * k:(j + 1) * k], q[i]) for j in range(2)]
+        qp = jnp.stack([qb[j * k + picks[j][0]] for j in range(2)])
+        ok_p = jnp.stack([picks[j][1] for j in range(2)])
+    else:
+        qp, pep, rep = reachability.solve_ik(chain, goals, goal_rots, jnp.stack([q[i], q[i]]), *args)
+        ok_p = valid(qp, pep, rep)
     q_pre = jnp.where(ok_p[0], qp[0], q[i])              # no pre pose: approach straight
     q_lift = jnp.where(ok_p[1], qp[1], q[i])
     ok_all = ok_g & jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(base))
@@ -499,9 +533,9 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     arrive = in_align & (arrived | (stalled & close)) & finite
     timeout = in_align & ~arrive & ((t + 1 >= config.align_steps) | stalled)
     ik_ok, q_pre, q_goal, q_lift, ik_err, appr = sparse_cond(
-        arrive, lambda o: solve_arm(*o, config),
+        arrive, lambda o: solve_arm(chain, *o, config),      # the chain closed over: its constants fold
         lambda o: (jnp.bool_(False),) + (jnp.zeros(6),) * 3 + (jnp.float32(0.0), jnp.int32(-1)),
-        (chain, base, target, q_meas, k_ik))
+        (base, target, q_meas, k_ik))
 
     # --- arm phases: the goal of the phase and whether it has settled
     goal = jnp.select([ph == REACH_PRE, ph == REACH, ph == LIFT, ph == RETRACT, ph == CLOSE, ph == OPEN],

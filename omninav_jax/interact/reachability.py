@@ -224,6 +224,18 @@ def solve_ik(chain: robot.ArmChain, p_goal: Float[Array, "n 3"], r_goal: Float[A
     return jnp.stack(qs, -1), pe, re_
 
 
+def pose_errors(chain: robot.ArmChain, q: Float[Array, "... 6"], p_goal: Float[Array, "... 3"],
+                r_goal: Float[Array, "... 3 3"], symmetric=False):
+    """(position error, rotation error) of configurations q against EE goals by FK, as `solve_ik`
+    reports them; the goals broadcast against q's batch shape."""
+    p, r = robot.fk_lists(chain, [q[..., i] for i in range(6)])[3:]
+    p_goal, r_goal = jnp.asarray(p_goal), jnp.asarray(r_goal)
+    pg = [p_goal[..., a] for a in range(3)]
+    rg = [[r_goal[..., a, b] for b in range(3)] for a in range(3)]
+    d = U.vsub(p, pg)
+    return jnp.sqrt(U.dot(d, d)), _rot_err(rg, r, jnp.asarray(symmetric))
+
+
 def closed_form_ik(chain: robot.ArmChain, p_goal: Float[Array, "... 3"], r_goal: Float[Array, "... 3 3"], k,
                    symmetric=False):
     """The k-th (from 0) closed-form branch (`analytic_ik.branches`) that has a real solution within the
@@ -231,16 +243,16 @@ def closed_form_ik(chain: robot.ArmChain, p_goal: Float[Array, "... 3"], r_goal:
     degenerate branch, at a wrist singularity, shows there). Where fewer than k + 1 branches qualify,
     the errors are inf. k may be traced."""
     qb, solvable = analytic_ik.branches(chain, p_goal, r_goal, symmetric)                 # [..., K, 6]
-    ok = solvable & jnp.all((qb >= chain.lower - 1e-6) & (qb <= chain.upper + 1e-6), -1)
+    ok = solvable & within_limits(chain, qb)
     hit = ok & (jnp.cumsum(ok, -1) == k + 1)
     q = jnp.sum(jnp.where(hit[..., None], qb, 0.0), -2)
-    p, r = robot.fk_lists(chain, [q[..., i] for i in range(6)])[3:]
-    pg = [jnp.asarray(p_goal)[..., a] for a in range(3)]
-    rg = [[jnp.asarray(r_goal)[..., a, b] for b in range(3)] for a in range(3)]
+    pe, re_ = pose_errors(chain, q, p_goal, r_goal, symmetric)
     found = jnp.any(hit, -1)
-    pe = jnp.where(found, jnp.sqrt(U.dot(U.vsub(p, pg), U.vsub(p, pg))), jnp.inf)
-    re_ = jnp.where(found, _rot_err(rg, r, jnp.asarray(symmetric)), jnp.inf)
-    return q, pe, re_
+    return q, jnp.where(found, pe, jnp.inf), jnp.where(found, re_, jnp.inf)
+
+
+def within_limits(chain: robot.ArmChain, q: Float[Array, "... 6"]) -> Bool[Array, "..."]:
+    return jnp.all((q >= chain.lower - 1e-6) & (q <= chain.upper + 1e-6), -1)
 
 
 def seed_configs(chain: robot.ArmChain, key, p_goal: Float[Array, "n 3"], k: Array) -> Float[Array, "n 6"]:
@@ -339,8 +351,7 @@ def check_hypotheses(chain, p_goal, r_goal, q0, cfg: ShellConfig, k=0):
 
 
 def kinematic_ok(chain, q, pe, re_, cfg: ShellConfig):
-    within = jnp.all((q >= chain.lower - 1e-6) & (q <= chain.upper + 1e-6), axis=-1)
-    return (pe <= cfg.pos_tol) & (re_ <= cfg.rot_tol) & within
+    return (pe <= cfg.pos_tol) & (re_ <= cfg.rot_tol) & within_limits(chain, q)
 
 
 def may_reach(chain: robot.ArmChain, points: np.ndarray, rots: np.ndarray, symmetric: bool = False) -> np.ndarray:
