@@ -247,7 +247,7 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
         rows.append([f"pytorch-kinematics PseudoInverseIK (torch {dev})", f"{t_pk:.3f}", f"{n / t_pk:,.0f}",
                      f"{ok_pk.mean():.1%}", f"{t_pk / t_ours:.0f}x slower"])
     txt = (f"Shell IK, {n} reachable EE poses (random collision-free X5 configurations). Ours, closed form "
-           f"(`analytic_ik`): restart k takes the k-th best of the 8 branches; DLS: {our_iters} iterations per restart "
+           f"(`analytic_ik`): restart k takes the k-th of the 8 branches within the joint limits; DLS: {our_iters} iterations per restart "
            f"(seed 0 aims joint 1, later seeds uniform). Both: up to {our_restarts} restarts per problem on the "
            f"still-unsolved ones, copied over a {chunk}-problem call once fewer remain. PseudoInverseIK: 50 iterations, "
            f"{retries} retries in parallel, joint limits, its default early stop (it stopped after {pk_iters} iterations). "
@@ -269,7 +269,10 @@ def bench_shell():  # noqa: D401
         shell, info, path = R.build_shell(cfg, Path(d) / "b")
         warm = time.perf_counter() - t0
     txt = (f"Reachability shell build, N_IK = {cfg.n_ik}, {len(cfg.grid())} grid positions ({cfg.grid_step} m), "
-           f"{info['problems']:,} IK hypotheses, {cfg.seeds} restarts x {cfg.ik_iters} iterations, ψ_th = {cfg.psi_th}. "
+           f"{info['problems']:,} IK hypotheses, "
+           + (f"{cfg.seeds} restarts (the k-th closed-form branch within the limits)" if cfg.ik_method == "closed_form"
+              else f"{cfg.seeds} DLS restarts x {cfg.ik_iters} iterations")
+           + f", ψ_th = {cfg.psi_th}. "
            f"Bar: < 10 s on this CPU (paper: 1125.40 s).\n\n"
            + table(["", "s"], [["cold (compiles included)", f"{cold:.2f}"], ["warm (compiled)", f"{warm:.2f}"],
                                 ["of which IK + collision (warm)", f"{info['ik_seconds']:.2f}"]])
