@@ -24,6 +24,15 @@ from . import robot
 from . import unrolled as U
 
 
+# |x6 × n| below which the wrist counts as singular. Above it the triad's float32 error is ~1e-7 / 1e-3 =
+# 1e-4 rad; below it the fallback is off the pitch plane by < 1e-3 rad (< 0.1 mm at the wrist's 6-8 cm
+# offsets); either way FK checks the result. _Q6_SING: the two members of the singular continuum tried;
+# measured on 4,000 random exactly singular poses of the X5, q6 = ±1.2 leaves a member within the limits
+# for 94% (q6 = 0 alone: 66%; ±0.8: 89%; nine values in [−1.5, 1.5]: 99.4%).
+_SINGULAR = 1e-3
+_Q6_SING = 1.2
+
+
 def _rot(axis, th):
     return U.axis_angle(axis, jnp.cos(th), jnp.sin(th))
 
@@ -70,7 +79,13 @@ def _solve(c, p, r6):
             # 3. q5 from n·x6 = α cos q5 + β sin q5; then link 5's frame from (x6, n) ~ (v6, m5)
             q5, ok5 = _cos_sin_eq(c["alpha"], c["beta"], U.dot(n, x6), s5)
             m5 = U.matvec(_rot_t(ax[4], q5), c["m4p"])  # n in link 5's frame
-            rot5 = U.matmul(_triad(x6, n), U.transpose(_triad(c["v6"], m5)))
+            # At the wrist singularity (x6 ∥ n: cos q5 = 0) the pitch joints and joint 6 turn about the same
+            # axis and the triad is undefined; the two s5 branches coincide there, so they take two members
+            # of the continuum instead, q6 = ±_Q6_SING (rot5 = r6 R(a6, q6)ᵀ off_r5ᵀ).
+            sing = U.norm(U.cross(x6, n)) < _SINGULAR
+            tri = U.matmul(_triad(x6, n), U.transpose(_triad(c["v6"], m5)))
+            at6 = U.matmul(U.matmul(r6, _rot_t(ax[5], jnp.float32(s5 * _Q6_SING))), U.transpose(orr[5]))
+            rot5 = [[jnp.where(sing, at6[i][j], tri[i][j]) for j in range(3)] for i in range(3)]
             rot4 = U.matmul(U.matmul(rot5, _rot_t(ax[4], q5)), U.transpose(orr[4]))
             q6 = U.angle_about(ax[5], U.matmul(U.transpose(U.matmul(rot5, orr[5])), r6))
             # 4. joint origins back from joint 6, then the planar two-link problem of joints 2-3
