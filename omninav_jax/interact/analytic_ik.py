@@ -17,7 +17,10 @@ large FK error. Elementwise over any batch shape (`unrolled`), so XLA fuses it i
 """
 from __future__ import annotations
 
+import itertools
+
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from . import robot
@@ -56,9 +59,10 @@ def _planar_angle(axis, g, h):
     return jnp.arctan2(U.dot(axis, U.cross(gp, hp)), U.dot(gp, hp))
 
 
-def _solve(c, p, r6):
-    """All 8 branches (signs s1, s5, s3 of the three acos, nested so shared steps are computed once) for
-    goal position p and link-6 rotation r6: a list of (q list, ok)."""
+def _solve(c, p, r6, s1, s5, s3):
+    """The branches given by the signs s1, s5, s3 of the three acos (arrays along the branch axis, the
+    last of every entry) for goal position p and link-6 rotation r6: (q list, ok). One straight-line
+    program for all branches (the branch axis is a batch axis), which keeps the compile small."""
     op, orr, ax = c["off_p"], c["off_r"], c["axis"]
     o6 = U.vsub(p, U.matvec(r6, c["ee_p"]))
     x6 = U.matvec(r6, ax[5])
@@ -68,44 +72,39 @@ def _solve(c, p, r6):
     A = U.sub(U.dot(k0, w), U.mul(U.dot(a0, k0), U.dot(a0, w)))
     B = U.dot(U.cross(a0, k0), w)
     C = U.sub(c["c_y"], U.mul(U.dot(a0, k0), U.dot(a0, w)))
-    out = []
-    for s1 in (1.0, -1.0):
-        q1, ok1 = _cos_sin_eq(A, B, C, s1)
-        rot1 = U.matmul(orr[0], _rot(a0, q1))
-        f1 = U.matmul(rot1, orr[1])                     # link 1's frame before joint 2's rotation
-        n = U.matvec(f1, ax[1])
-        o2 = U.vadd(op[0], U.matvec(rot1, op[1]))
-        for s5 in (1.0, -1.0):
-            # 3. q5 from n·x6 = α cos q5 + β sin q5; then link 5's frame from (x6, n) ~ (v6, m5)
-            q5, ok5 = _cos_sin_eq(c["alpha"], c["beta"], U.dot(n, x6), s5)
-            m5 = U.matvec(_rot_t(ax[4], q5), c["m4p"])  # n in link 5's frame
-            # At the wrist singularity (x6 ∥ n: cos q5 = 0) the pitch joints and joint 6 turn about the same
-            # axis and the triad is undefined; the two s5 branches coincide there, so they take two members
-            # of the continuum instead, q6 = ±_Q6_SING (rot5 = r6 R(a6, q6)ᵀ off_r5ᵀ).
-            sing = U.norm(U.cross(x6, n)) < _SINGULAR
-            tri = U.matmul(_triad(x6, n), U.transpose(_triad(c["v6"], m5)))
-            at6 = U.matmul(U.matmul(r6, _rot_t(ax[5], jnp.float32(s5 * _Q6_SING))), U.transpose(orr[5]))
-            rot5 = [[jnp.where(sing, at6[i][j], tri[i][j]) for j in range(3)] for i in range(3)]
-            rot4 = U.matmul(U.matmul(rot5, _rot_t(ax[4], q5)), U.transpose(orr[4]))
-            q6 = U.angle_about(ax[5], U.matmul(U.transpose(U.matmul(rot5, orr[5])), r6))
-            # 4. joint origins back from joint 6, then the planar two-link problem of joints 2-3
-            o5 = U.vsub(o6, U.matvec(rot5, op[5]))
-            o4 = U.vsub(o5, U.matvec(rot4, op[4]))
-            h = U.matvec(U.transpose(f1), U.vsub(o4, o2))
-            u, v, a2, u2 = op[2], op[3], ax[2], c["u2"]
-            A3 = U.sub(U.dot(u2, v), U.mul(U.dot(u2, a2), U.dot(a2, v)))
-            B3 = U.dot(u2, U.cross(a2, v))
-            C3 = U.sub(U.mul(0.5, U.sub(U.dot(h, h), c["uv2"])), U.mul(U.dot(u2, a2), U.dot(a2, v)))
-            for s3 in (1.0, -1.0):
-                q3, ok3 = _cos_sin_eq(A3, B3, C3, s3)
-                r3 = _rot(a2, q3)
-                g = U.vadd(u, U.matvec(orr[2], U.matvec(r3, v)))
-                q2 = _planar_angle(ax[1], g, h)
-                # 5. q4: the rotation left about its axis
-                rot3 = U.matmul(U.matmul(U.matmul(f1, _rot(ax[1], q2)), orr[2]), r3)
-                q4 = U.angle_about(ax[3], U.matmul(U.transpose(U.matmul(rot3, orr[3])), rot4))
-                out.append(([q1, q2, q3, q4, q5, q6], ok1 & ok5 & ok3))
-    return out
+    q1, ok1 = _cos_sin_eq(A, B, C, s1)
+    rot1 = U.matmul(orr[0], _rot(a0, q1))
+    f1 = U.matmul(rot1, orr[1])                     # link 1's frame before joint 2's rotation
+    n = U.matvec(f1, ax[1])
+    o2 = U.vadd(op[0], U.matvec(rot1, op[1]))
+    # 3. q5 from n·x6 = α cos q5 + β sin q5; then link 5's frame from (x6, n) ~ (v6, m5)
+    q5, ok5 = _cos_sin_eq(c["alpha"], c["beta"], U.dot(n, x6), s5)
+    m5 = U.matvec(_rot_t(ax[4], q5), c["m4p"])      # n in link 5's frame
+    # At the wrist singularity (x6 ∥ n: cos q5 = 0) the pitch joints and joint 6 turn about the same axis
+    # and the triad is undefined; the two s5 branches coincide there, so they take two members of the
+    # continuum instead, q6 = ±_Q6_SING (rot5 = r6 R(a6, q6)ᵀ off_r5ᵀ).
+    sing = U.norm(U.cross(x6, n)) < _SINGULAR
+    tri = U.matmul(_triad(x6, n), U.transpose(_triad(c["v6"], m5)))
+    at6 = U.matmul(U.matmul(r6, _rot_t(ax[5], s5 * _Q6_SING)), U.transpose(orr[5]))
+    rot5 = [[jnp.where(sing, at6[i][j], tri[i][j]) for j in range(3)] for i in range(3)]
+    rot4 = U.matmul(U.matmul(rot5, _rot_t(ax[4], q5)), U.transpose(orr[4]))
+    q6 = U.angle_about(ax[5], U.matmul(U.transpose(U.matmul(rot5, orr[5])), r6))
+    # 4. joint origins back from joint 6, then the planar two-link problem of joints 2-3
+    o5 = U.vsub(o6, U.matvec(rot5, op[5]))
+    o4 = U.vsub(o5, U.matvec(rot4, op[4]))
+    h = U.matvec(U.transpose(f1), U.vsub(o4, o2))
+    u, v, a2, u2 = op[2], op[3], ax[2], c["u2"]
+    A3 = U.sub(U.dot(u2, v), U.mul(U.dot(u2, a2), U.dot(a2, v)))
+    B3 = U.dot(u2, U.cross(a2, v))
+    C3 = U.sub(U.mul(0.5, U.sub(U.dot(h, h), c["uv2"])), U.mul(U.dot(u2, a2), U.dot(a2, v)))
+    q3, ok3 = _cos_sin_eq(A3, B3, C3, s3)
+    r3 = _rot(a2, q3)
+    g = U.vadd(u, U.matvec(orr[2], U.matvec(r3, v)))
+    q2 = _planar_angle(ax[1], g, h)
+    # 5. q4: the rotation left about its axis
+    rot3 = U.matmul(U.matmul(U.matmul(f1, _rot(ax[1], q2)), orr[2]), r3)
+    q4 = U.angle_about(ax[3], U.matmul(U.transpose(U.matmul(rot3, orr[3])), rot4))
+    return [q1, q2, q3, q4, q5, q6], ok1 & ok5 & ok3
 
 
 def _triad(u, v):
@@ -142,13 +141,12 @@ def branches(chain: robot.ArmChain, p_goal: Float[Array, "... 3"], r_goal: Float
     the goal). Joint limits, accuracy and collisions are the caller's checks (by FK)."""
     p_goal, r_goal = jnp.asarray(p_goal), jnp.asarray(r_goal)
     c = constants(chain)
-    p = [p_goal[..., a] for a in range(3)]
-    rg = [[r_goal[..., a, b] for b in range(3)] for a in range(3)]
-    goals = [rg] + ([[[row[0], -row[1], -row[2]] for row in rg]] if symmetric else [])
-    qs, oks = [], []
-    for r in goals:
-        r6 = U.matmul(r, U.transpose(c["ee_r"]))
-        for q, ok in _solve(c, p, r6):
-            qs.append(jnp.stack(q, -1))
-            oks.append(ok)
-    return jnp.stack(qs, -2), jnp.stack(oks, -1)
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=3)), np.float32)       # [8, 3]: s1, s5, s3
+    twin = np.repeat([False, True] if symmetric else [False], 8)                          # [K]
+    signs = np.tile(signs, (len(twin) // 8, 1))
+    p = [p_goal[..., None, a] for a in range(3)]                                          # branch axis last
+    flip = np.where(twin, -1.0, 1.0).astype(np.float32)        # the half turn negates columns 1 and 2 of r
+    r6 = U.matmul([[r_goal[..., None, a, 0], r_goal[..., None, a, 1] * flip, r_goal[..., None, a, 2] * flip]
+                   for a in range(3)], U.transpose(c["ee_r"]))
+    q, ok = _solve(c, p, r6, *(jnp.asarray(signs[:, i]) for i in range(3)))
+    return jnp.stack(q, -1), ok

@@ -178,27 +178,40 @@ def fk_lists(chain: ArmChain, qs):
     return pos, rot, axes, ee_p, ee_r
 
 
-def _stack(x, shape, dtype):
-    """Nested lists of entries (Python floats among them) -> one array [*shape, *nesting]."""
-    if isinstance(x, list):
-        return jnp.stack([_stack(e, shape, dtype) for e in x], len(shape))
-    return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
+def _axis_angle(axis, angle):
+    """Rodrigues' rotation about a unit axis."""
+    k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
+
+
+def _fk_one(chain: ArmChain, q):
+    pos, rot = [jnp.zeros(3)], [jnp.eye(3)]
+    axes = []
+    for i in range(6):
+        p = pos[-1] + rot[-1] @ chain.offset_pos[i]
+        r = rot[-1] @ chain.offset_rot[i]
+        axes.append(r @ chain.axis[i])
+        pos.append(p)
+        rot.append(r @ _axis_angle(chain.axis[i], q[i]))
+    ee_p = pos[-1] + rot[-1] @ chain.ee_pos
+    ee_r = rot[-1] @ chain.ee_rot
+    return jnp.stack(pos), jnp.stack(rot), jnp.stack(axes), ee_p, ee_r
 
 
 def fk(chain: ArmChain, q: Float[Array, "... 6"]):
     """Link frames in the base frame. Returns (pos [7, 3], rot [7, 3, 3]) for links 0..6 (0 = base),
     the joint axes in the base frame [6, 3], and the end-effector pose (pos [3], rot [3, 3]); leading
-    batch axes of q are kept."""
+    batch axes of q are kept. (Matrix form: it compiles in a fraction of `fk_lists`' time, which is the
+    form for the IK loops.)"""
     q = jnp.asarray(q)
-    out = fk_lists(chain, [q[..., i] for i in range(6)])
-    return tuple(_stack(x, q.shape[:-1], q.dtype) for x in out)
+    lead = q.shape[:-1]
+    out = jax.vmap(lambda x: _fk_one(chain, x))(q.reshape(-1, 6))
+    return tuple(o.reshape(lead + o.shape[1:]) for o in out)
 
 
 def ee_pose(chain: ArmChain, q: Float[Array, "... 6"]):
     """End-effector (pos [3], rot [3, 3]) in the base frame."""
-    q = jnp.asarray(q)
-    _, _, _, p, r = fk_lists(chain, [q[..., i] for i in range(6)])
-    return _stack(p, q.shape[:-1], q.dtype), _stack(r, q.shape[:-1], q.dtype)
+    return fk(chain, q)[3:]
 
 
 def jacobian(chain: ArmChain, q: Float[Array, "6"]) -> Float[Array, "6 6"]:
