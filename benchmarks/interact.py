@@ -217,7 +217,7 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
                 solved[ii[ok]] = True
         return sol, solved, rounds
 
-    rows, t_ref = [], None
+    rows, t_ours = [], None
     plat = jax.devices()[0].platform
     for method in ("closed_form", "dls"):
         cfg = R.ShellConfig(chunk=chunk, ik_iters=our_iters, symmetric_gripper=False, ik_method=method)
@@ -226,12 +226,11 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
         t0 = time.perf_counter()
         sol, _, rounds = ours(run_ik, our_restarts)
         t = time.perf_counter() - t0
-        t_ref = t if t_ref is None else t_ref
+        t_ours = t if t_ours is None else t_ours          # the first row, the closed form, is the reference
         name = (f"JAX closed form (ours, {plat}), {rounds} round(s)" if method == "closed_form" else
                 f"JAX DLS (ours, {plat}), {our_iters} iterations, {rounds} rounds")
         rows.append([name, f"{t:.4f}", f"{n / t:,.0f}", f"{check(chain, sol, p, r).mean():.1%}",
-                     "1.0x" if t == t_ref else f"{t / t_ref:.0f}x slower"])
-    t_ours = t_ref
+                     "1.0x" if t == t_ours else f"{t / t_ours:.0f}x slower"])
 
     T = np.tile(np.eye(4, dtype=np.float32), (n, 1, 1))
     T[:, :3, :3], T[:, :3, 3] = r, p

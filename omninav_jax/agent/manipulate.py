@@ -324,11 +324,6 @@ def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"
         pe, re_ = reachability.pose_errors(chain, qb, pg[:, None], rg[:, None], True)
         return qb.reshape(-1, 6), pe.reshape(-1), re_.reshape(-1), qb.shape[1]
 
-    def nearest(q, ok, q_ref):
-        """Index of the valid configuration nearest q_ref (joint space), and whether there is one."""
-        d = jnp.where(ok, jnp.sum((q - q_ref) ** 2, -1), jnp.inf)
-        return jnp.argmin(d), jnp.any(ok)
-
     if config.ik_method == "closed_form":
         q, pe, re_, k = branches(ee_goal, rots)
         ok = valid(q, pe, re_)
@@ -359,10 +354,11 @@ def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"
     goals, goal_rots = jnp.stack([pre_goal, lift_goal]), jnp.stack([rots[o], rots[o]])
     if config.ik_method == "closed_form":
         qb, peb, reb, k = branches(goals, goal_rots)
-        okb = valid(qb, peb, reb)
-        picks = [nearest(qb[j * k:(j + 1) * k], okb[j * k:(j + 1) * k], q[i]) for j in range(2)]
-        qp = jnp.stack([qb[j * k + picks[j][0]] for j in range(2)])
-        ok_p = jnp.stack([picks[j][1] for j in range(2)])
+        okb = valid(qb, peb, reb).reshape(2, k)
+        qb = qb.reshape(2, k, 6)
+        # per goal, the valid branch nearest the grasp joints
+        j = jnp.argmin(jnp.where(okb, jnp.sum((qb - q[i]) ** 2, -1), jnp.inf), -1)
+        qp, ok_p = qb[jnp.arange(2), j], jnp.any(okb, -1)
     else:
         qp, pep, rep = reachability.solve_ik(chain, goals, goal_rots, jnp.stack([q[i], q[i]]), *args)
         ok_p = valid(qp, pep, rep)

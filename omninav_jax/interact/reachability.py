@@ -51,8 +51,9 @@ class ShellConfig:
       mount (0.05, 0, 0.33) (X5 links sum to ~0.8 m) and stops at the floor. 8 cm: 7,000 positions,
       4,600 within the reach bound, 92,000 hypotheses at N_IK = 20 (the paper gives no grid).
     n_ik: N_IK, orientation hypotheses per position (paper: 20).
-    ik_method: "closed_form" (`analytic_ik`: restart k takes the k-th best of the 8 / 16 closed-form
-      branches, so a hypothesis fails only when no branch is within the limits and collision-free) or
+    ik_method: "closed_form" (`analytic_ik`: restart k takes the k-th of the 8 / 16 closed-form branches
+      within the joint limits, in branch order; with `seeds` at least the number of such branches a
+      hypothesis fails only when none is collision-free) or
       "dls" (damped least squares from seeds, for arms without the closed form's structure).
     seeds: IK restarts per hypothesis; restart k only runs on hypotheses still unsolved.
     ik_iters: DLS iterations per restart: 12, since on the grid's hypotheses 93% of what 30 iterations
@@ -166,15 +167,10 @@ _FLIP = np.diag([1.0, -1.0, -1.0]).astype(np.float32)     # 180° about the appr
 def _rot_err(r_goal, r, symmetric):
     """Geodesic angle between r_goal and r (nested lists); `symmetric`: the smaller one to r_goal and to
     its half turn about the approach axis (r_goal·diag(1, −1, −1))."""
-    t0 = add_cols(r_goal, r, (0,))
-    t12 = add_cols(r_goal, r, (1, 2))
+    t0 = U.trace_ab_t(r_goal, r, (0,))
+    t12 = U.trace_ab_t(r_goal, r, (1, 2))
     tr = jnp.where(symmetric, t0 + jnp.abs(t12), t0 + t12)
     return jnp.arccos(jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0))
-
-
-def add_cols(a, b, cols):
-    """Σ_i Σ_{j ∈ cols} a_ij b_ij: the columns' part of tr(a bᵀ)."""
-    return U.add(*(U.mul(a[i][j], b[i][j]) for i in range(3) for j in cols))
 
 
 def _ik_lists(chain, p_goal, r_goal, qs, iters, damping, rot_weight, max_step, symmetric):
@@ -188,7 +184,7 @@ def _ik_lists(chain, p_goal, r_goal, qs, iters, damping, rot_weight, max_step, s
         # 0.5 Σ_k r_k × r*_k = sin(θ)·axis (r_k the columns): a smooth rotation error whose DLS step
         # turns r toward r*. A parallel gripper is symmetric under a half turn about its approach axis
         # (r*·diag(1, −1, −1)): aim at the nearer twin, the one with the larger tr(r* rᵀ).
-        sign = jnp.where(symmetric & (add_cols(r_goal, r, (1, 2)) < 0.0), -1.0, 1.0)
+        sign = jnp.where(symmetric & (U.trace_ab_t(r_goal, r, (1, 2)) < 0.0), -1.0, 1.0)
         c = [U.cross(U.col(r, k), U.col(r_goal, k)) for k in range(3)]
         e_r = [0.5 * (c[0][i] + sign * (c[1][i] + c[2][i])) for i in range(3)]
         J = [[jp[i][a] for i in range(6)] for a in range(3)] + \

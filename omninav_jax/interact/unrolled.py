@@ -102,9 +102,9 @@ def axis_angle(axis, c, s):
     return [[add(IDENTITY[i][j], mul(s, k[i][j]), mul(t, k2[i][j])) for j in range(3)] for i in range(3)]
 
 
-def trace_ab_t(a, b):
-    """tr(a bᵀ) = Σ_ij a_ij b_ij."""
-    return add(*(mul(a[i][j], b[i][j]) for i in range(3) for j in range(3)))
+def trace_ab_t(a, b, cols=(0, 1, 2)):
+    """tr(a bᵀ) = Σ_ij a_ij b_ij; with `cols`, the part of those columns j only."""
+    return add(*(mul(a[i][j], b[i][j]) for i in range(3) for j in cols))
 
 
 def transpose(m):

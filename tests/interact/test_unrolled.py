@@ -49,6 +49,7 @@ def test_algebra_matches_numpy(seed):
     close(U.dot(u, v), np.sum(Uu * V, -1))
     close(U.vsub(u, v), Uu - V)
     close(U.trace_ab_t(a, m), np.einsum("bij,bij->b", A, Mm))
+    close(U.trace_ab_t(a, m, (1, 2)), np.einsum("bij,bij->b", A[..., 1:], Mm[..., 1:]))
 
 
 @settings(max_examples=20, deadline=None)
