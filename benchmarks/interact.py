@@ -236,6 +236,7 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
     T[:, :3, :3], T[:, :3, 3] = r, p
     # In a fresh process: after JAX has run here, its CPU thread pool slows torch ~10x on 2 cores.
     ctx = multiprocessing.get_context("spawn")
+    pk_iters = "-"                                      # no PseudoInverseIK row without torch devices
     for dev in torch_devices:
         with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as ex:
             t_pk, sols, pk_iters = ex.submit(_pk_solve, robot.urdf_text(robot.load_model()), np.asarray(chain.lower),
