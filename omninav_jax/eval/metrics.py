@@ -19,6 +19,13 @@ Intervals (95%):
   SPL (a mean of values in [0, 1], not a proportion): mean ± z · s / √n with the sample standard deviation
   s (ddof = 1), clipped to [0, 1].
   No data (n = 0) gives point 0 and interval [0, 1]; SPL with n = 1 has no spread estimate: [0, 1].
+
+Paired differences (method − reference, over the episodes both have finished: every method runs the same
+episodes, so the per-episode difference removes the variation between episodes, which dominates):
+  per-episode value v_e = mean over its real subtasks of S_s (SR) or SPL_s (SPL); placed (PP SR);
+  Δ = mean_e (v_e^method − v_e^reference) with mean ± z · s / √n (s of the differences, ddof = 1), in
+  [−1, 1]; n = 0 gives 0 and [−1, 1], n = 1 the difference and [−1, 1]. An interval that excludes 0 says
+  the two methods differ at the 5% level on these episodes.
 """
 from __future__ import annotations
 
@@ -194,6 +201,42 @@ def method_metrics(results: dict, method: int) -> dict:
         out[f"SSR_{stage}"] = _proportion(r[ok][r[reached]])
     out["RR"] = wilson(r["resolved"].sum(dtype=np.float64), r["anomalies"].sum(dtype=np.float64))
     return out
+
+
+PAIRED_KEYS = {"SR": "ΔSR", "SPL": "ΔSPL", "PP_SR": "ΔSR"}
+
+
+def episode_values(results: dict, method: int, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(episode ids, per-episode value) of one method's rows for key "SR" / "SPL" (mean over the real
+    subtasks) or "PP_SR" (placed; pick-and-place rows only)."""
+    m = np.asarray(results["method"]) == method
+    r = {k: np.asarray(results[k])[m] for k in SCHEMA}
+    if key == "PP_SR":
+        pp = r["task"] == TASKS.index("pickplace")
+        return r["episode"][pp], r["placed"][pp].astype(np.float64)
+    if key not in ("SR", "SPL"):
+        raise ValueError(f"paired key must be one of {'|'.join(PAIRED_KEYS)}, got {key!r}")
+    real = np.arange(_S)[None, :] < r["num_subtasks"][:, None]
+    v = r["success"].astype(np.float64) if key == "SR" else spl(r["success"], r["d0"], r["path_length"])
+    per = np.sum(np.where(real, v, 0.0), 1) / np.maximum(real.sum(1), 1)
+    keep = real.any(1)
+    return r["episode"][keep], per[keep]
+
+
+def paired_difference(results: dict, method: int, reference: int, key: str, z: float = Z95) -> Estimate:
+    """Δ = method − reference of `key` over the episodes both methods finished (module docstring)."""
+    ea, va = episode_values(results, method, key)
+    eb, vb = episode_values(results, reference, key)
+    common, ia, ib = np.intersect1d(ea, eb, return_indices=True)
+    d = va[ia] - vb[ib]
+    n = d.size
+    if n == 0:
+        return Estimate(0.0, -1.0, 1.0, 0.0)
+    m = float(d.mean())
+    if n == 1:
+        return Estimate(m, -1.0, 1.0, 1.0)
+    h = z * float(d.std(ddof=1)) / np.sqrt(n)
+    return Estimate(m, max(-1.0, m - h), min(1.0, m + h), float(n))
 
 
 def summarize(results: dict, method_names) -> dict[str, dict]:

@@ -11,6 +11,9 @@ Columns by task:
   dynamic                 SR, SPL, then SR and SPL of subtask 1..4 (the paper's per-subtask bars)
   pickplace               SR per level, SR, SSR alignment / grasp / place, RR
 and always `overflow` (episodes where a capacity ran out: their numbers are suspect).
+With two methods or more, a second table holds the paired differences of every other method against the
+first one (config["methods"][0]): ΔSR, ΔSPL (ΔSR for pickplace) over the episodes both finished, with
+their 95% intervals (metrics.paired_difference); the CSV is the first table only.
 """
 from __future__ import annotations
 
@@ -38,6 +41,8 @@ class Tables:
     csv_columns: list
     csv_rows: list
     summary: dict
+    paired_columns: list = dataclasses.field(default_factory=list)
+    paired_rows: list = dataclasses.field(default_factory=list)
 
 
 def metric_columns(task: str, levels=metrics.LEVELS) -> list[tuple[str, str]]:
@@ -81,7 +86,14 @@ def tables(results: dict, method_names, config: dict) -> Tables:
         md_rows.append([name, str(n)] + [cell(m[k], n) for k, _ in cols] + [str(m["overflow"])])
         csv_rows.append([name, n] + [x for k, _ in cols for x in (m[k].point, m[k].lo, m[k].hi, m[k].n)]
                         + [m["overflow"]])
-    return Tables(task, cols, md_columns, md_rows, csv_columns, csv_rows, summary)
+    names = list(method_names)
+    keys = ["PP_SR"] if task == "pickplace" else ["SR", "SPL"]
+    paired_columns = [f"vs {names[0]}" if names else "vs", "n"] + [metrics.PAIRED_KEYS[k] for k in keys]
+    paired_rows = []
+    for i, name in enumerate(names[1:], 1):
+        est = [metrics.paired_difference(results, i, 0, k) for k in keys]
+        paired_rows.append([name, _count(est[0].n)] + [f"{e.point:+.3f} [{e.lo:+.3f}, {e.hi:+.3f}]" for e in est])
+    return Tables(task, cols, md_columns, md_rows, csv_columns, csv_rows, summary, paired_columns, paired_rows)
 
 
 def markdown(t: Tables, title: str = "") -> str:
@@ -94,6 +106,13 @@ def markdown(t: Tables, title: str = "") -> str:
               "that reached the stage, anomalies). Cells: point [95% interval]. SR, SSR, RR: Wilson score "
               "interval; SPL: mean ± 1.96·s/√n clipped to [0, 1]. SPL = S · d0 / max(d0, path length) "
               "(habitat-lab). overflow: episodes in which a static capacity ran out."]
+    if t.paired_rows:
+        lines += ["", "| " + " | ".join(t.paired_columns) + " |",
+                  "|" + "|".join(["---"] + ["---:"] * (len(t.paired_columns) - 1)) + "|"]
+        lines += ["| " + " | ".join(r) + " |" for r in t.paired_rows]
+        lines += ["", f"Paired: method − {t.paired_columns[0][3:]} over the episodes both finished (n), per-episode "
+                  "values (mean over its subtasks), mean ± 1.96·s/√n; an interval without 0 is a difference at "
+                  "the 5% level."]
     bad = sum(m["overflow"] for m in t.summary.values())
     if bad:
         lines += ["", f"**Warning:** {bad} episode(s) overflowed a capacity; raise the capacity "

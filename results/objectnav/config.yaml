@@ -1,5 +1,5 @@
 # Experiment 1 (paper Table ON, in our houses): ObjectNav, 500 steps, success = stop within 1 m.
-# The config this store was run with (commit be858a8, 5 cm voxels): resume with
+# The config this store was run with (configs/objectnav.yaml at commit fd5a5a9): resume with
 #   omninav run results/objectnav/config.yaml out=results/objectnav
 name: objectnav
 task: objectnav
@@ -10,3 +10,4 @@ chunk_size: 1024
 seed: 0
 houses: {count: 64, seed: 1000, min_rooms: 3, max_rooms: 8}
 world: {head: [64, 48]}
+memory: {voxel_size: 0.1}

@@ -116,6 +116,34 @@ def test_pickplace_metrics_against_loops():
     assert m["overflow"] == int(r["overflow"][sel].sum())
 
 
+@pytest.mark.parametrize("task,key", [(0, "SR"), (2, "SPL"), (2, "SR"), (3, "PP_SR")])
+def test_paired_difference_against_loops(task, key):
+    rng = np.random.default_rng(6)
+    r = _table(rng, methods=3, episodes=40, task=task, subtasks=(1, 4) if task == 2 else (1, 1))
+    keep = rng.random(len(r["method"])) < 0.8                       # unfinished rows: fewer common episodes
+    r = {k: v[keep] for k, v in r.items()}
+    for m, ref_m in ((1, 0), (2, 0), (0, 2)):
+        e = metrics.paired_difference(r, m, ref_m, key)
+        want = ref.paired_difference(r, m, ref_m, key)
+        np.testing.assert_allclose([e.point, e.lo, e.hi, e.n], want, rtol=1e-9, atol=1e-12)
+        assert 0 < e.n < 40
+
+
+@given(seed=st.integers(0, 2**31 - 1), episodes=st.integers(0, 30))
+def test_paired_difference_properties(seed, episodes):
+    rng = np.random.default_rng(seed)
+    r = _table(rng, methods=2, episodes=episodes, task=2, subtasks=(1, 4))
+    for key in ("SR", "SPL"):
+        ab, ba = metrics.paired_difference(r, 1, 0, key), metrics.paired_difference(r, 0, 1, key)
+        assert ab.n == ba.n == episodes
+        assert -1.0 <= ab.lo <= ab.point <= ab.hi <= 1.0
+        np.testing.assert_allclose([ab.point, ab.lo, ab.hi], [-ba.point, -ba.hi, -ba.lo], atol=1e-12)
+        same = metrics.paired_difference(r, 0, 0, key)                  # a method against itself: exactly 0
+        assert same.point == 0.0 and (same.lo, same.hi) == ((0.0, 0.0) if episodes > 1 else (-1.0, 1.0))
+    with pytest.raises(ValueError, match="paired key"):
+        metrics.paired_difference(r, 1, 0, "RR")
+
+
 def test_validate_names_the_bad_field():
     rng = np.random.default_rng(5)
     good = _table(rng)

@@ -48,6 +48,11 @@ def test_objectnav_markdown_has_the_hand_computed_numbers():
     assert "| a | 8 | 0.625 [0.31, 0.86] | 0.500 [0.18, 0.82] | 1 |" in md
     assert "| b | 8 | 0.250 [0.07, 0.59] | 0.250 [0.00, 0.57] | 0 |" in md
     assert "Wilson" in md and "1.96" in md and "Warning:** 1 episode" in md
+    # Paired b − a: SR differences [0, 0, -1, -1, -1, 0, 0, 0]: mean -0.375, s = sqrt(15/56) = 0.5175,
+    # h = 1.959964 * 0.5175 / sqrt(8) = 0.3586. SPL: [0, 0, -1, -.5, -.5, 0, 0, 0]: mean -0.25,
+    # s = sqrt(1 / 7) = 0.3780, h = 0.2619 (an interval with 0 in it).
+    assert "| vs a | n | ΔSR | ΔSPL |" in md
+    assert "| b | 8 | -0.375 [-0.734, -0.016] | -0.250 [-0.512, +0.012] |" in md
 
 
 def test_csv_parses_back_to_the_summary_numbers(tmp_path):

@@ -47,6 +47,43 @@ def mean_interval(values, z=Z):
     return m, max(0.0, m - h), min(1.0, m + h)
 
 
+def paired_difference(results, method, reference, key, z=Z):
+    """Δ = method − reference over common episodes, written as loops: per episode, the mean over its real
+    subtasks of success (SR) or SPL (SPL), or placed (PP_SR); then mean ± z·s/√n in [−1, 1]."""
+    import math
+
+    def values(m):
+        out = {}
+        for row in range(len(results["method"])):
+            if int(results["method"][row]) != m:
+                continue
+            if key == "PP_SR":
+                if int(results["task"][row]) == 3:
+                    out[int(results["episode"][row])] = float(results["placed"][row])
+                continue
+            n = int(results["num_subtasks"][row])
+            if n == 0:
+                continue
+            vals = []
+            for s in range(n):
+                ok = bool(results["success"][row, s])
+                vals.append(float(ok) if key == "SR" else
+                            spl([ok], [results["d0"][row, s]], [results["path_length"][row, s]])[0])
+            out[int(results["episode"][row])] = sum(vals) / n
+        return out
+
+    a, b = values(method), values(reference)
+    d = [a[e] - b[e] for e in sorted(a) if e in b]
+    n = len(d)
+    if n == 0:
+        return 0.0, -1.0, 1.0, 0
+    m = sum(d) / n
+    if n == 1:
+        return m, -1.0, 1.0, 1
+    h = z * math.sqrt(sum((x - m) ** 2 for x in d) / (n - 1)) / math.sqrt(n)
+    return m, max(-1.0, m - h), min(1.0, m + h), n
+
+
 def random_results(rng, methods=2, episodes=10, task=0, subtasks=(1, 1)):
     """A valid random results table (NumPy; the schema of omninav_jax.eval.metrics) for tests.
     subtasks: inclusive range of num_subtasks; task 3 also draws levels 1..3 and consistent stages."""
