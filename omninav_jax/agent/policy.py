@@ -241,7 +241,8 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
 
     # ---- maps and the geodesic field from the robot
     occ, trav, rc, plan = planning(pm, base, params, config)
-    dist, _, _ = geodesic.geodesic_distance(plan, rc, cs, config.search.max_passes)
+    sc = config.search
+    dist, _, _ = geodesic.geodesic_distance(plan, rc, cs, sc.max_passes, sc.sweep_loop, sc.sweep_unroll)
 
     # ---- target search: region posterior and frontier choice (Section EE)
     qg = _subtask_query(query, state.subtask)

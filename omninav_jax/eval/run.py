@@ -29,6 +29,7 @@ from ..agent import policy
 from ..agent.params import AgentConfig, AgentParams, NavParams
 from ..memory.params import MemoryConfig
 from ..search import cooccurrence
+from ..search.params import SearchConfig
 from ..sim import env as wenv
 from ..sim import houses, perception as per, world
 from . import config as cfg_mod
@@ -66,13 +67,21 @@ def base_params(config: dict) -> AgentParams:
 
 
 def agent_config(config: dict) -> AgentConfig:
+    """The static AgentConfig: `memory` is MemoryConfig's section; `agent` holds AgentConfig's other
+    fields, and `agent.search` SearchConfig's (e.g. agent.search.sweep_loop=span)."""
     mem = MemoryConfig(**(config.get("memory") or {}))
     extra = dict(config.get("agent") or {})
+    search = extra.pop("search", None) or {}
+    if not isinstance(search, dict):
+        raise ValueError(f"agent.search must be a mapping of SearchConfig fields, got {search!r}")
+    fields = {f.name for f in dataclasses.fields(SearchConfig)}
+    if set(search) - fields:
+        raise ValueError(f"agent.search: unknown keys {sorted(set(search) - fields)}; known: {sorted(fields)}")
     known = {f.name for f in dataclasses.fields(AgentConfig)} - {"memory", "search", "interact"}
     unknown = set(extra) - known
     if unknown:
-        raise ValueError(f"agent: unknown keys {sorted(unknown)}; known: {sorted(known)}")
-    return AgentConfig(memory=mem, **extra)
+        raise ValueError(f"agent: unknown keys {sorted(unknown)}; known: {sorted(known | {'search'})}")
+    return AgentConfig(memory=mem, search=SearchConfig(**search), **extra)
 
 
 def caption_table(cache_dir: Path | None = None) -> per.CaptionTable:

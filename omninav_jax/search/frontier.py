@@ -84,7 +84,8 @@ def decide(traversable: Bool[Array, "gx gy"], frontier: Bool[Array, "gx gy"], ce
     frontier: cell (-1, -1), score -inf, distance inf), converged. Pure: jit with `config` static; vmap
     over episodes and params. Inside a jit or vmap, pass NumPy arrays as arguments or convert closed-over
     ones with `jnp.asarray` (`post` and `region_valid` are indexed by traced indices)."""
-    dist, converged, _ = geodesic.geodesic_distance(traversable, robot_cell, cell_size, config.max_passes)
+    dist, converged, _ = geodesic.geodesic_distance(traversable, robot_cell, cell_size, config.max_passes,
+                                                  config.sweep_loop, config.sweep_unroll)
     s = scores(frontier, dist, cell_region, post, region_valid, params)
     cell, sc, d, ex = select(s, dist)
     return FrontierDecision(cell=cell, score=sc, distance=d, exhausted=ex, converged=converged)

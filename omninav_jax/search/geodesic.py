@@ -15,6 +15,14 @@ improved nothing, capped at 4 * `max_passes` sweeps (static); `converged` says w
 first. Why sweeps: measured on 256 x 256 on CPU, one sweep costs ~0.15 ms, one pass of segmented
 associative scans along rows, columns and diagonals ~13 ms, and Jacobi relaxation needs one iteration
 per cell of path length.
+
+Two forms of the row loop, with identical results (the same relaxations in the same order):
+  "span"  an in-place `fori_loop` over the rows spanning the traversable cells (`xla.batch_span`): the
+          fewest rows, but its trip count is a traced value;
+  "scan"  the same in-place loop over every row, with static bounds (`fori_loop` then lowers to a
+          `lax.scan`): a trip count known when compiled. On a GPU a loop of unknown trip count copies
+          its predicate to the host every iteration (one round trip per grid row); a known one does not.
+`loop="auto"` takes "span" on the CPU and "scan" on accelerators (decided when traced).
 """
 from __future__ import annotations
 
@@ -31,12 +39,13 @@ _TOL = 1e-4
 _INF = float("inf")
 
 
-def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi):
+def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi, unroll: int | None = None):
     """One sweep over rows lo..hi, in place: for i in order (step +1: lo+1..hi, step -1: hi-1..lo), relax
     row i from row i - step: d[i, j] <- min(d[i, j], d[i-step, j] + c_from, d[i-step, j-1] + c_diag_lo,
     d[i-step, j+1] + c_diag_hi) (costs inf where a move is forbidden). A cell is written only when it
     improves by more than _TOL; `changed` accumulates whether any did. Rows outside [lo, hi] must hold no
-    traversable cell (every move into them forbidden), so skipping them changes nothing."""
+    traversable cell (every move into them forbidden), so skipping them changes nothing. lo, hi: traced
+    ints, or Python ints (a static trip count; then `unroll` may be given)."""
 
     def body(k, s):
         d, ch = s
@@ -51,7 +60,8 @@ def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi):
         better = cand < old - _TOL
         return jax.lax.dynamic_update_index_in_dim(d, jnp.where(better, cand, old), i, 0), ch | jnp.any(better)
 
-    return jax.lax.fori_loop(lo + 1, hi + 1, body, (d, changed))
+    kw = {} if unroll is None else {"unroll": unroll}
+    return jax.lax.fori_loop(lo + 1, hi + 1, body, (d, changed), **kw)
 
 
 def move_costs(traversable: Bool[Array, "gx gy"]):
@@ -74,11 +84,16 @@ def move_costs(traversable: Bool[Array, "gx gy"]):
 
 @jax.named_scope("geodesic")
 def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"], cell_size,
-                      max_passes: int = 64):
+                      max_passes: int = 64, loop: str = "auto", unroll: int = 1):
     """Geodesic distance (m) from cell `source` = (ix, iy) to every cell, inf where unreachable.
 
     Returns (dist float32 [gx, gy], converged bool [], passes int32 []). A source outside the grid gives
-    inf everywhere (converged True). Pure; jit with `max_passes` static; vmap-able."""
+    inf everywhere (converged True). `loop` "span" | "scan" | "auto" and `unroll` (the scan's, ≥ 1): how
+    the row loop is compiled (module docstring); the results do not depend on them. Pure; jit with
+    `max_passes`, `loop`, `unroll` static; vmap-able."""
+    if loop not in ("auto", "span", "scan"):
+        raise ValueError(f"geodesic loop must be auto|span|scan, got {loop!r}")
+    scan = loop == "scan" or (loop == "auto" and not xla.on_cpu())
     trav = jnp.asarray(traversable, bool)
     h, w = trav.shape
     src = jnp.asarray(source, jnp.int32)
@@ -117,9 +132,14 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     def body(s):
         d, idle, n = s
         for costs, step, enter, leave, (lo, hi) in plan:
-            on = idle < 3
-            a, b = xla.batch_span(jnp.where(on, lo, max(h, w)), jnp.where(on, hi, -1))
-            d, ch = _rows(d.T if enter else d, *costs, step, jnp.bool_(False), a, b)
+            x = d.T if enter else d
+            if scan:
+                # every row, also once idle (at the fixed point a sweep changes nothing): static bounds
+                d, ch = _rows(x, *costs, step, jnp.bool_(False), 0, x.shape[0] - 1, unroll)
+            else:
+                on = idle < 3
+                a, b = xla.batch_span(jnp.where(on, lo, max(h, w)), jnp.where(on, hi, -1))
+                d, ch = _rows(x, *costs, step, jnp.bool_(False), a, b)
             d = d.T if leave else d
             idle = jnp.where(ch, 0, idle + 1)
         return d, idle, n + 1

@@ -24,11 +24,16 @@ class SearchConfig:
                     hits it reports `converged = False`. 64 passes settle paths with ~64 turns.
     max_label_iters cap on label-propagation rounds for DA-RPA components; None means N - 1 (exact).
     max_subgraph    nodes of a candidate's local graph (the candidate plus its neighbours).
+    sweep_loop      how the geodesic's row loop compiles: "auto" (CPU: "span", accelerators: "scan"),
+                    "span" or "scan" (`geodesic` module docstring); sweep_unroll: the scan's unroll.
+                    Neither changes a result.
     """
 
     max_passes: int = 64
     max_label_iters: int | None = None
     max_subgraph: int = 8
+    sweep_loop: str = "auto"
+    sweep_unroll: int = 1
 
     def __post_init__(self):
         if not isinstance(self.max_passes, int) or self.max_passes <= 0:
@@ -38,6 +43,10 @@ class SearchConfig:
             raise ValueError("SearchConfig.max_label_iters must be None or an int >= 0")
         if not isinstance(self.max_subgraph, int) or self.max_subgraph < 1:
             raise ValueError("SearchConfig.max_subgraph must be an int >= 1")
+        if self.sweep_loop not in ("auto", "span", "scan"):
+            raise ValueError(f"SearchConfig.sweep_loop must be auto|span|scan, got {self.sweep_loop!r}")
+        if not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
+            raise ValueError("SearchConfig.sweep_unroll must be an int >= 1")
 
 
 @struct.dataclass

@@ -1,17 +1,32 @@
-# On the GPU machine (device call with carry [".whl", ".gpu"]): the interaction benchmarks with
-# PseudoInverseIK on CPU and CUDA, then the closed loop's stage profile at 1024 rows with the accelerator's
-# default voxel merge; then, by the first argument, `sort`: again with the sort merge, or `cmdbuf`: again
-# with while loops and conditionals as CUDA-graph nodes (XLA command buffers: no host round trip per loop
-# iteration). Results and the updated BENCHMARKS.md come back in $OUT.
+# On the GPU machine (device call with carry [".whl", ".gpu"]): the closed loop's stage profile at 1024
+# rows, once per variant named in the arguments (default: `auto span`), each under its own timeout;
+# results and the updated BENCHMARKS.md (the first variant is recorded) come back in $OUT.
+#   auto     the code's defaults on this backend (the geodesic's row loop as a static-length scan)
+#   span     the geodesic's row loop as the CPU's fori_loop over the traversable span (traced trip count)
+#   attr     defaults with XLA's command buffers off, so every kernel is attributed to its stage
+#   cmdbuf   defaults with while loops and conditionals as CUDA-graph nodes (no host round trip per loop
+#            iteration: XLA command buffers +WHILE,+CONDITIONAL)
+#   sort     the voxel merge by sort (memory.voxel_merge=sort) instead of the accelerator's scatter
+#   interact the interaction benchmarks (PSO, IK incl. PseudoInverseIK on CPU and CUDA, shell build)
 set -o pipefail
 source scripts/device/on.sh
-timeout 170 python3 benchmarks/interact.py --torch-devices cpu,cuda --record 2>&1 | tee $OUT/interact.txt
-cp BENCHMARKS.md $OUT/BENCHMARKS_gpu.md
-timeout 280 python3 benchmarks/profile_loop.py --rows 1024 --steps 20 --record 2>&1 | tee $OUT/profile_auto.txt
-cp BENCHMARKS.md $OUT/BENCHMARKS_gpu.md
-if [ "${1:-}" = sort ]; then
-  timeout 120 python3 benchmarks/profile_loop.py --rows 1024 --steps 20 memory.voxel_merge=sort 2>&1 | tee $OUT/profile_sort.txt
-elif [ "${1:-}" = cmdbuf ]; then
-  XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" \
-    timeout 110 python3 benchmarks/profile_loop.py --rows 1024 --steps 20 2>&1 | tee $OUT/profile_cmdbuf.txt
-fi
+rec=--record
+prof() { # name, timeout, then profile_loop arguments
+  local name=$1 t=$2; shift 2
+  timeout $t python3 benchmarks/profile_loop.py --rows 1024 --steps 20 --top 25 $rec "$@" 2>&1 | tee $OUT/profile_$name.txt
+  rec=
+}
+for v in "${@:-auto span}"; do
+  for w in $v; do
+    case $w in
+      auto) prof auto 200 ;;
+      span) prof span 200 agent.search.sweep_loop=span ;;
+      attr) XLA_FLAGS="--xla_gpu_enable_command_buffer=" prof attr 200 ;;
+      cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuf 200 ;;
+      sort) prof sort 200 memory.voxel_merge=sort ;;
+      interact) timeout 170 python3 benchmarks/interact.py --torch-devices cpu,cuda --record 2>&1 | tee $OUT/interact.txt ;;
+      *) echo "unknown variant $w"; exit 2 ;;
+    esac
+    cp BENCHMARKS.md $OUT/BENCHMARKS_gpu.md
+  done
+done

@@ -132,3 +132,20 @@ def test_experiments_share_a_compiled_pool_only_when_their_rollouts_agree():
         assert key(**{k: v}) != base, k
     shifted = per.CaptionTable(embedding=np.asarray(captions.embedding)[::-1].copy())
     assert key(captions=shifted) != base
+
+
+def test_agent_section_sets_agent_and_search_configs():
+    from omninav_jax.eval import run as run_mod
+
+    ac = run_mod.agent_config({"memory": {"voxel_size": 0.1}, "agent": {"search": {"sweep_loop": "scan",
+                                                                                 "sweep_unroll": 2}}})
+    assert (ac.memory.voxel_size, ac.search.sweep_loop, ac.search.sweep_unroll) == (0.1, "scan", 2)
+    assert run_mod.agent_config({}).search.sweep_loop == "auto"
+    with pytest.raises(ValueError, match=r"agent.search: unknown keys \['loop'\]"):
+        run_mod.agent_config({"agent": {"search": {"loop": "scan"}}})
+    with pytest.raises(ValueError, match="sweep_loop must be"):
+        run_mod.agent_config({"agent": {"search": {"sweep_loop": "rows"}}})
+    with pytest.raises(ValueError, match="agent.search must be a mapping"):
+        run_mod.agent_config({"agent": {"search": "scan"}})
+    with pytest.raises(ValueError, match=r"agent: unknown keys \['bogus'\]"):
+        run_mod.agent_config({"agent": {"bogus": 1}})

@@ -4,6 +4,7 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, strategies as st
 
 from omninav_jax.search import frontier as fr
@@ -86,6 +87,44 @@ def test_batched_geodesic_equals_each_row_alone(seed):
         assert bool(conv[k]) == bool(c1) and int(n[k]) == int(n1)
         _check_geodesic(GEO, grids[k], srcs[k])
     assert np.isinf(np.asarray(d[3])).sum() == H * W - 1                 # only the source is reachable
+
+
+GEO_SPAN = jax.jit(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes, loop="span"))
+GEO_SCAN = jax.jit(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes, loop="scan", unroll=3))
+GEO_SCAN_BATCH = jax.jit(jax.vmap(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes, loop="scan")))
+
+
+@given(SEEDS, st.booleans())
+def test_geodesic_scan_loop_equals_span_loop(seed, square):
+    """The accelerator form of the row loop (a static-length scan over every row) gives bit for bit the
+    field, flag and pass count of the CPU form (a fori_loop over the traversable span), and Dijkstra's."""
+    rng = np.random.default_rng(seed)
+    t = random_grid(rng)[:W] if square else random_grid(rng)
+    src = (int(rng.integers(0, t.shape[0])), int(rng.integers(0, W)))
+    want = GEO_SPAN(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    got = GEO_SCAN(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    _check_geodesic(GEO_SCAN, t, src)
+
+
+def test_geodesic_scan_loop_batched_and_bad_loop():
+    rng = np.random.default_rng(7)
+    grids = np.stack([random_grid(rng) for _ in range(3)])
+    grids[2] = False                                                     # only the source reachable
+    srcs = np.array([[0, 0], [H - 1, W - 1], [5, 5]], np.int32)
+    d, conv, n = GEO_SCAN_BATCH(jnp.asarray(grids), jnp.asarray(srcs))
+    for k in range(3):
+        d1, c1, n1 = GEO_SPAN(jnp.asarray(grids[k]), jnp.asarray(srcs[k]))
+        np.testing.assert_array_equal(np.asarray(d[k]), np.asarray(d1))
+        assert bool(conv[k]) == bool(c1) and int(n[k]) == int(n1)
+    assert np.isinf(np.asarray(d[2])).sum() == H * W - 1
+    with pytest.raises(ValueError, match="auto.span.scan"):
+        geo.geodesic_distance(jnp.asarray(grids[0]), jnp.asarray(srcs[0]), CS, 4, loop="rows")
+    with pytest.raises(ValueError, match="sweep_loop"):
+        SearchConfig(sweep_loop="rows")
+    with pytest.raises(ValueError, match="sweep_unroll"):
+        SearchConfig(sweep_unroll=0)
 
 
 def test_geodesic_open_grid_and_corners():
