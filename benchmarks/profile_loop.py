@@ -4,7 +4,11 @@
 physics / render ...).
 
     python benchmarks/profile_loop.py [--config configs/objectnav.yaml] [--rows 1024] [--steps 20]
-                                      [--trace DIR] [--record] [key=value overrides]
+                                      [--after K] [--trace DIR] [--record] [key=value overrides]
+
+--after K profiles mid-episode states, as `omninav run` meets them: the episode pool (`Rollout.pool`,
+`--steps` steps a call) is advanced K calls first, then one call is timed and one traced (without it:
+the first `--steps` steps of fresh episodes, by the whole-episode program).
 
 Prints, per stage: device time per scan step, its share, and kernels launched per step; plus the wall
 time per step, so the gap between wall and kernel time (launch / loop-control overhead) shows. On the CPU
@@ -72,31 +76,54 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default="configs/objectnav.yaml")
     ap.add_argument("--rows", type=int, default=1024)
-    ap.add_argument("--steps", type=int, default=20, help="max_steps of the profiled episodes")
+    ap.add_argument("--steps", type=int, default=20, help="max_steps of the profiled episodes (--after: steps a pool call)")
     ap.add_argument("--trace", default=None, help="keep the trace here (default: a temporary folder)")
+    ap.add_argument("--after", type=int, default=0, help="episode-pool calls before the profiled one")
     ap.add_argument("--record", action="store_true")
     ap.add_argument("--top", type=int, default=15, help="also list the N costliest HLO ops with their stage")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. memory.voxel_merge=sort")
     a = ap.parse_args(argv)
     methods = len(cfg_mod.load(a.config)["methods"])
+    # the whole-episode program runs episodes of --steps steps; the pool keeps the config's episode length
+    steps_over = [] if a.after else [f"max_steps={a.steps}"]
     config = cfg_mod.load(a.config, [f"episodes={-(-a.rows // methods)}", f"chunk_size={a.rows}",
-                                     f"max_steps={a.steps}", "progress=false", *a.overrides])
+                                     *steps_over, "progress=false", *a.overrides])
     exp = run_mod.build(config, captions=per.CaptionTable.build(hash_encode))
     rows = min(a.rows, exp.num_rows)
-    fn = exp.rollout.compiled(rows)
     args = exp.rows(np.arange(rows))[:3]
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    wall = time.perf_counter() - t0
-    steps = exp.rollout.num_steps
-    names = op_names(fn.lower(*args).compile().as_text())
+    if a.after:
+        pool = exp.rollout.pool(rows, a.steps)
+        fresh = np.ones(rows, bool)
+        t0 = time.perf_counter()
+        pool.advance(*args, fresh)
+        first = time.perf_counter() - t0
+        fresh[:] = False               # no refill: every slot goes on with its episode (or idles, ended)
+        for _ in range(a.after - 1):
+            pool.advance(*args, fresh)
+        jax.block_until_ready(pool.slots)
+        t0 = time.perf_counter()
+        pool.advance(*args, fresh)
+        wall = time.perf_counter() - t0
+        call = lambda: jax.block_until_ready(pool.advance(*args, fresh))
+        steps = a.steps
+        lowered = pool.fn.lower(pool.slots, *args, fresh)
+        done = float(np.mean(np.asarray(pool.slots.done)))
+    else:
+        fn = exp.rollout.compiled(rows)
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        wall = time.perf_counter() - t0
+        call = lambda: jax.block_until_ready(fn(*args))
+        steps = exp.rollout.num_steps
+        lowered = fn.lower(*args)
+    names = op_names(lowered.compile().as_text())
     stages = {op: stage_of(name) for op, name in names.items()}
     trace = a.trace or tempfile.mkdtemp(prefix="omninav_prof_")
     jax.profiler.start_trace(trace)
-    jax.block_until_ready(fn(*args))
+    call()
     jax.profiler.stop_trace()
     events, on_gpu = kernel_events(sorted(glob.glob(f"{trace}/**/*.xplane.pb", recursive=True))[-1])
     ns, cnt, per_op = collections.Counter(), collections.Counter(), collections.Counter()
@@ -108,11 +135,13 @@ def main(argv=None):
     total = sum(ns.values())
     body = [[s, f"{ns[s] / steps / 1e6:.3f}", f"{100 * ns[s] / max(total, 1):.1f}", f"{cnt[s] / steps:.0f}"]
             for s, _ in ns.most_common()]
-    text = table([f"stage ({rows} rows, {config['task']}, {steps} steps{', ' if a.overrides else ''}{' '.join(a.overrides)})", "device ms / step", "%",
+    when = f"steps {a.after * steps}-{(a.after + 2) * steps} of the pool" if a.after else f"{steps} steps"
+    text = table([f"stage ({rows} rows, {config['task']}, {when}{', ' if a.overrides else ''}{' '.join(a.overrides)})", "device ms / step", "%",
                   "kernels / step"], body)
     text += (f"\n\nWall {1e3 * wall / steps:.2f} ms per step ({rows * steps / wall:,.0f} agent-steps/s); kernels "
              f"{total / steps / 1e6:.2f} ms per step, {sum(cnt.values()) / steps:.0f} launches per step"
-             f"{'' if on_gpu else ' (CPU thunks: nested and overlapping, rough)'}; first call {first:.0f} s.")
+             f"{'' if on_gpu else ' (CPU thunks: nested and overlapping, rough)'}; first call {first:.0f} s"
+             f"{f'; {100 * done:.0f}% of the episodes had ended (their slots idle)' if a.after else ''}.")
     print(machine())
     print(text, flush=True)
     if a.top:

@@ -6,6 +6,7 @@
 #   attr     defaults with XLA's command buffers off, so every kernel is attributed to its stage
 #   cmdbuf   defaults with while loops and conditionals as CUDA-graph nodes (no host round trip per loop
 #            iteration: XLA command buffers +WHILE,+CONDITIONAL)
+#   late     defaults, mid-episode: the episode pool advanced 6 calls of 25 steps, then one call profiled
 #   sort     the voxel merge by sort (memory.voxel_merge=sort) instead of the accelerator's scatter
 #   interact the interaction benchmarks (PSO, IK incl. PseudoInverseIK on CPU and CUDA, shell build)
 set -o pipefail
@@ -23,6 +24,7 @@ for v in "${@:-auto span}"; do
       span) prof span 200 agent.search.sweep_loop=span ;;
       attr) XLA_FLAGS="--xla_gpu_enable_command_buffer=" prof attr 200 ;;
       cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuf 200 ;;
+      late) timeout 260 python3 benchmarks/profile_loop.py --rows 1024 --steps 25 --after 6 --top 25 $rec 2>&1 | tee $OUT/profile_late.txt; rec= ;;
       sort) prof sort 200 memory.voxel_merge=sort ;;
       interact) timeout 170 python3 benchmarks/interact.py --torch-devices cpu,cuda --record 2>&1 | tee $OUT/interact.txt ;;
       *) echo "unknown variant $w"; exit 2 ;;
