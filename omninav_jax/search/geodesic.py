@@ -20,9 +20,12 @@ Two forms of the row loop, with identical results (the same relaxations in the s
   "span"  an in-place `fori_loop` over the rows spanning the traversable cells (`xla.batch_span`): the
           fewest rows, but its trip count is a traced value;
   "scan"  the same in-place loop over every row, with static bounds (`fori_loop` then lowers to a
-          `lax.scan`): a trip count known when compiled. On a GPU a loop of unknown trip count copies
-          its predicate to the host every iteration (one round trip per grid row); a known one does not.
-`loop="auto"` takes "span" on the CPU and "scan" on accelerators (decided when traced).
+          `lax.scan`): a trip count known when compiled. XLA's GPU runtime reads the predicate of a
+          loop of unknown trip count back to the host every iteration (here one round trip per grid
+          row); with a known trip count it does not. On the CPU "scan" costs the extra rows only
+          (8 house-like 200 x 200 grids: 19 -> 28 ms).
+`loop="auto"` takes "span" on the CPU and "scan" on accelerators (decided when traced; the GPU gain is
+not measured yet: `scripts/device/profile.sh auto span`).
 """
 from __future__ import annotations
 
@@ -88,7 +91,7 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     """Geodesic distance (m) from cell `source` = (ix, iy) to every cell, inf where unreachable.
 
     Returns (dist float32 [gx, gy], converged bool [], passes int32 []). A source outside the grid gives
-    inf everywhere (converged True). `loop` "span" | "scan" | "auto" and `unroll` (the scan's, ≥ 1): how
+    inf everywhere (converged True). `loop` "span" | "scan" | "auto" and `unroll` (the static loop's, ≥ 1): how
     the row loop is compiled (module docstring); the results do not depend on them. Pure; jit with
     `max_passes`, `loop`, `unroll` static; vmap-able."""
     if loop not in ("auto", "span", "scan"):
