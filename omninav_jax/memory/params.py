@@ -103,6 +103,11 @@ class MemoryParams:
     Scene graph (Section SGSM): tau_region (m), edge tolerances on_tol, near_dist (m).
     Progress map (Section 2D_Exploration_map): central_fov_deg (paper: 50), obstacle band heights (m)
       and r_max, the radius within which a cell is assigned to the nearest region centroid.
+      explore_range (m, camera z): a central ray's endpoint becomes EXPLORED only this near (farther
+      rays still make their cells OBSERVED). The paper states no range: default inf, its reading. An
+      EXPLORED cell is negative evidence (Eq. ee_posterior: "searched, target absent"), which only holds
+      where a target would have been detected: the agent drops detections beyond its fuse_range (3 m),
+      so explore_range = fuse_range makes the two agree (the camera sees to 5 m).
     """
 
     epsilon: Float[Array, ""] = _f32(0.01)
@@ -125,6 +130,7 @@ class MemoryParams:
     obstacle_min_height: Float[Array, ""] = _f32(0.1)
     obstacle_max_height: Float[Array, ""] = _f32(1.5)
     r_max: Float[Array, ""] = _f32(2.5)
+    explore_range: Float[Array, ""] = _f32(float("inf"))
 
     @property
     def phi_e_pos(self):
@@ -152,4 +158,5 @@ class MemoryParams:
         need((v["assoc_threshold"] > 0) & (v["assoc_threshold"] <= 1), "assoc_threshold must be in (0, 1]")
         need((v["central_fov_deg"] > 0) & (v["central_fov_deg"] <= 180), "central_fov_deg in (0, 180]")
         need(v["obstacle_max_height"] > v["obstacle_min_height"], "obstacle band must have positive height")
+        need(v["explore_range"] > 0, "explore_range must be > 0 (inf: no limit)")
         return self

@@ -229,8 +229,8 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
 
     frame.depth [h, w] (m, camera z), frame.valid [h, w] (only valid pixels count; `DepthFrame.create`
     masks NaN / inf / <= 0 / out-of-range depths); pose camera-to-world. A pixel is central when
-    |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's).
-    max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
+    |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's);
+    its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf). max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
     longer than it are truncated and set `overflow` (module docstring).
 
     Two ways to the same cells: a frame whose valid rays cross at most `config.ray_crossings` gridlines per
@@ -247,7 +247,8 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     end = geometry.world_to_cell(pts[..., :2], origin, config.cell_size)                   # = floor(g1)
     valid = frame.valid
     central = jnp.abs(geometry.pixel_azimuth(cam)) <= jnp.deg2rad(params.central_fov_deg) / 2   # [w]
-    explored = valid & central[None, :] & geometry.cells_in_bounds(end, shape)
+    explored = (valid & central[None, :] & (frame.depth <= params.explore_range)
+                & geometry.cells_in_bounds(end, shape))
     ncell = shape[0] * shape[1]
     slots = crossing_slots(config, max_range)
     counts = jnp.where(valid[..., None], crossing_counts(g0, g1), 0)                       # [h, w, 2]

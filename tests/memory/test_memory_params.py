@@ -31,7 +31,8 @@ def test_param_leaves_are_float32_arrays_and_vmap():
 
 
 @pytest.mark.parametrize("kw, msg", [(dict(tau_death=1.0), "tau_death"), (dict(check_period=0.0), "check_period"),
-                                     (dict(phi_s_neg=0.0), "phi_s_neg"), (dict(obstacle_max_height=0.0), "obstacle")])
+                                     (dict(phi_s_neg=0.0), "phi_s_neg"), (dict(obstacle_max_height=0.0), "obstacle"),
+                                     (dict(explore_range=jnp.float32(0.0)), "explore_range")])
 def test_bad_params(kw, msg):
     with pytest.raises(ValueError, match=msg):
         MemoryParams(**kw).check()

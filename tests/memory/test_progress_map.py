@@ -68,7 +68,8 @@ def _ref_integrate(m: pm.ProgressMap, raw_depth, frame: DepthFrame, params=PARAM
                          np.asarray(frame.pose.rot), np.asarray(frame.pose.trans),
                          float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy),
                          float(params.central_fov_deg), float(params.obstacle_min_height),
-                         float(params.obstacle_max_height), CFG.world_origin[:2], CFG.cell_size, GRID)
+                         float(params.obstacle_max_height), CFG.world_origin[:2], CFG.cell_size, GRID,
+                         explore_range=float(params.explore_range))
 
 
 def _assert_within(m: pm.ProgressMap, r):
@@ -206,12 +207,13 @@ def test_packed_crossings_are_the_crossing_entries_of_segment_cells(seed, extra)
 def test_integrate_matches_reference(seed):
     rng = np.random.default_rng(seed)
     m = pm.init(CFG)
+    params = PARAMS if seed % 2 else PARAMS.replace(explore_range=jnp.float32(2.0))
     for _ in range(2):                        # two frames: the second starts from a non-empty map
         depth = _random_depth(rng)
         frame = _frame(depth, rng.uniform(-2.6, 2.6), rng.uniform(-2.6, 2.6), rng.uniform(-np.pi, np.pi),
                        rng.uniform(0.2, 1.2), rng.uniform(-0.2, 0.5))
-        r = _ref_integrate(m, depth, frame)
-        m = _integrate(m, frame, PARAMS)
+        r = _ref_integrate(m, depth, frame, params)
+        m = _integrate(m, frame, params)
         _assert_within(m, r)
         assert not bool(m.overflow)
         m = pm.ProgressMap(state=jnp.asarray(r["state"], jnp.int8), height=jnp.asarray(r["height"], jnp.float32),
@@ -315,15 +317,17 @@ def test_all_invalid_frame_changes_nothing(seed):
     assert bool(m1.overflow) == bool(m0.overflow)
 
 
-@given(seed=st.integers(0, 2**32 - 1), fov=st.sampled_from([10.0, 50.0, 79.0, 120.0]))
-def test_explored_cells_are_central_endpoint_cells(seed, fov):
+@given(seed=st.integers(0, 2**32 - 1), fov=st.sampled_from([10.0, 50.0, 79.0, 120.0]),
+       reach=st.sampled_from([np.inf, 3.0, 1.0]))
+def test_explored_cells_are_central_endpoint_cells(seed, fov, reach):
     rng = np.random.default_rng(seed)
-    params = MemoryParams(central_fov_deg=jnp.float32(fov))
+    params = MemoryParams(central_fov_deg=jnp.float32(fov), explore_range=jnp.float32(reach))
     frame = _random_frame(rng)
     m = _integrate(pm.init(CFG), frame, params)
     pts = np.asarray(geometry.transform(frame.pose, geometry.backproject(CAM, frame.depth)))
     az = np.degrees(np.arctan2(np.arange(CAM.width) + 0.5 - float(CAM.cx), float(CAM.fx)))
-    central = np.asarray(frame.valid) & (np.abs(az) <= fov / 2)[None, :]
+    central = (np.asarray(frame.valid) & (np.abs(az) <= fov / 2)[None, :]
+               & (np.asarray(frame.depth) <= np.float32(reach)))
     ends = np.floor((pts[..., :2] - np.array(CFG.world_origin[:2], np.float32)) / CFG.cell_size).astype(int)
     expect = {tuple(c) for c in ends[central] if 0 <= c[0] < GRID[0] and 0 <= c[1] < GRID[1]}
     got = set(map(tuple, np.argwhere(np.asarray(m.state) == pm.EXPLORED).tolist()))

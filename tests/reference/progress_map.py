@@ -123,7 +123,7 @@ def point_cell_bounds(p, eps):
 
 
 def integrate(state, height, depth, valid, rot, trans, fx, fy, cx, cy, central_fov_deg, zmin, zmax,
-              origin_xy, cell_size, grid_shape, eps=1e-4, eps_z=1e-4):
+              origin_xy, cell_size, grid_shape, eps=1e-4, eps_z=1e-4, explore_range=math.inf):
     """One frame into copies of (state [gx, gy] int, height [gx, gy] float). Returns a dict with the exact
     `state`, `height` and the bounds `state_lo`, `state_hi`, `height_lo`, `height_hi` (see module doc).
 
@@ -172,7 +172,7 @@ def integrate(state, height, depth, valid, rot, trans, fx, fy, cx, cy, central_f
 
             end = (math.floor(g1[0]), math.floor(g1[1]))
             end_sure, end_maybe = point_cell_bounds(g1, eps)
-            if central:
+            if central and z_cam <= explore_range:      # a central ray's endpoint, near enough
                 raise_state("state", end, EXPLORED)
                 if end_sure is not None:
                     raise_state("state_lo", end_sure, EXPLORED)
