@@ -149,3 +149,18 @@ def test_agent_section_sets_agent_and_search_configs():
         run_mod.agent_config({"agent": {"search": "scan"}})
     with pytest.raises(ValueError, match=r"agent: unknown keys \['bogus'\]"):
         run_mod.agent_config({"agent": {"bogus": 1}})
+
+
+def test_every_shipped_config_loads_and_builds_its_agent():
+    from pathlib import Path
+
+    from omninav_jax.eval import run as run_mod
+
+    files = sorted((Path(__file__).resolve().parents[2] / "configs").glob("*.yaml"))
+    assert len(files) >= 6
+    for f in files:
+        cfg = config.load(f)
+        run_mod.agent_config(cfg)
+        p = run_mod.base_params(cfg)
+        if f.stem == "objectnav_explore3m":
+            assert float(p.memory.explore_range) == 3.0
