@@ -10,7 +10,10 @@ file system), so a crash leaves either the old file or the new one, never half o
 crash leaves behind are named `.<target>.<random>.tmp`: they are never read and are deleted on open.
 
 A folder belongs to one config: opening it with a config whose hash differs is an error (the old chunks
-would silently mix with results of other settings), unless `fresh=True` clears them.
+would silently mix with results of other settings), unless `fresh=True` clears them. The hash covers the
+config, not the code: a code change that moves any episode's record (a default, a kernel's result) must
+bump RESULTS_VERSION, which enters the hash, so stores written before it stop resuming instead of mixing
+two codes' rows.
 """
 from __future__ import annotations
 
@@ -29,6 +32,9 @@ from . import metrics
 # config keys that do not change any result (where they go, how they are shown, how rows are batched:
 # a row's record is the same in any pool slot, pool size or split into calls)
 NON_RESULT_KEYS = ("out", "wandb", "progress", "chunk_size", "pool_steps")
+# Bump when a code change moves results (module docstring). 0 leaves the hash as it was before the
+# version existed (results/ on 2026-12-19 resume).
+RESULTS_VERSION = 0
 MANIFEST = "manifest.json"
 _CHUNK = re.compile(r"^chunk_(\d{5,})\.npz$")
 _TMP = re.compile(r"^\.(chunk_\d{5,}\.npz|manifest\.json)\..+\.tmp$")  # what _atomic_write names
@@ -36,8 +42,10 @@ _TMP = re.compile(r"^\.(chunk_\d{5,}\.npz|manifest\.json)\..+\.tmp$")  # what _a
 
 def config_hash(config: dict) -> str:
     """sha256 (hex) of the canonical JSON (sorted keys, no whitespace) of `config` without
-    NON_RESULT_KEYS (top level)."""
+    NON_RESULT_KEYS (top level), with RESULTS_VERSION (when > 0) as the key "_results_version"."""
     d = {k: v for k, v in config.items() if k not in NON_RESULT_KEYS}
+    if RESULTS_VERSION:
+        d["_results_version"] = RESULTS_VERSION
     try:
         text = json.dumps(d, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
     except (TypeError, ValueError) as e:

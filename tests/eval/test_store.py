@@ -73,6 +73,19 @@ def test_other_config_is_refused_and_fresh_clears(tmp_path):
     assert json.loads((tmp_path / "manifest.json").read_text())["config"]["episodes"] == 8
 
 
+def test_a_results_version_bump_stops_old_stores_resuming(tmp_path, monkeypatch):
+    from omninav_jax.eval import store
+
+    ResultStore(tmp_path, CFG).write(0, _chunk(0))
+    old = config_hash(CFG)
+    monkeypatch.setattr(store, "RESULTS_VERSION", 1)
+    assert config_hash(CFG) != old
+    with pytest.raises(ValueError, match="different config"):
+        ResultStore(tmp_path, CFG)
+    monkeypatch.setattr(store, "RESULTS_VERSION", 0)
+    assert config_hash(CFG) == old and ResultStore(tmp_path, CFG).done() == [0]
+
+
 def test_chunks_without_manifest_are_refused(tmp_path):
     ResultStore(tmp_path, CFG).write(0, _chunk(0))
     (tmp_path / "manifest.json").unlink()
