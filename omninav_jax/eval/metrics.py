@@ -157,23 +157,29 @@ def wilson(k, n, z: float = Z95) -> Estimate:
     return Estimate(p, float(max(0.0, min(p, c - h))), float(min(1.0, max(p, c + h))), n)
 
 
-def mean_interval(values, z: float = Z95) -> Estimate:
-    """Mean of values in [0, 1] with mean ± z · std(ddof=1) / √n, clipped to [0, 1].
-    n = 0 gives point 0, [0, 1]; n = 1 gives the value and [0, 1] (no spread estimate)."""
+def mean_interval(values, z: float = Z95, lo: float = 0.0, hi: float = 1.0) -> Estimate:
+    """Mean of values in [lo, hi] with mean ± z · std(ddof=1) / √n, clipped to [lo, hi].
+    n = 0 gives point 0, [lo, hi]; n = 1 gives the value and [lo, hi] (no spread estimate)."""
     v = np.asarray(values, np.float64).ravel()
     n = v.size
     if n == 0:
-        return Estimate(0.0, 0.0, 1.0, 0.0)
+        return Estimate(0.0, lo, hi, 0.0)
     m = float(v.mean())
     if n == 1:
-        return Estimate(m, 0.0, 1.0, 1.0)
+        return Estimate(m, lo, hi, 1.0)
     h = z * float(v.std(ddof=1)) / np.sqrt(n)
-    return Estimate(m, max(0.0, m - h), min(1.0, m + h), float(n))
+    return Estimate(m, max(lo, m - h), min(hi, m + h), float(n))
 
 
 def _proportion(flags) -> Estimate:
     f = np.asarray(flags, bool).ravel()
     return wilson(f.sum(), f.size)
+
+
+def _method_rows(results: dict, method: int) -> dict:
+    """Every SCHEMA field of one method's rows."""
+    m = np.asarray(results["method"]) == method
+    return {k: np.asarray(results[k])[m] for k in SCHEMA}
 
 
 def method_metrics(results: dict, method: int) -> dict:
@@ -184,11 +190,10 @@ def method_metrics(results: dict, method: int) -> dict:
     PP_SR (placed / pick-and-place trials), PP_SR@L1..L3, SSR_align, SSR_grasp, SSR_place, RR:
     each an `Estimate`.
     """
-    m = np.asarray(results["method"]) == method
-    r = {k: np.asarray(results[k])[m] for k in SCHEMA}
+    r = _method_rows(results, method)
     real = np.arange(_S)[None, :] < r["num_subtasks"][:, None]
     spl_v = spl(r["success"], r["d0"], r["path_length"])
-    out = {"episodes": int(m.sum()), "overflow": int(r["overflow"].sum()),
+    out = {"episodes": len(r["method"]), "overflow": int(r["overflow"].sum()),
            "SR": _proportion(r["success"][real]), "SPL": mean_interval(spl_v[real])}
     for s in range(_S):
         out[f"SR@{s + 1}"] = _proportion(r["success"][real[:, s], s])
@@ -209,8 +214,7 @@ PAIRED_KEYS = {"SR": "ΔSR", "SPL": "ΔSPL", "PP_SR": "ΔSR"}
 def episode_values(results: dict, method: int, key: str) -> tuple[np.ndarray, np.ndarray]:
     """(episode ids, per-episode value) of one method's rows for key "SR" / "SPL" (mean over the real
     subtasks) or "PP_SR" (placed; pick-and-place rows only)."""
-    m = np.asarray(results["method"]) == method
-    r = {k: np.asarray(results[k])[m] for k in SCHEMA}
+    r = _method_rows(results, method)
     if key == "PP_SR":
         pp = r["task"] == TASKS.index("pickplace")
         return r["episode"][pp], r["placed"][pp].astype(np.float64)
@@ -227,16 +231,8 @@ def paired_difference(results: dict, method: int, reference: int, key: str, z: f
     """Δ = method − reference of `key` over the episodes both methods finished (module docstring)."""
     ea, va = episode_values(results, method, key)
     eb, vb = episode_values(results, reference, key)
-    common, ia, ib = np.intersect1d(ea, eb, return_indices=True)
-    d = va[ia] - vb[ib]
-    n = d.size
-    if n == 0:
-        return Estimate(0.0, -1.0, 1.0, 0.0)
-    m = float(d.mean())
-    if n == 1:
-        return Estimate(m, -1.0, 1.0, 1.0)
-    h = z * float(d.std(ddof=1)) / np.sqrt(n)
-    return Estimate(m, max(-1.0, m - h), min(1.0, m + h), float(n))
+    _, ia, ib = np.intersect1d(ea, eb, return_indices=True)
+    return mean_interval(va[ia] - vb[ib], z, -1.0, 1.0)
 
 
 def summarize(results: dict, method_names) -> dict[str, dict]:

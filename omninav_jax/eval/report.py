@@ -110,7 +110,7 @@ def markdown(t: Tables, title: str = "") -> str:
         lines += ["", "| " + " | ".join(t.paired_columns) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(t.paired_columns) - 1)) + "|"]
         lines += ["| " + " | ".join(r) + " |" for r in t.paired_rows]
-        lines += ["", f"Paired: method − {t.paired_columns[0][3:]} over the episodes both finished (n), per-episode "
+        lines += ["", f"Paired: method − {next(iter(t.summary))} over the episodes both finished (n), per-episode "
                   "values (mean over its subtasks), mean ± 1.96·s/√n; an interval without 0 is a difference at "
                   "the 5% level."]
     bad = sum(m["overflow"] for m in t.summary.values())

@@ -230,7 +230,8 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     frame.depth [h, w] (m, camera z), frame.valid [h, w] (only valid pixels count; `DepthFrame.create`
     masks NaN / inf / <= 0 / out-of-range depths); pose camera-to-world. A pixel is central when
     |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's);
-    its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf). max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
+    its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf).
+    max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
     longer than it are truncated and set `overflow` (module docstring).
 
     Two ways to the same cells: a frame whose valid rays cross at most `config.ray_crossings` gridlines per

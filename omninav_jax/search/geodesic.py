@@ -40,6 +40,7 @@ from .. import xla
 _SQRT2 = math.sqrt(2.0)
 _TOL = 1e-4
 _INF = float("inf")
+LOOPS = ("auto", "span", "scan")     # how the row loop compiles (module docstring)
 
 
 def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi, unroll: int | None = None):
@@ -91,10 +92,10 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     """Geodesic distance (m) from cell `source` = (ix, iy) to every cell, inf where unreachable.
 
     Returns (dist float32 [gx, gy], converged bool [], passes int32 []). A source outside the grid gives
-    inf everywhere (converged True). `loop` "span" | "scan" | "auto" and `unroll` (the static loop's, ≥ 1): how
+    inf everywhere (converged True). `loop` (one of LOOPS) and `unroll` (the static loop's, ≥ 1): how
     the row loop is compiled (module docstring); the results do not depend on them. Pure; jit with
     `max_passes`, `loop`, `unroll` static; vmap-able."""
-    if loop not in ("auto", "span", "scan"):
+    if loop not in LOOPS:
         raise ValueError(f"geodesic loop must be auto|span|scan, got {loop!r}")
     scan = loop == "scan" or (loop == "auto" and not xla.on_cpu())
     trav = jnp.asarray(traversable, bool)

@@ -15,6 +15,8 @@ from ..types import f32_field as _f32, bool_field as _bool
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
+from . import geodesic
+
 
 @dataclasses.dataclass(frozen=True)
 class SearchConfig:
@@ -43,7 +45,7 @@ class SearchConfig:
             raise ValueError("SearchConfig.max_label_iters must be None or an int >= 0")
         if not isinstance(self.max_subgraph, int) or self.max_subgraph < 1:
             raise ValueError("SearchConfig.max_subgraph must be an int >= 1")
-        if self.sweep_loop not in ("auto", "span", "scan"):
+        if self.sweep_loop not in geodesic.LOOPS:
             raise ValueError(f"SearchConfig.sweep_loop must be auto|span|scan, got {self.sweep_loop!r}")
         if not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError("SearchConfig.sweep_unroll must be an int >= 1")

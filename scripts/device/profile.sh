@@ -24,7 +24,7 @@ for v in "${@:-auto span}"; do
       span) prof span 200 agent.search.sweep_loop=span ;;
       attr) XLA_FLAGS="--xla_gpu_enable_command_buffer=" prof attr 200 ;;
       cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuf 200 ;;
-      late) timeout 260 python3 benchmarks/profile_loop.py --rows 1024 --steps 25 --after 6 --top 25 $rec 2>&1 | tee $OUT/profile_late.txt; rec= ;;
+      late) prof late 260 --steps 25 --after 6 ;;      # the later --steps wins (argparse)
       sort) prof sort 200 memory.voxel_merge=sort ;;
       interact) timeout 170 python3 benchmarks/interact.py --torch-devices cpu,cuda --record 2>&1 | tee $OUT/interact.txt ;;
       *) echo "unknown variant $w"; exit 2 ;;
