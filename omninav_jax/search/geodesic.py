@@ -43,13 +43,18 @@ _INF = float("inf")
 LOOPS = ("auto", "span", "scan")     # how the row loop compiles (module docstring)
 
 
-def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi, unroll: int | None = None):
+def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, lo, hi, unroll: int | None = None):
     """One sweep over rows lo..hi, in place: for i in order (step +1: lo+1..hi, step -1: hi-1..lo), relax
     row i from row i - step: d[i, j] <- min(d[i, j], d[i-step, j] + c_from, d[i-step, j-1] + c_diag_lo,
     d[i-step, j+1] + c_diag_hi) (costs inf where a move is forbidden). A cell is written only when it
-    improves by more than _TOL; `changed` accumulates whether any did. Rows outside [lo, hi] must hold no
-    traversable cell (every move into them forbidden), so skipping them changes nothing. lo, hi: traced
-    ints, or Python ints (a static trip count; then `unroll` may be given)."""
+    improves by more than _TOL. Rows outside [lo, hi] must hold no traversable cell (every move into
+    them forbidden), so skipping them changes nothing. lo, hi: traced ints (then `changed` is reduced
+    row by row), or Python ints: a static trip count; then `unroll` may be given, and `changed` comes
+    from one comparison of the sweep's result with `d`, the same answer (only improving writes happen)
+    without a reduction kernel per row, i.e. half the launches of a GPU row. On the CPU that comparison
+    (and the copy of `d` it keeps) cost more than the per-row reduction (8 grids: ~11 -> ~23 ms), so
+    the span form keeps the latter. Returns (d, changed)."""
+    static = isinstance(lo, int) and isinstance(hi, int)
 
     def body(k, s):
         d, ch = s
@@ -62,10 +67,12 @@ def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, changed, lo, hi, unroll: i
         c = jax.lax.dynamic_index_in_dim(c_diag_hi, i, 0, keepdims=False)
         cand = jnp.minimum(prev + a, jnp.minimum(pp[:-2] + b, pp[2:] + c))
         better = cand < old - _TOL
-        return jax.lax.dynamic_update_index_in_dim(d, jnp.where(better, cand, old), i, 0), ch | jnp.any(better)
+        d = jax.lax.dynamic_update_index_in_dim(d, jnp.where(better, cand, old), i, 0)
+        return d, ch if static else ch | jnp.any(better)
 
     kw = {} if unroll is None else {"unroll": unroll}
-    return jax.lax.fori_loop(lo + 1, hi + 1, body, (d, changed), **kw)
+    out, ch = jax.lax.fori_loop(lo + 1, hi + 1, body, (d, jnp.bool_(False)), **kw)
+    return out, jnp.any(out != d) if static else ch
 
 
 def move_costs(traversable: Bool[Array, "gx gy"]):
@@ -139,11 +146,11 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
             x = d.T if enter else d
             if scan:
                 # every row, also once idle (at the fixed point a sweep changes nothing): static bounds
-                d, ch = _rows(x, *costs, step, jnp.bool_(False), 0, x.shape[0] - 1, unroll)
+                d, ch = _rows(x, *costs, step, 0, x.shape[0] - 1, unroll)
             else:
                 on = idle < 3
                 a, b = xla.batch_span(jnp.where(on, lo, max(h, w)), jnp.where(on, hi, -1))
-                d, ch = _rows(x, *costs, step, jnp.bool_(False), a, b)
+                d, ch = _rows(x, *costs, step, a, b)
             d = d.T if leave else d
             idle = jnp.where(ch, 0, idle + 1)
         return d, idle, n + 1
