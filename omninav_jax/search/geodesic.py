@@ -24,6 +24,8 @@ Two forms of the row loop, with identical results (the same relaxations in the s
           loop of unknown trip count back to the host every iteration (here one round trip per grid
           row); with a known trip count it does not. On the CPU "scan" costs the extra rows only
           (8 house-like 200 x 200 grids: 19 -> 28 ms).
+A third form, "kernel", runs all sweeps of one grid as one GPU kernel (`geodesic_kernel`; on the CPU
+Pallas' interpreter runs it, for tests), bit for bit equal to "span".
 `loop="auto"` takes "span" on the CPU and "scan" on accelerators (decided when traced; the GPU gain is
 not measured yet: `scripts/device/profile.sh auto span`).
 """
@@ -36,11 +38,12 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Int
 
 from .. import xla
+from . import geodesic_kernel
 
 _SQRT2 = math.sqrt(2.0)
 _TOL = 1e-4
 _INF = float("inf")
-LOOPS = ("auto", "span", "scan")     # how the row loop compiles (module docstring)
+LOOPS = ("auto", "span", "scan", "kernel")     # how the sweeps compile (module docstring)
 
 
 def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, lo, hi, unroll: int | None = None):
@@ -103,7 +106,7 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     the row loop is compiled (module docstring); the results do not depend on them. Pure; jit with
     `max_passes`, `loop`, `unroll` static; vmap-able."""
     if loop not in LOOPS:
-        raise ValueError(f"geodesic loop must be auto|span|scan, got {loop!r}")
+        raise ValueError(f"geodesic loop must be one of {'|'.join(LOOPS)}, got {loop!r}")
     scan = loop == "scan" or (loop == "auto" and not xla.on_cpu())
     trav = jnp.asarray(traversable, bool)
     h, w = trav.shape
@@ -127,6 +130,11 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
 
     r_lo, r_hi = span(jnp.any(occ, 1))
     c_lo, c_hi = span(jnp.any(occ, 0))
+    idle0 = jnp.where(inb, -1, 3).astype(jnp.int32)
+    if loop == "kernel":
+        bounds = jnp.stack([r_lo, r_hi, c_lo, c_hi, idle0])
+        d, conv, n = geodesic_kernel.sweeps(occ, is_src, bounds, max_passes, _TOL, xla.on_cpu())
+        return d * jnp.float32(cell_size), conv, n
 
     plan = [((m["-1,0"], m["-1,-1"], m["-1,1"]), +1, False, False, (r_lo, r_hi)),                 # down
             ((m["1,0"], m["1,-1"], m["1,1"]), -1, False, square, (r_lo, r_hi)),                  # up
@@ -157,6 +165,6 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
 
     d0 = jnp.where(is_src, 0.0, _INF).astype(jnp.float32)
     d, idle, n = jax.lax.while_loop(lambda s: (s[1] < 3) & (s[2] < max_passes), body,
-                                    (d0, jnp.where(inb, -1, 3).astype(jnp.int32), jnp.int32(0)))
+                                    (d0, idle0, jnp.int32(0)))
     changed = idle < 3
     return d * jnp.float32(cell_size), ~changed, n

@@ -26,8 +26,9 @@ class SearchConfig:
                     hits it reports `converged = False`. 64 passes settle paths with ~64 turns.
     max_label_iters cap on label-propagation rounds for DA-RPA components; None means N - 1 (exact).
     max_subgraph    nodes of a candidate's local graph (the candidate plus its neighbours).
-    sweep_loop      how the geodesic's row loop compiles: "auto" (CPU: "span", accelerators: "scan"),
-                    "span" or "scan" (`geodesic` module docstring); sweep_unroll: the scan's unroll.
+    sweep_loop      how the geodesic's sweeps compile: "auto" (CPU: "span", accelerators: "scan"),
+                    "span", "scan" or "kernel" (one GPU kernel per grid; `geodesic` module docstring);
+                    sweep_unroll: the scan's unroll.
                     Neither changes a result.
     """
 
@@ -46,7 +47,8 @@ class SearchConfig:
         if not isinstance(self.max_subgraph, int) or self.max_subgraph < 1:
             raise ValueError("SearchConfig.max_subgraph must be an int >= 1")
         if self.sweep_loop not in geodesic.LOOPS:
-            raise ValueError(f"SearchConfig.sweep_loop must be auto|span|scan, got {self.sweep_loop!r}")
+            raise ValueError(f"SearchConfig.sweep_loop must be one of {'|'.join(geodesic.LOOPS)}, "
+                             f"got {self.sweep_loop!r}")
         if not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError("SearchConfig.sweep_unroll must be an int >= 1")
 

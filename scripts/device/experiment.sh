@@ -1,11 +1,11 @@
 # On the GPU machine: bash scripts/device/experiment.sh CONFIG NAME SECONDS [overrides...] runs (or resumes,
 # when .gpu/NAME was carried back in) `omninav run CONFIG` into .gpu/NAME for at most SECONDS, then copies the
-# store (chunks, manifest, tables) to $OUT/NAME. Copy them into .gpu/NAME here to resume in the next call.
+# store (chunks, manifest, tables) to $OUT/NAME.tar (one file: a call brings back at most 8). Unpack it
+# into .gpu/NAME here (tar -xf NAME.tar -C .gpu/NAME) to resume in the next call.
 set -o pipefail
 source scripts/device/on.sh
 cfg=$1; name=$2; secs=$3; shift 3
 mkdir -p .gpu/$name
 timeout $secs python3 -m omninav_jax.cli run $cfg out=.gpu/$name wandb.mode=disabled progress=false "$@" 2>&1 | tail -40
-mkdir -p $OUT/$name
-cp .gpu/$name/chunk_*.npz .gpu/$name/manifest.json .gpu/$name/results.md $OUT/$name/ 2>/dev/null
-ls -la $OUT/$name
+(cd .gpu/$name && tar -cf $OUT/$name.tar $(ls chunk_*.npz manifest.json results.md 2>/dev/null))
+tar -tvf $OUT/$name.tar

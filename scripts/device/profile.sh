@@ -7,6 +7,8 @@
 #   cmdbuf   defaults with while loops and conditionals as CUDA-graph nodes (no host round trip per loop
 #            iteration: XLA command buffers +WHILE,+CONDITIONAL)
 #   late     defaults, mid-episode: the episode pool advanced 6 calls of 25 steps, then one call profiled
+#   kernel   the geodesic's sweeps as one Pallas-Triton kernel per grid (agent.search.sweep_loop=kernel)
+#   geo      the geodesic's forms alone at 1024 grids (benchmarks/geodesic_forms.py, bit-equality checked)
 #   sort     the voxel merge by sort (memory.voxel_merge=sort) instead of the accelerator's scatter
 #   interact the interaction benchmarks (PSO, IK incl. PseudoInverseIK on CPU and CUDA, shell build)
 set -o pipefail
@@ -25,6 +27,8 @@ for v in "${@:-auto span}"; do
       attr) XLA_FLAGS="--xla_gpu_enable_command_buffer=" prof attr 200 ;;
       cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuf 200 ;;
       late) prof late 260 --steps 25 --after 6 ;;      # the later --steps wins (argparse)
+      kernel) prof kernel 200 agent.search.sweep_loop=kernel ;;
+      geo) timeout 150 python3 benchmarks/geodesic_forms.py --rows 1024 --record 2>&1 | tee $OUT/geodesic_forms.txt ;;
       sort) prof sort 200 memory.voxel_merge=sort ;;
       interact) timeout 170 python3 benchmarks/interact.py --torch-devices cpu,cuda --record 2>&1 | tee $OUT/interact.txt ;;
       *) echo "unknown variant $w"; exit 2 ;;

@@ -127,6 +127,48 @@ def test_geodesic_scan_loop_batched_and_bad_loop():
         SearchConfig(sweep_unroll=0)
 
 
+GEO_KERNEL = jax.jit(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes, loop="kernel"))
+GEO_KERNEL_BATCH = jax.jit(jax.vmap(lambda t, s, m: geo.geodesic_distance(t, s, CS, m, loop="kernel"),
+                                    in_axes=(0, 0, None)), static_argnums=2)
+GEO_SPAN_CAP = jax.jit(lambda t, s, m: geo.geodesic_distance(t, s, CS, m, loop="span"), static_argnums=2)
+# The first Pallas call imports more of jax (Mosaic's lowerings), after which jit retraces every function
+# once; run one at collection, before the trace-counted functions above are traced.
+geo.geodesic_distance(jnp.ones((2, 2), bool), jnp.zeros(2, jnp.int32), CS, 2, loop="kernel")
+
+
+@given(SEEDS, st.booleans())
+def test_geodesic_kernel_equals_span_loop(seed, square):
+    """The GPU kernel form (here in Pallas' interpreter) gives bit for bit the span form's field, flag and
+    pass count, and Dijkstra's distances."""
+    rng = np.random.default_rng(seed)
+    t = random_grid(rng)[:W] if square else random_grid(rng)
+    src = (int(rng.integers(0, t.shape[0])), int(rng.integers(0, W)))
+    want = GEO_SPAN(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    got = GEO_KERNEL(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    _check_geodesic(GEO_KERNEL, t, src)
+
+
+@pytest.mark.parametrize("max_passes", [1, 64])
+def test_geodesic_kernel_batched_capped_and_off_grid(max_passes):
+    """Batched (one program per grid, each stopping at its own fixed point), with the pass cap hit on
+    some grids (max_passes 1), a grid where only the source is reachable and an off-grid source."""
+    rng = np.random.default_rng(11)
+    grids = np.stack([random_grid(rng) for _ in range(4)])
+    grids[2] = False
+    srcs = np.array([[0, 0], [H - 1, W - 1], [5, 5], [H, 3]], np.int32)
+    d, conv, n = GEO_KERNEL_BATCH(jnp.asarray(grids), jnp.asarray(srcs), max_passes)
+    for k in range(4):
+        d1, c1, n1 = GEO_SPAN_CAP(jnp.asarray(grids[k]), jnp.asarray(srcs[k]), max_passes)
+        np.testing.assert_array_equal(np.asarray(d[k]), np.asarray(d1))
+        assert bool(conv[k]) == bool(c1) and int(n[k]) == int(n1)
+    assert np.isinf(np.asarray(d[2])).sum() == H * W - 1
+    assert np.isinf(np.asarray(d[3])).all() and bool(conv[3])
+    if max_passes == 1:
+        assert not np.asarray(conv[:2]).all()                 # the cap came first somewhere
+
+
 def test_geodesic_open_grid_and_corners():
     t = np.ones((H, W), bool)
     d = np.asarray(GEO(jnp.asarray(t), jnp.array([0, 0], jnp.int32))[0]) / CS
