@@ -32,6 +32,8 @@ from . import metrics
 # config keys that do not change any result (where they go, how they are shown, how rows are batched:
 # a row's record is the same in any pool slot, pool size or split into calls)
 NON_RESULT_KEYS = ("out", "wandb", "progress", "chunk_size", "pool_steps")
+# keys of the `agent.search` mapping that do not either: how the geodesic compiles (its forms are bit-equal)
+NON_RESULT_SEARCH_KEYS = ("sweep_loop", "sweep_unroll")
 # Bump when a code change moves results (module docstring). 0 leaves the hash as it was before the
 # version existed (results/ on 2026-12-19 resume).
 RESULTS_VERSION = 0
@@ -42,8 +44,13 @@ _TMP = re.compile(r"^\.(chunk_\d{5,}\.npz|manifest\.json)\..+\.tmp$")  # what _a
 
 def config_hash(config: dict) -> str:
     """sha256 (hex) of the canonical JSON (sorted keys, no whitespace) of `config` without
-    NON_RESULT_KEYS (top level), with RESULTS_VERSION (when > 0) as the key "_results_version"."""
+    NON_RESULT_KEYS (top level) and NON_RESULT_SEARCH_KEYS (in `agent.search`, which is left out when
+    nothing else remains in it), with RESULTS_VERSION (when > 0) as the key "_results_version"."""
     d = {k: v for k, v in config.items() if k not in NON_RESULT_KEYS}
+    agent = d.get("agent")
+    if isinstance(agent, dict) and isinstance(agent.get("search"), dict):
+        search = {k: v for k, v in agent["search"].items() if k not in NON_RESULT_SEARCH_KEYS}
+        d["agent"] = {k: v for k, v in agent.items() if k != "search"} | ({"search": search} if search else {})
     if RESULTS_VERSION:
         d["_results_version"] = RESULTS_VERSION
     try:

@@ -20,6 +20,9 @@ def test_config_hash_ignores_presentation_keys_only():
     assert h == config_hash({**CFG, "out": "elsewhere", "wandb": {"mode": "disabled"}, "progress": False})
     assert h == config_hash({**CFG, "chunk_size": 7, "pool_steps": 3})     # batching changes no result
     assert h == config_hash(dict(reversed(list(CFG.items()))))  # key order does not matter
+    agent = {**CFG, "agent": {}}                                # nor how the geodesic compiles (bit-equal forms)
+    assert config_hash(agent) == config_hash({**agent, "agent": {"search": {"sweep_loop": "kernel", "sweep_unroll": 2}}})
+    assert config_hash(agent) != config_hash({**agent, "agent": {"search": {"max_passes": 8, "sweep_loop": "kernel"}}})
     assert h != config_hash({**CFG, "seed": 1})
     assert len(h) == 64
     with pytest.raises(ValueError, match="plain JSON"):
