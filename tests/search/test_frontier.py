@@ -94,20 +94,6 @@ GEO_SCAN = jax.jit(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes, 
 GEO_SCAN_BATCH = jax.jit(jax.vmap(lambda t, s: geo.geodesic_distance(t, s, CS, CFG.max_passes, loop="scan")))
 
 
-@given(SEEDS, st.booleans())
-def test_geodesic_scan_loop_equals_span_loop(seed, square):
-    """The accelerator form of the row loop (a static-length scan over every row) gives bit for bit the
-    field, flag and pass count of the CPU form (a fori_loop over the traversable span), and Dijkstra's."""
-    rng = np.random.default_rng(seed)
-    t = random_grid(rng)[:W] if square else random_grid(rng)
-    src = (int(rng.integers(0, t.shape[0])), int(rng.integers(0, W)))
-    want = GEO_SPAN(jnp.asarray(t), jnp.asarray(src, jnp.int32))
-    got = GEO_SCAN(jnp.asarray(t), jnp.asarray(src, jnp.int32))
-    for g, w in zip(got, want):
-        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
-    _check_geodesic(GEO_SCAN, t, src)
-
-
 def test_geodesic_scan_loop_batched_and_bad_loop():
     rng = np.random.default_rng(7)
     grids = np.stack([random_grid(rng) for _ in range(3)])
@@ -136,18 +122,20 @@ GEO_SPAN_CAP = jax.jit(lambda t, s, m: geo.geodesic_distance(t, s, CS, m, loop="
 geo.geodesic_distance(jnp.ones((2, 2), bool), jnp.zeros(2, jnp.int32), CS, 2, loop="kernel")
 
 
-@given(SEEDS, st.booleans())
-def test_geodesic_kernel_equals_span_loop(seed, square):
-    """The GPU kernel form (here in Pallas' interpreter) gives bit for bit the span form's field, flag and
-    pass count, and Dijkstra's distances."""
+@given(SEEDS, st.booleans(), st.sampled_from(["scan", "kernel"]))
+def test_geodesic_accelerator_forms_equal_span_loop(seed, square, form):
+    """The accelerator forms (a static-length scan over every row; the GPU kernel, here in Pallas'
+    interpreter) give bit for bit the field, flag and pass count of the CPU form (a fori_loop over the
+    traversable span), and Dijkstra's distances."""
     rng = np.random.default_rng(seed)
     t = random_grid(rng)[:W] if square else random_grid(rng)
     src = (int(rng.integers(0, t.shape[0])), int(rng.integers(0, W)))
+    geo_fn = {"scan": GEO_SCAN, "kernel": GEO_KERNEL}[form]
     want = GEO_SPAN(jnp.asarray(t), jnp.asarray(src, jnp.int32))
-    got = GEO_KERNEL(jnp.asarray(t), jnp.asarray(src, jnp.int32))
+    got = geo_fn(jnp.asarray(t), jnp.asarray(src, jnp.int32))
     for g, w in zip(got, want):
         np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
-    _check_geodesic(GEO_KERNEL, t, src)
+    _check_geodesic(geo_fn, t, src)
 
 
 @pytest.mark.parametrize("max_passes", [1, 64])
