@@ -13,9 +13,10 @@ but slow, for tests only.
 
 Layout: the grid is embedded in a P+2 square (P the next power of two of its sides, a Triton
 requirement on block shapes) with a border of non-traversable cells, so the three neighbours of row i
-are the slices [0, P), [1, P+1), [2, P+2) of row i-1. Pallas-Triton (the device image's jax 0.11) lowers
-a scalar select of two constants and a bool -> int conversion to a bool: the start state is computed
-outside and the loop test is kept in int arithmetic.
+are the slices [0, P), [1, P+1), [2, P+2) of row i-1. Pallas-Triton (seen in jax 0.12.1's lowering) turns
+a scalar select of two constants and a bool -> int conversion into a bool: the start state is computed
+outside and the loop test is kept in int arithmetic. jax 0.12 deprecates the Triton backend (it warns)
+in favour of Mosaic GPU; the device image's jax 0.11.2 has it without the warning.
 """
 from __future__ import annotations
 
