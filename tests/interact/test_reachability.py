@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 
 from omninav_jax.interact import reachability as R
 from omninav_jax.interact import robot
@@ -38,6 +38,8 @@ pt = st.tuples(*[st.floats(-1, 1, width=32)] * 3)
 
 
 @given(pt, pt, pt, pt)
+@example((0.0, 0.2715745270252228, 0.0), (0.7152, 0.0, 0.0078125),          # touching, 0.6 deg apart:
+         (0.0, 0.2715745270252228, 0.0078125), (0.7152, 0.0, 0.0078125))    # 18 um off in the a e - b^2 form
 def test_segment_distance_matches_bruteforce(a0, a1, b0, b1):
     got = float(_seg(*(jnp.asarray(v, jnp.float32) for v in (a0, a1, b0, b1))))
     want = ref.segment_distance_bruteforce(a0, a1, b0, b1)
