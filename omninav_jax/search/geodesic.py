@@ -114,12 +114,6 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
     inb = (src[0] >= 0) & (src[0] < h) & (src[1] >= 0) & (src[1] < w)
     ii, jj = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
     is_src = (ii == src[0]) & (jj == src[1]) & inb
-    m = move_costs(trav | is_src)
-    # Column sweeps run as row sweeps of the transposed grid (contiguous rows: strided column access
-    # measured twice as slow). On a square grid the field stays transposed from the end of the up sweep
-    # to the end of the left sweep: two transposes per cycle instead of four.
-    mt = {k: v.T for k, v in m.items()}
-    square = h == w
     # Sweep only the rows / columns spanning the traversable cells (and the source): nothing outside is
     # reachable. The house fills ~half of the default 20 m grid's rows and columns.
     occ = trav | is_src
@@ -135,6 +129,14 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
         bounds = jnp.stack([r_lo, r_hi, c_lo, c_hi, idle0])
         d, conv, n = geodesic_kernel.sweeps(occ, is_src, bounds, max_passes, _TOL, xla.on_cpu())
         return d * jnp.float32(cell_size), conv, n
+
+    # (the kernel derives its move costs from `occ` as it goes; the XLA forms read them from arrays)
+    m = move_costs(occ)
+    # Column sweeps run as row sweeps of the transposed grid (contiguous rows: strided column access
+    # measured twice as slow). On a square grid the field stays transposed from the end of the up sweep
+    # to the end of the left sweep: two transposes per cycle instead of four.
+    mt = {k: v.T for k, v in m.items()}
+    square = h == w
 
     plan = [((m["-1,0"], m["-1,-1"], m["-1,1"]), +1, False, False, (r_lo, r_hi)),                 # down
             ((m["1,0"], m["1,-1"], m["1,1"]), -1, False, square, (r_lo, r_hi)),                  # up
