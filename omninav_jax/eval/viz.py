@@ -67,8 +67,15 @@ def trace_episode(config: dict, episode: int, method: str, captions=None) -> Log
     rec, tr = _host(rec), _host(tr)
     tr = jax.tree.map(lambda x: x[0], tr)
     rec = {f.name: np.asarray(getattr(rec, f.name))[0] for f in dataclasses.fields(rec)}
-    return logged_from(tr, rec, exp.rollout.config.memory, np.asarray(exp.episodes.query.target[episode]),
+    return logged_from(tr, rec, exp.rollout.config.memory, subtask_targets(exp.episodes.query)[episode],
                        f"{config.get('name', config['task'])} · episode {episode} · {method}")
+
+
+def subtask_targets(query) -> np.ndarray:
+    """The target category of each subtask [..., S] of an episode's (or a batch's) query graphs [..., S, N]:
+    node 0's category. (`QueryGraph.target` is that of one unbatched graph: on an episode's [S, N] graphs
+    it would return subtask 0's node categories, on a batch episode 0's.)"""
+    return np.asarray(query.category)[..., 0]
 
 
 def logged_from(trace: dict, record: dict, memory_config, target_category, title: str) -> Logged:

@@ -20,7 +20,7 @@ import numpy as np
 
 from omninav_jax.agent import methods, policy
 from omninav_jax.agent.params import AgentConfig
-from omninav_jax.eval import scenarios, viz
+from omninav_jax.eval import scenarios, tasks, viz
 from omninav_jax.eval.rollout import Rollout
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
@@ -104,7 +104,11 @@ def test_viz_of_the_relocation_episode(tmp_path):
     rec, tr = traced("relocation")
     row = jax.tree.map(lambda x: x[0], tr)                     # OmniNav's row
     ep = SCENARIOS["relocation"]()[0][0]
-    lg = viz.logged_from(row, jax.tree.map(lambda x: x[0], rec), CFG.memory, np.asarray(ep.query.target), "test")
+    lg = viz.logged_from(row, jax.tree.map(lambda x: x[0], rec), CFG.memory, viz.subtask_targets(ep.query), "test")
+    # one target per subtask (the rings follow the subtask in progress): each subtask's goal instances are of it
+    cats = tasks.truth_categories(scenarios.house(BANK, int(ep.house)))
+    for s in range(int(ep.num_subtasks)):
+        assert set(cats[np.flatnonzero(np.asarray(ep.goal[s]))]) == {lg.target_category[s]}
     ended = np.flatnonzero(row["mode"] == policy.DONE)
     assert lg.num_steps == (ended[0] + 1 if ended.size else row["mode"].shape[0])
     n = viz.write_video(lg, tmp_path / "ep.gif", px=120)
