@@ -160,7 +160,7 @@ def candidate_scores(mem: MemoryState, qg: QueryGraph, state: AgentState, assign
         return confirm.source_score(qg, g, p)
 
     smem = jax.vmap(s_mem)(jnp.arange(n))
-    cand_ok = inst.valid & (inst.category == qg.target) & (state.rejected != inst.uid)
+    cand_ok = inst.valid & (inst.category == qg.target) & (state.rejected != inst.uid) & (inst.n_obs >= p.min_obs)
     seen = jnp.any((assigned[:, None] == jnp.arange(n)[None, :]) & dets.valid[:, None], 0)
     pick = cand_ok & seen
     v = jnp.argmax(jnp.where(pick, smem, -1.0))

@@ -68,6 +68,10 @@ class SearchParams:
       d_max            d_max = 10 m: about a house's diameter; beyond it distance stops mattering.
       background_prior posterior term of frontiers in no region: 0.05, below any region with evidence.
     Fine-grained confirmation (Section FGTC):
+      min_obs          an instance of the target category is a candidate once N_obs >= min_obs detections are
+                       fused into it. 1 (the paper: "an observed instance matching the target category is
+                       treated as a candidate"); 2 or more ignores one-frame detections, such as a simulated
+                       detector's false positives on background patches (sim.perception, false_positive).
       n0               N0 = 5 observations: α(5) = 0.63, memory dominates after a handful of views.
       tau_confirm      accept a candidate when S_confirm > 0.75.
       beta             β = 0.3: at η_search = 0 a hypothesis needs S_best > τ_EE + 0.3 to be exploited.
@@ -86,6 +90,7 @@ class SearchParams:
     lam: Float[Array, ""] = _f32(0.5)
     d_max: Float[Array, ""] = _f32(10.0)
     background_prior: Float[Array, ""] = _f32(0.05)
+    min_obs: Float[Array, ""] = _f32(1.0)
     n0: Float[Array, ""] = _f32(5.0)
     tau_confirm: Float[Array, ""] = _f32(0.75)
     beta: Float[Array, ""] = _f32(0.3)
@@ -140,6 +145,7 @@ class SearchParams:
         for k in ("tau_dep", "background_prior", "neutral", "low", "tau_confirm"):
             need((v[k] >= 0) & (v[k] <= 1), f"{k} must be in [0, 1]")
         need(v["n0"] > 0, "n0 must be > 0")
+        need(v["min_obs"] >= 0, "min_obs must be >= 0")
         need(v["beta"] >= 0, "beta must be >= 0")
         need(v["de_max"] > 0, "de_max must be > 0")
         return self
