@@ -212,7 +212,8 @@ def _program(config: dict, chunk: int, variants=None, tag: str = ""):
 
 
 def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = None, variants=None,
-        variant_key: dict | None = None, report_out: bool = True) -> dict:
+        variant_key: dict | None = None, report_out: bool = True, time_limit: float | None = None,
+        stop=None) -> dict:
     """Run (or resume) the experiment; returns {"results", "tables", "paths", "out"}.
 
     Rows run in an episode pool of `chunk_size` slots (`Rollout.pool`): every `pool_steps` steps, the
@@ -220,8 +221,12 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     out its steps. Every `chunk_size` finished rows are written as one chunk of the store; a resumed run
     skips the rows already stored (an episode cut short by a stop runs again from its start).
     `max_chunks`: stop after writing that many chunks (a time-boxed run; the next call resumes) and
-    return None. `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able,
-    e.g. the sweep grid) goes into the store's hash so a resumed sweep only trusts chunks of the same
+    return None. `time_limit` (s): stop once the pool has run that long, after writing the rows finished
+    so far (the last chunk short), and return None: a run under a hard wall-clock limit (a device call)
+    keeps every finished row, where a kill keeps only full chunks. `stop`: instead of the clock, a
+    callable of the number of rows finished so far, asked after every pool call (True: stop now).
+    `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able, e.g. the sweep
+    grid) goes into the store's hash so a resumed sweep only trusts chunks of the same
     grid. `report_out` False skips tables, plots and wandb (the sweep reports once for the whole grid).
     Multi-host (after jax.distributed.initialize): every process must call this; every process steps the
     same pool (the done flags come back to all), and process 0 alone writes the store and returns the
@@ -250,7 +255,16 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
         if lead:
             st.write(st.next_index(), results_table(exp, rec, rows // M, rows % M))
 
-    stopped = _run_pool(exp, pool, todo, write, chunk, max_chunks, config.get("progress", True) and lead, log)
+    if stop is None and time_limit is not None:
+        t_end = time.perf_counter() + time_limit
+        stop = lambda finished: time.perf_counter() >= t_end
+    if stop is not None and jax.process_count() > 1:         # every process must stop at the same call
+        from jax.experimental import multihost_utils
+
+        own = stop
+        stop = lambda finished: bool(multihost_utils.broadcast_one_to_all(np.bool_(own(finished))))
+    stopped = _run_pool(exp, pool, todo, write, chunk, max_chunks, config.get("progress", True) and lead, log,
+                        stop)
     if stopped or not lead:
         return None
     results = st.load()
@@ -265,10 +279,11 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
 
 
 def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_chunks: int | None,
-              progress: bool, log=None) -> bool:
+              progress: bool, log=None, stop=None) -> bool:
     """Step the pool until every row of `todo` has finished; `write(records, rows)` gets every `chunk`
     finished rows (and the rest at the end), and `log` (if given) a line per chunk with the pool's rate.
-    Returns True when stopped by `max_chunks` first."""
+    Returns True when stopped first: by `max_chunks`, or by `stop(rows finished so far)` (checked after
+    every pool call; the rows finished by then are written, fewer than `chunk` as they are)."""
     queue = list(todo[::-1])
     row = np.full(pool.rows, -1)              # the row each slot holds (-1: none yet)
     live = np.zeros(pool.rows, bool)          # its episode is still running
@@ -303,7 +318,8 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                 bar.update(int(end.sum()))
                 if calls:
                     bar.set_postfix_str(rate())
-            while len(finished) >= chunk or (finished and not queue and not live.any()):
+            halt = bool(queue or live.any()) and stop is not None and stop(len(todo) - len(queue) - int(live.sum()))
+            while len(finished) >= chunk or (finished and (halt or not (queue or live.any()))):
                 batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
                 write(batch, np.asarray(rows_done[:chunk]))
                 written += 1
@@ -313,6 +329,11 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                 del finished[:chunk], rows_done[:chunk]
                 if max_chunks is not None and written >= max_chunks and (queue or live.any() or finished):
                     return True
+            if halt:
+                if log is not None:
+                    log(f"stopped after {time.perf_counter() - start:.0f} s: {len(todo) - len(queue) - int(live.sum())} "
+                        f"rows finished, {int(live.sum())} cut short (they run again from their start on resume)")
+                return True
     finally:
         if bar is not None:
             bar.close()
@@ -335,6 +356,8 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*", help="key=value overrides on dotted paths (episodes=8, "
                     "params.search.lam=0.3, methods=[omninav,nearest_frontier])")
     ap.add_argument("--fresh", action="store_true", help="discard finished chunks of this config in `out`")
+    ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                    help="stop after about SECONDS, writing the rows finished by then (a resume runs the rest)")
     ap.add_argument("--distributed", action="store_true",
                     help="multi-host: call jax.distributed.initialize() first (coordinator, process count and id "
                          "from the cluster environment, e.g. SLURM, or JAX_COORDINATOR_ADDRESS / "
@@ -343,5 +366,5 @@ def main(argv=None) -> int:
     if a.distributed:
         jax.distributed.initialize()
     config = cfg_mod.load(a.config, a.overrides)
-    run(config, fresh=a.fresh)
+    run(config, fresh=a.fresh, time_limit=a.time_limit)
     return 0

@@ -85,6 +85,29 @@ def test_row_records_do_not_depend_on_slot_or_start_time(full):
                                    atol=1e-6, err_msg=k)
 
 
+def test_a_stopped_pool_writes_its_finished_rows_and_the_rest_resumes(full):
+    """A time-boxed run (`run(time_limit=...)`) stops through the same `stop` hook: here at the first call
+    after which a row has finished, with a write threshold (4) above what finished, so the rows come out
+    as a short chunk; the rest, run afterwards, completes the full run's records."""
+    cfg, out = full
+    exp, pool = run_mod._program(cfg, cfg["chunk_size"])
+    got = []
+    write = lambda rec, rows: got.append(run_mod.results_table(exp, rec, rows // 2, rows % 2))
+    todo = np.arange(exp.num_rows)
+    assert run_mod._run_pool(exp, pool, todo, write, chunk=4, max_chunks=None, progress=False,
+                             stop=lambda finished: finished >= 1) is True
+    assert len(got) == 1 and 1 <= len(got[0]["method"]) < len(todo)
+    first = set(zip(got[0]["episode"].tolist(), got[0]["method"].tolist()))
+    rest = np.array([r for r in todo if (r // 2, r % 2) not in first])
+    assert run_mod._run_pool(exp, pool, rest, write, chunk=4, max_chunks=None, progress=False,
+                             stop=lambda finished: False) is False
+    res = {k: np.concatenate([g[k] for g in got]) for k in got[0]}
+    order = np.lexsort((res["method"], res["episode"]))
+    for k, v in out["results"].items():
+        np.testing.assert_allclose(np.asarray(res[k][order], float), np.asarray(v, float), rtol=1e-6,
+                                   atol=1e-6, err_msg=k)
+
+
 def test_grid_points_are_rows_of_one_program_and_resume(full, tmp_path, stand_in_captions):
     cfg = config(tmp_path, "s", methods=["omninav"])
     grid = sweep.parse_grid(["params.search.lam=0.0,0.5"])
