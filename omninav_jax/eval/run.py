@@ -318,8 +318,10 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                 bar.update(int(end.sum()))
                 if calls:
                     bar.set_postfix_str(rate())
-            halt = bool(queue or live.any()) and stop is not None and stop(len(todo) - len(queue) - int(live.sum()))
-            while len(finished) >= chunk or (finished and (halt or not (queue or live.any()))):
+            busy = bool(queue or live.any())
+            n_done = len(todo) - len(queue) - int(live.sum())
+            halt = busy and stop is not None and stop(n_done)
+            while len(finished) >= chunk or (finished and (halt or not busy)):
                 batch = jax.tree.map(lambda *x: np.stack(x), *finished[:chunk])
                 write(batch, np.asarray(rows_done[:chunk]))
                 written += 1
@@ -327,12 +329,12 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                     log(f"chunk {written}: {len(rows_done[:chunk])} rows, {time.perf_counter() - start:.0f} s so far; "
                         f"{rate()} over the {calls} calls after the first ({pool.rows} slots x {pool.steps} steps)")
                 del finished[:chunk], rows_done[:chunk]
-                if max_chunks is not None and written >= max_chunks and (queue or live.any() or finished):
+                if max_chunks is not None and written >= max_chunks and (busy or finished):
                     return True
             if halt:
                 if log is not None:
-                    log(f"stopped after {time.perf_counter() - start:.0f} s: {len(todo) - len(queue) - int(live.sum())} "
-                        f"rows finished, {int(live.sum())} cut short (they run again from their start on resume)")
+                    log(f"stopped after {time.perf_counter() - start:.0f} s: {n_done} rows finished, "
+                        f"{int(live.sum())} cut short (they run again from their start on resume)")
                 return True
     finally:
         if bar is not None:

@@ -73,9 +73,14 @@ def trace_episode(config: dict, episode: int, method: str, captions=None) -> Log
 
 def subtask_targets(query) -> np.ndarray:
     """The target category of each subtask [..., S] of an episode's (or a batch's) query graphs [..., S, N]:
-    node 0's category. (`QueryGraph.target` is that of one unbatched graph: on an episode's [S, N] graphs
-    it would return subtask 0's node categories, on a batch episode 0's.)"""
-    return np.asarray(query.category)[..., 0]
+    `QueryGraph.target` mapped over the leading axes (called on the stacked graphs directly, it would
+    index their first axis: subtask 0's node categories, or episode 0's graphs)."""
+    import jax
+
+    target = lambda q: q.target
+    for _ in range(np.ndim(query.category) - 1):
+        target = jax.vmap(target)
+    return np.asarray(target(query))
 
 
 def logged_from(trace: dict, record: dict, memory_config, target_category, title: str) -> Logged:

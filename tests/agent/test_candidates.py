@@ -1,7 +1,7 @@
 """The candidate set Γ_cand of the confirmation stage (paper Section FGTC, `policy.candidate_scores`): valid
 memory instances of the target category, not rejected for the subtask, with at least `min_obs` fused
 detections (SearchParams.min_obs; 1 is the paper's "an observed instance matching the target category is
-a candidate"), checked against a NumPy reference on random memories."""
+a candidate"), checked against the loop reference (tests/reference/search_confirm.py) on random memories."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +13,7 @@ from omninav_jax.eval import tasks
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search.confirm import LocalGraph
 from omninav_jax.types import Detections
+from reference import search_confirm as ref
 
 CFG = AgentConfig(memory=MemoryConfig(max_instances=8, max_voxels=64, max_points=8, max_regions=4))
 N = CFG.memory.max_instances
@@ -51,8 +52,7 @@ def test_candidates_match_the_reference_and_min_obs_only_removes(seed, min_obs):
     n_obs = rng.integers(0, 6, N).astype(np.int32)
     rejected = np.where(rng.random(N) < 0.2, np.arange(N), -1).astype(np.int32)
     got = np.asarray(_cand_ok(valid, category, n_obs, rejected, np.float32(min_obs)))
-    ref = valid & (category == TARGET) & (rejected != np.arange(N)) & (n_obs >= min_obs)
-    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(got, ref.candidates(valid, category, np.arange(N), rejected, n_obs, TARGET, min_obs))
     paper = np.asarray(_cand_ok(valid, category, n_obs, rejected, np.float32(1.0)))
     assert not (got & ~paper).any() or min_obs < 1      # a higher threshold never adds a candidate
 

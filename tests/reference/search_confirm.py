@@ -144,6 +144,13 @@ def decide(scores, valid, eta_search, tau_confirm, beta, tau_ee, use_ee=True):
     return dict(best=best, s_best=s_best, accept=accept, exploit=(not accept) and use_ee and s_ee > tau_ee)
 
 
+def candidates(valid, category, uid, rejected, n_obs, target, min_obs):
+    """Γ_cand (Section FGTC, with SearchParams.min_obs): per slot, an instance of Γ_t whose category is
+    the target's, not rejected for the subtask, with at least min_obs fused detections."""
+    return np.array([bool(valid[i]) and category[i] == target and rejected[i] != uid[i] and n_obs[i] >= min_obs
+                     for i in range(len(valid))])
+
+
 def cooccurrence(image_sets, k):
     """q[i, j] = |{images with i and j}| / |{images with i}|, by counting over Python sets."""
     q = np.zeros((k, k))
