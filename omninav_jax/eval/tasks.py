@@ -10,7 +10,8 @@ An `Episode` is a pytree of fixed shapes, so every task runs through one compile
   goal         [S, F + O] the ground-truth instances that count as success (truth order: furniture
                slots, then object slots, as `sim.perception.Truth`)
   schedule     scene events (`sim.events.Schedule`): the dynamic task relocates the 4th target after
-               subtask 1; pick-and-place level 3 moves the target when the robot comes close.
+               subtask 1 (whose target is the furniture the 4th stands on, so it is seen
+               before it moves); pick-and-place level 3 moves the target when the robot comes close.
 
 Success of a navigation subtask (habitat-lab ObjectNav): the agent stops with its base centre within
 `SUCCESS_DIST` (1.0 m) of the xy footprint of a goal instance. d0, the geodesic distance SPL divides by,
@@ -345,20 +346,30 @@ def _one(task, hi, house, starts, rng, level, config, max_events):
     elif tid == DYNAMIC:
         texts, queries, goals, chosen = [], [], [], set()
         # The 4th target: a movable object whose category is unique in the house, so after relocation
-        # no other instance can stand in for it; the first three: object goals or descriptions.
+        # no other instance can stand in for it; the 1st: the furniture it stands on; the 2nd and 3rd:
+        # object goals or descriptions of other categories.
         movable = vocabulary.movable_table()
         uniq = [o for o in range(F, n_truth) if cats[o] >= 0 and movable[cats[o]] and (cats == cats[o]).sum() == 1]
-        last = int(rng.choice(uniq)) if uniq else int(rng.choice(np.flatnonzero(cats[F:] >= 0)) + F)
+        # Objects on a support first: the 1st target is then that support, so the agent sees the 4th
+        # target before it moves (paper: a stale-memory challenge needs a mapped instance to go stale; with
+        # the 4th target anywhere, traced episodes never had it in memory when subtask 4 began).
+        on_top = [o for o in uniq if house.obj_support[o - F] >= 0]
+        last = (int(rng.choice(on_top or uniq)) if uniq
+                else int(rng.choice(np.flatnonzero(cats[F:] >= 0)) + F))
         chosen.add(cats[last])
+        sup = int(house.obj_support[last - F])
         for s in range(3):
             pool = sorted({int(c) for c in cats[cats >= 0]} - chosen)
-            k = int(rng.choice(pool))
+            inst = sup if s == 0 and sup >= 0 and int(cats[sup]) in pool else None
+            k = int(cats[inst]) if inst is not None else int(rng.choice(pool))
             chosen.add(k)
-            if rng.uniform() < 0.5:
+            # the support: by name if it is its category's only instance, else described
+            by_name = (cats == k).sum() == 1 if inst is not None else rng.uniform() < 0.5
+            if by_name:
                 text, graph = object_goal_query(k)
                 goals.append(cats == k)
             else:
-                inst = int(rng.choice(np.flatnonzero(cats == k)))
+                inst = int(rng.choice(np.flatnonzero(cats == k))) if inst is None else inst
                 text, graph = instance_query(house, inst)
                 goals.append(np.arange(n_truth) == inst)
             texts.append(text)
