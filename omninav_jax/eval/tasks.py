@@ -350,11 +350,10 @@ def _one(task, hi, house, starts, rng, level, config, max_events):
         # object goals or descriptions of other categories.
         movable = vocabulary.movable_table()
         uniq = [o for o in range(F, n_truth) if cats[o] >= 0 and movable[cats[o]] and (cats == cats[o]).sum() == 1]
-        # Objects on a support first: the 1st target is then that support, so the agent sees the 4th
-        # target before it moves (paper: a stale-memory challenge needs a mapped instance to go stale; with
-        # the 4th target anywhere, traced episodes never had it in memory when subtask 4 began).
-        on_top = [o for o in uniq if house.obj_support[o - F] >= 0]
-        last = (int(rng.choice(on_top or uniq)) if uniq
+        # Objects on a support first (`_seen_first`): the 1st target is then that support, so the agent
+        # sees the 4th target before it moves (paper: a stale-memory challenge needs a mapped instance to
+        # go stale; with the 4th target anywhere, traced episodes never had it in memory at subtask 4).
+        last = (int(rng.choice(_seen_first(house, uniq))) if uniq
                 else int(rng.choice(np.flatnonzero(cats[F:] >= 0)) + F))
         chosen.add(cats[last])
         sup = int(house.obj_support[last - F])
@@ -427,6 +426,31 @@ MIN_HALF_Z = 0.04        # m: preferred least half height of the object (flat on
                           # the head camera, below the top's height, a few pixels at most: never confirmed)
 DISTURB_WITHIN = 1.5      # m: level 3 moves the object when the base comes this close (xy)
 DISTURB_SHIFT = (0.3, 0.5)  # m: how far it is moved on its support
+
+
+# The dynamic task's 4th target must be mapped before it moves; the agent ends subtask 1 within
+# SUCCESS_DIST of its support's footprint, so it is seen from about SEEN_DIST. Preferred: a side face
+# covering the memory's min_detection_points (8) pixels of the 64 x 48 head camera (fovy 63.42 deg,
+# go2_x5.xml) at SEEN_DIST, not flat (MIN_HALF_Z), on a top the low camera looks over (MAX_TOP). Traced
+# with any object on a support (episodes 0-3), the 4th target was never mapped before it moved: three of
+# the four were remotes, 2.5 cm high.
+SEEN_DIST = 1.5
+MIN_SIDE_AREA = 8 * (2 * SEEN_DIST * np.tan(np.radians(63.42) / 2) / 48) ** 2    # m^2 (~0.012)
+
+
+def _seen_first(house, objs: list[int]) -> list[int]:
+    """The dynamic task's candidates for the 4th target (truth indices `objs`, non-empty), narrowed by
+    the preferences above in order, each dropped when no candidate is left."""
+    h = _np(house)
+    F = h.furn_mask.shape[0]
+    o = lambda i: i - F
+    prefs = [lambda i: h.obj_support[o(i)] >= 0,
+             lambda i: h.obj_support[o(i)] >= 0 and h.furn_hi[h.obj_support[o(i)], 2] <= MAX_TOP,
+             lambda i: h.obj_half[o(i), 2] >= MIN_HALF_Z,
+             lambda i: 4 * h.obj_half[o(i), :2].max() * h.obj_half[o(i), 2] >= MIN_SIDE_AREA]
+    for p in prefs:
+        objs = [i for i in objs if p(i)] or objs
+    return objs
 
 
 def _edge_distance(house, o) -> float:

@@ -1,7 +1,8 @@
 """Episodes of the dynamic long-horizon task (paper, Dynamic Long-Horizon Object Navigation): four
 sequential targets of different categories, all present at the start; after the first subtask the 4th
 target moves to another room. For the move to leave a stale instance in memory the agent must have
-seen the 4th target first: `tasks.sample` makes the 1st target the furniture the 4th stands on.
+seen the 4th target first: `tasks.sample` makes the 1st target the furniture the 4th stands on, and
+prefers a 4th target the low head camera can map from there (large enough, not flat, on a low top).
 Host-only (no world is built): houses like configs/dynamic.yaml's, start cells as the env draws them."""
 import jax
 import numpy as np
@@ -90,3 +91,34 @@ def test_most_episodes_ask_for_the_support():
     sup = [int(_episode(i)[1].obj_support[np.flatnonzero(_episode(i)[0].goal[3])[0] - BANK.furn_mask.shape[1]])
            for i in range(N)]
     assert np.mean(np.array(sup) >= 0) >= 0.9
+
+
+def _seeable(house, i):
+    """The 4th target's preferences, from their definition: on a support whose top is at most 0.8 m, half
+    height >= 4 cm, a side face covering 8 head-camera pixels (64 x 48, fovy 63.42 deg) at 1.5 m."""
+    F = house.furn_mask.shape[0]
+    o = i - F
+    sup = int(house.obj_support[o])
+    half = np.asarray(house.obj_half[o])
+    pixel = 2 * 1.5 * np.tan(np.radians(63.42) / 2) / 48
+    return (sup >= 0 and float(house.furn_hi[sup, 2]) <= 0.8 and half[2] >= 0.04
+            and 4 * half[:2].max() * half[2] >= 8 * pixel ** 2)
+
+
+@pytest.mark.parametrize("i", range(N))
+def test_the_4th_target_is_one_the_head_camera_can_map_when_the_house_has_one(i):
+    ep, house = _episode(i)
+    cats = tasks.truth_categories(house)
+    F = house.furn_mask.shape[0]
+    movable = vocabulary.movable_table()
+    (last,) = np.flatnonzero(ep.goal[3])
+    cands = [o for o in range(F, len(cats)) if cats[o] >= 0 and movable[cats[o]] and (cats == cats[o]).sum() == 1]
+    if any(_seeable(house, o) for o in cands):
+        assert _seeable(house, last)
+    else:
+        assert last in cands
+
+
+def test_most_4th_targets_can_be_mapped():
+    # 5 of these 8 houses have one; over configs/dynamic.yaml's 64 houses, 77% of 128 sampled episodes
+    assert np.mean([_seeable(_episode(i)[1], np.flatnonzero(_episode(i)[0].goal[3])[0]) for i in range(N)]) >= 0.6
