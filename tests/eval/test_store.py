@@ -80,12 +80,12 @@ def test_a_results_version_bump_stops_old_stores_resuming(tmp_path, monkeypatch)
     from omninav_jax.eval import store
 
     ResultStore(tmp_path, CFG).write(0, _chunk(0))
-    old = config_hash(CFG)
-    monkeypatch.setattr(store, "RESULTS_VERSION", 1)
+    old, now = config_hash(CFG), store.RESULTS_VERSION
+    monkeypatch.setattr(store, "RESULTS_VERSION", now + 1)
     assert config_hash(CFG) != old
     with pytest.raises(ValueError, match="different config"):
         ResultStore(tmp_path, CFG)
-    monkeypatch.setattr(store, "RESULTS_VERSION", 0)
+    monkeypatch.setattr(store, "RESULTS_VERSION", now)
     assert config_hash(CFG) == old and ResultStore(tmp_path, CFG).done() == [0]
 
 
