@@ -110,7 +110,7 @@ class Rollout:
         image = Image(depth=obs["depth"], geom=obs["instance"], instance=obs["instance"],
                       category=obs["category"], rgb=jnp.zeros(obs["depth"].shape + (3,)), pose=obs["camera"],
                       camera=env.head_camera)
-        dets, _ = per.perceive(k_per, image, truth, self.perception, detector, captioner)
+        dets, raw = per.perceive(k_per, image, truth, self.perception, detector, captioner)
         vlm = lambda kk, mask: vlm_model(kk, mask, image, truth, self.perception)
         base = obs["base"]
         s_now = ag.subtask
@@ -154,7 +154,7 @@ class Rollout:
                        stopped=info["stopped"], ended=info["ended"], detections=jnp.sum(dets.valid),
                        instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0),
                        manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"],
-                       **_trace_maps(ag, info, params, es2.info["events"]))
+                       **_trace_goals(ep, obs, raw), **_trace_maps(ag, info, params, es2.info["events"]))
         return Slot(es=es2, ag=ag, rec=rec, keys=slot.keys, t=t, done=done), out
 
     def finish(self, slot: Slot, ep: Episode) -> Record:
@@ -256,6 +256,16 @@ class Pool:
 
 
 TRACE_FRONTIERS = 16   # best-scored frontier cells kept per step in a trace
+
+
+def _trace_goals(ep: Episode, obs: dict, raw: per.RawDetections) -> dict:
+    """Whether each subtask's goal was in view this step ([S] each): goal_px, the head image's pixels
+    with valid depth on a goal instance; goal_detected, whether a detection's ground truth is one (the
+    memory still drops detections of fewer than min_detection_points pixels)."""
+    inst = jnp.where(obs["depth"] > 0, obs["instance"], -1).ravel()
+    on_goal = ep.goal[:, jnp.maximum(inst, 0)] & (inst >= 0)                     # [S, pixels]
+    hit = ep.goal[:, jnp.maximum(raw.instance, 0)] & (raw.instance >= 0) & raw.valid
+    return dict(goal_px=on_goal.sum(-1).astype(jnp.int32), goal_detected=hit.any(-1))
 
 
 def _trace_maps(ag: policy.AgentState, info: dict, params: AgentParams, ev: dict) -> dict:

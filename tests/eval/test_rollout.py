@@ -126,3 +126,29 @@ def test_viz_of_the_relocation_episode(tmp_path):
     rr, cc = np.nonzero(red)
     d = np.min(np.hypot(rr[:, None] - pix[None, :, 0], cc[:, None] - pix[None, :, 1]), 1)
     assert d.max() <= 4 and red.sum() > 50
+
+
+def test_trace_goal_fields_count_goal_pixels_and_detections():
+    from omninav_jax.eval.rollout import _trace_goals
+
+    rng = np.random.default_rng(3)
+    n, S = 9, 4
+    inst = rng.integers(-1, n, (24, 32))
+    depth = np.where(rng.uniform(size=inst.shape) < 0.2, 0.0, 1.0).astype(np.float32)
+    goal = rng.uniform(size=(S, n)) < 0.3
+    ids, valid = np.array([2, -1, 5, 7]), np.array([True, True, True, False])
+    ep = scenarios.relocation(BANK, HC).replace(goal=jnp.asarray(goal))
+    raw = per.RawDetections(mask=jnp.zeros((4,) + inst.shape, bool), category=jnp.zeros(4, jnp.int32),
+                            instance=jnp.asarray(ids), valid=jnp.asarray(valid))
+    out = _trace_goals(ep, {"depth": jnp.asarray(depth), "instance": jnp.asarray(inst)}, raw)
+    ref_px = [int(sum(goal[s, i] for i, d in zip(inst.ravel(), depth.ravel()) if i >= 0 and d > 0)) for s in range(S)]
+    ref_det = [any(goal[s, i] for i, v in zip(ids, valid) if i >= 0 and v) for s in range(S)]
+    np.testing.assert_array_equal(np.asarray(out["goal_px"]), ref_px)
+    np.testing.assert_array_equal(np.asarray(out["goal_detected"]), ref_det)
+
+
+def test_the_relocated_target_was_in_view_and_detected_before_it_moved():
+    _, tr = traced("relocation")
+    before = tr["subtask"][0] == 0                      # OmniNav's row, subtask 1 (the move comes after it)
+    assert tr["goal_px"][0][before, 1].max() >= 8 and tr["goal_detected"][0][before, 1].any()
+    assert (tr["goal_px"][0] <= tr["inst_px"][0][:, None]).all()
