@@ -314,17 +314,18 @@ def sample(task: str, houses_bank: House, starts: np.ndarray, n: int, seed: int,
     bank = _np(houses_bank)
     num_h = bank.wall_mask.shape[0]
     rng = np.random.default_rng(seed)
-    eps, infos = [], []
+    eps, infos, per_house = [], [], {}    # per_house: what an episode computes from its house alone
     for i in range(n):
         hi = i % num_h
         house = jax.tree.map(lambda x: x[hi], bank)
-        ep, info = _one(task, hi, house, np.asarray(starts[hi]), rng, levels[i % len(levels)], config, max_events)
+        ep, info = _one(task, hi, house, np.asarray(starts[hi]), rng, levels[i % len(levels)], config, max_events,
+                        per_house)
         eps.append(ep)
         infos.append(info)
     return jax.tree.map(lambda *x: jnp.stack(x), *eps), infos
 
 
-def _one(task, hi, house, starts, rng, level, config, max_events):
+def _one(task, hi, house, starts, rng, level, config, max_events, per_house):
     cats = truth_categories(house)
     n_truth = len(cats)
     F = house.furn_mask.shape[0]
@@ -353,7 +354,9 @@ def _one(task, hi, house, starts, rng, level, config, max_events):
         # Objects on a support first (`_seen_first`): the 1st target is then that support, so the agent
         # sees the 4th target before it moves (paper: a stale-memory challenge needs a mapped instance to
         # go stale; with the 4th target anywhere, traced episodes never had it in memory at subtask 4).
-        last = (int(rng.choice(_seen_first(house, uniq))) if uniq
+        if uniq and hi not in per_house:
+            per_house[hi] = _seen_first(house, uniq, config)
+        last = (int(rng.choice(per_house[hi])) if uniq
                 else int(rng.choice(np.flatnonzero(cats[F:] >= 0)) + F))
         chosen.add(cats[last])
         sup = int(house.obj_support[last - F])
@@ -416,6 +419,76 @@ def _one(task, hi, house, starts, rng, level, config, max_events):
     return ep, info
 
 
+# The dynamic task's 4th target must be mapped before it moves, from where subtask 1 (its support) ends:
+# within SUCCESS_DIST of the support's footprint, facing it. The head camera sits at 0.35 m: close to a
+# cabinet it sees none of its top. Traced with any object on a support (episodes 0-7), the 4th target was
+# never in view in subtask 1 where it succeeded (a remote, a cup: 0-1 pixels; a clock on a 0.73 m cabinet:
+# hidden by the cabinet's edge from every pose of the approach).
+HEAD_PIXEL = 2 * np.tan(np.radians(63.42) / 2) / 48    # rad: one pixel of the 64 x 48 head camera (go2_x5.xml)
+MIN_VIEW_PIXELS = 8        # the memory's min_detection_points: fewer depth pixels and a detection is dropped
+MIN_VIEW_FRACTION = 0.25   # preferred least share of the support's view cells that map the object
+VIEW_CELLS = 32            # view cells examined per support (evenly spaced among the free ones)
+
+
+def view_cells(house, f: int, config: HouseConfig = HouseConfig()) -> np.ndarray:
+    """Up to VIEW_CELLS free cell centres [k, 2] within SUCCESS_DIST of furniture slot f's footprint:
+    where a subtask that asks for f ends (evenly spaced in the grid's order)."""
+    h = _np(house)
+    cells = np.argwhere(free_grid(house, config))
+    xy = np.asarray(config.world_origin) + (cells + 0.5) * config.cell_size
+    d = box_distance(xy, h.furn_lo[f:f + 1, :2], h.furn_hi[f:f + 1, :2])[:, 0]
+    xy = xy[d <= SUCCESS_DIST]
+    return xy[np.linspace(0, len(xy) - 1, min(VIEW_CELLS, len(xy))).astype(int)] if len(xy) else xy
+
+
+def view_pixels(house, xy, o) -> np.ndarray:
+    """Head-camera pixels [k] of object slot o from base positions xy [k, 2] facing it (occlusion not
+    counted: see `in_line_of_sight`): the width of its footprint across the view times its face nearest
+    the camera from its bottom (the support's top: the bottom face lies on it) to its top, each in the
+    pinhole's image plane, the height clipped to the frame (close to a tall support the object is above
+    it), over a pixel's area."""
+    h = _np(house)
+    v = h.obj_pos[o, :2] - np.asarray(xy, float)
+    dist = np.linalg.norm(v, axis=-1)
+    u = np.abs(v / np.maximum(dist, 1e-9)[:, None])
+    width = 2 * (u[:, 1] * h.obj_half[o, 0] + u[:, 0] * h.obj_half[o, 1])
+    depth = 2 * (u[:, 0] * h.obj_half[o, 0] + u[:, 1] * h.obj_half[o, 1])
+    cam = np.maximum(dist - HEAD_CAMERA[0], 0.05)                   # the camera is on the line towards o
+    near = np.maximum(cam - depth / 2, 0.05)
+    top = np.tan(np.radians(63.42) / 2)
+    z = h.obj_pos[o, 2] + np.array([-1.0, 1.0])[:, None] * h.obj_half[o, 2] - HEAD_CAMERA[1]
+    lo, hi = (np.clip(z / near, -top, top) for z in z)
+    return (width / cam) * (hi - lo) / HEAD_PIXEL ** 2
+
+
+def mappable(house, o: int, config: HouseConfig = HouseConfig()) -> float:
+    """Share of the view cells of object slot o's support (`view_cells`) from which the head camera,
+    facing o, has it in line of sight with >= MIN_VIEW_PIXELS pixels; 0 without a support or cells."""
+    h = _np(house)
+    f = int(h.obj_support[o])
+    xy = view_cells(house, f, config) if f >= 0 else np.zeros((0, 2))
+    if not len(xy):
+        return 0.0
+    v = h.obj_pos[o, :2] - xy
+    yaw = np.arctan2(v[:, 1], v[:, 0])
+    big = view_pixels(house, xy, o) >= MIN_VIEW_PIXELS
+    seen = [b and in_line_of_sight(house, np.array([x, y, a]), o) for (x, y), a, b in zip(xy, yaw, big)]
+    return float(np.mean(seen))
+
+
+def _seen_first(house, objs: list[int], config: HouseConfig) -> list[int]:
+    """The dynamic task's candidates for the 4th target (truth indices `objs`, non-empty): those on a
+    support, then those `mappable` from some view cell, then from MIN_VIEW_FRACTION of them; a
+    preference no candidate meets is dropped."""
+    h = _np(house)
+    F = h.furn_mask.shape[0]
+    objs = [i for i in objs if h.obj_support[i - F] >= 0] or objs
+    share = {i: mappable(house, i - F, config) for i in objs}
+    for least in (1e-9, MIN_VIEW_FRACTION):
+        objs = [i for i in objs if share[i] >= least] or objs
+    return objs
+
+
 # Pick-and-place (paper, Long-Horizon Mobile Manipulation Tasks). The arm reaches up to ~0.8 m height at
 # <= 0.64 m forward (agent/manipulate.py's tests): objects and receptacles are preferred where it can work.
 MAX_TOP = 0.8             # m: preferred highest support / receptacle top
@@ -426,31 +499,6 @@ MIN_HALF_Z = 0.04        # m: preferred least half height of the object (flat on
                           # the head camera, below the top's height, a few pixels at most: never confirmed)
 DISTURB_WITHIN = 1.5      # m: level 3 moves the object when the base comes this close (xy)
 DISTURB_SHIFT = (0.3, 0.5)  # m: how far it is moved on its support
-
-
-# The dynamic task's 4th target must be mapped before it moves; the agent ends subtask 1 within
-# SUCCESS_DIST of its support's footprint, so it is seen from about SEEN_DIST. Preferred: a side face
-# covering the memory's min_detection_points (8) pixels of the 64 x 48 head camera (fovy 63.42 deg,
-# go2_x5.xml) at SEEN_DIST, not flat (MIN_HALF_Z), on a top the low camera looks over (MAX_TOP). Traced
-# with any object on a support (episodes 0-3), the 4th target was never mapped before it moved: three of
-# the four were remotes, 2.5 cm high.
-SEEN_DIST = 1.5
-MIN_SIDE_AREA = 8 * (2 * SEEN_DIST * np.tan(np.radians(63.42) / 2) / 48) ** 2    # m^2 (~0.012)
-
-
-def _seen_first(house, objs: list[int]) -> list[int]:
-    """The dynamic task's candidates for the 4th target (truth indices `objs`, non-empty), narrowed by
-    the preferences above in order, each dropped when no candidate is left."""
-    h = _np(house)
-    F = h.furn_mask.shape[0]
-    o = lambda i: i - F
-    prefs = [lambda i: h.obj_support[o(i)] >= 0,
-             lambda i: h.obj_support[o(i)] >= 0 and h.furn_hi[h.obj_support[o(i)], 2] <= MAX_TOP,
-             lambda i: h.obj_half[o(i), 2] >= MIN_HALF_Z,
-             lambda i: 4 * h.obj_half[o(i), :2].max() * h.obj_half[o(i), 2] >= MIN_SIDE_AREA]
-    for p in prefs:
-        objs = [i for i in objs if p(i)] or objs
-    return objs
 
 
 def _edge_distance(house, o) -> float:

@@ -93,32 +93,68 @@ def test_most_episodes_ask_for_the_support():
     assert np.mean(np.array(sup) >= 0) >= 0.9
 
 
-def _seeable(house, i):
-    """The 4th target's preferences, from their definition: on a support whose top is at most 0.8 m, half
-    height >= 4 cm, a side face covering 8 head-camera pixels (64 x 48, fovy 63.42 deg) at 1.5 m."""
-    F = house.furn_mask.shape[0]
-    o = i - F
-    sup = int(house.obj_support[o])
-    half = np.asarray(house.obj_half[o])
-    pixel = 2 * 1.5 * np.tan(np.radians(63.42) / 2) / 48
-    return (sup >= 0 and float(house.furn_hi[sup, 2]) <= 0.8 and half[2] >= 0.04
-            and 4 * half[:2].max() * half[2] >= 8 * pixel ** 2)
+
+def _pixels_by_rays(house, xy, o, w=64, h=48, fovy=63.42):
+    """Reference: rays of a 64 x 48 pinhole camera 0.335 m ahead of xy at 0.35 m, facing object slot o's
+    centre level, that hit o's box above its bottom; the box is extended down to the floor (its support:
+    rays into the box below the object's bottom meet the support)."""
+    c, half = np.asarray(house.obj_pos[o]), np.asarray(house.obj_half[o]).copy()
+    zb = c[2] - half[2]
+    c = c.copy()
+    c[2], half[2] = (c[2] + half[2]) / 2, (c[2] + half[2]) / 2
+    yaw = np.arctan2(c[1] - xy[1], c[0] - xy[0])
+    fwd, right, up = np.array([np.cos(yaw), np.sin(yaw), 0]), np.array([np.sin(yaw), -np.cos(yaw), 0]), np.array([0, 0, 1.0])
+    cam = np.array([xy[0], xy[1], 0.35]) + 0.335 * fwd
+    ty = np.tan(np.radians(fovy) / 2)
+    u, v = np.meshgrid((np.arange(w) + 0.5) / w * 2 - 1, (np.arange(h) + 0.5) / h * 2 - 1)
+    d = fwd + (u * ty * w / h)[..., None] * right + (v * ty)[..., None] * up
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (c - half - cam) / d, (c + half - cam) / d
+    lo, hi = np.nanmax(np.minimum(t0, t1), -1), np.nanmin(np.maximum(t0, t1), -1)
+    entry_z = cam[2] + lo * d[..., 2]
+    return int(((lo < hi) & (lo > 0) & (entry_z >= zb)).sum())
 
 
-@pytest.mark.parametrize("i", range(N))
-def test_the_4th_target_is_one_the_head_camera_can_map_when_the_house_has_one(i):
-    ep, house = _episode(i)
+def _candidates(house):
     cats = tasks.truth_categories(house)
     F = house.furn_mask.shape[0]
     movable = vocabulary.movable_table()
+    return [o for o in range(F, len(cats)) if cats[o] >= 0 and movable[cats[o]] and (cats == cats[o]).sum() == 1]
+
+
+def test_view_pixels_agree_with_ray_casting():
+    est, ref = [], []
+    for hi in range(8):
+        house = jax.tree.map(lambda x: np.asarray(x[hi]), BANK)
+        F = house.furn_mask.shape[0]
+        for i in _candidates(house):
+            f = int(house.obj_support[i - F])
+            if f < 0:
+                continue
+            xy = tasks.view_cells(house, f, HC)
+            assert len(xy) <= tasks.VIEW_CELLS
+            lo, hi_ = house.furn_lo[f:f + 1, :2], house.furn_hi[f:f + 1, :2]
+            assert (tasks.box_distance(xy, lo, hi_) <= tasks.SUCCESS_DIST).all()
+            est += list(tasks.view_pixels(house, xy, i - F))
+            ref += [_pixels_by_rays(house, p, i - F) for p in xy]
+    est, ref = np.array(est), np.array(ref)
+    assert len(ref) > 100
+    big, big_ref = est >= tasks.MIN_VIEW_PIXELS, ref >= tasks.MIN_VIEW_PIXELS
+    assert np.mean(big == big_ref) >= 0.9, np.mean(big == big_ref)
+    # where the rays see it well, the estimate is close (it puts the whole face at its nearest point, so a
+    # box turned to the view, seen from close below, can read low; the rays sample pixel centres only)
+    q = est[ref >= 20] / ref[ref >= 20]
+    assert 0.9 <= np.median(q) <= 1.1 and np.quantile(q, 0.95) <= 1.3, np.quantile(q, [0.5, 0.95])
+
+
+@pytest.mark.parametrize("i", range(8))
+def test_the_4th_target_is_mappable_from_where_subtask_1_ends_when_the_house_allows(i):
+    ep, house = _episode(i)
+    F = house.furn_mask.shape[0]
     (last,) = np.flatnonzero(ep.goal[3])
-    cands = [o for o in range(F, len(cats)) if cats[o] >= 0 and movable[cats[o]] and (cats == cats[o]).sum() == 1]
-    if any(_seeable(house, o) for o in cands):
-        assert _seeable(house, last)
-    else:
-        assert last in cands
-
-
-def test_most_4th_targets_can_be_mapped():
-    # 5 of these 8 houses have one; over configs/dynamic.yaml's 64 houses, 77% of 128 sampled episodes
-    assert np.mean([_seeable(_episode(i)[1], np.flatnonzero(_episode(i)[0].goal[3])[0]) for i in range(N)]) >= 0.6
+    share = {o: tasks.mappable(house, o - F, HC) for o in _candidates(house)}
+    assert all(0.0 <= v <= 1.0 for v in share.values())
+    assert all(v == 0.0 for o, v in share.items() if house.obj_support[o - F] < 0)
+    best = max(share.values())
+    assert share[last] >= min(best, tasks.MIN_VIEW_FRACTION)
+    assert share[last] > 0 or best == 0
