@@ -10,8 +10,8 @@ An `Episode` is a pytree of fixed shapes, so every task runs through one compile
   goal         [S, F + O] the ground-truth instances that count as success (truth order: furniture
                slots, then object slots, as `sim.perception.Truth`)
   schedule     scene events (`sim.events.Schedule`): the dynamic task relocates the 4th target after
-               subtask 1 (whose target is the furniture the 4th stands on, so it is seen
-               before it moves); pick-and-place level 3 moves the target when the robot comes close.
+               subtask 1 (whose target is the furniture the 4th stands on, so it can be
+               seen before it moves); pick-and-place level 3 moves the target when the robot comes close.
 
 Success of a navigation subtask (habitat-lab ObjectNav): the agent stops with its base centre within
 `SUCCESS_DIST` (1.0 m) of the xy footprint of a goal instance. d0, the geodesic distance SPL divides by,
@@ -30,6 +30,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import xla
+from ..types import Camera
 from ..search import geodesic, query as q
 from ..sim import events, houses
 from ..sim.houses import House, HouseConfig, HouseDescription
@@ -424,20 +425,22 @@ def _one(task, hi, house, starts, rng, level, config, max_events, per_house):
 # cabinet it sees none of its top. Traced with any object on a support (episodes 0-7), the 4th target was
 # never in view in subtask 1 where it succeeded (a remote, a cup: 0-1 pixels; a clock on a 0.73 m cabinet:
 # hidden by the cabinet's edge from every pose of the approach).
-HEAD_PIXEL = 2 * np.tan(np.radians(63.42) / 2) / 48    # rad: one pixel of the 64 x 48 head camera (go2_x5.xml)
+_HEAD = Camera.from_fov(64, 48)      # the configs' head camera (DESIGN.md: 79 deg horizontal, 64 x 48)
+HEAD_PIXEL = 1.0 / float(_HEAD.fy)    # tan-plane size of one pixel
+HEAD_HALF = float(_HEAD.cy) / float(_HEAD.fy)    # tan of half the vertical field of view
 MIN_VIEW_PIXELS = 8        # the memory's min_detection_points: fewer depth pixels and a detection is dropped
 MIN_VIEW_FRACTION = 0.25   # preferred least share of the support's view cells that map the object
 VIEW_CELLS = 32            # view cells examined per support (evenly spaced among the free ones)
 
 
-def view_cells(house, f: int, config: HouseConfig = HouseConfig()) -> np.ndarray:
-    """Up to VIEW_CELLS free cell centres [k, 2] within SUCCESS_DIST of furniture slot f's footprint:
-    where a subtask that asks for f ends (evenly spaced in the grid's order)."""
-    h = _np(house)
-    cells = np.argwhere(free_grid(house, config))
+def view_cells(house, f: int, config: HouseConfig = HouseConfig(), free=None) -> np.ndarray:
+    """Up to VIEW_CELLS centres [k, 2] of free cells (`free`: the house's `free_grid`, computed when
+    None) within SUCCESS_DIST of furniture slot f's footprint (`goal_cells`): where a subtask that asks
+    for f ends (evenly spaced in the grid's order)."""
+    free = free_grid(house, config) if free is None else free
+    goal = np.arange(len(truth_categories(house))) == f
+    cells = np.argwhere(goal_cells(house, goal, config) & free)
     xy = np.asarray(config.world_origin) + (cells + 0.5) * config.cell_size
-    d = box_distance(xy, h.furn_lo[f:f + 1, :2], h.furn_hi[f:f + 1, :2])[:, 0]
-    xy = xy[d <= SUCCESS_DIST]
     return xy[np.linspace(0, len(xy) - 1, min(VIEW_CELLS, len(xy))).astype(int)] if len(xy) else xy
 
 
@@ -455,18 +458,17 @@ def view_pixels(house, xy, o) -> np.ndarray:
     depth = 2 * (u[:, 0] * h.obj_half[o, 0] + u[:, 1] * h.obj_half[o, 1])
     cam = np.maximum(dist - HEAD_CAMERA[0], 0.05)                   # the camera is on the line towards o
     near = np.maximum(cam - depth / 2, 0.05)
-    top = np.tan(np.radians(63.42) / 2)
     z = h.obj_pos[o, 2] + np.array([-1.0, 1.0])[:, None] * h.obj_half[o, 2] - HEAD_CAMERA[1]
-    lo, hi = (np.clip(z / near, -top, top) for z in z)
+    lo, hi = (np.clip(z / near, -HEAD_HALF, HEAD_HALF) for z in z)
     return (width / cam) * (hi - lo) / HEAD_PIXEL ** 2
 
 
-def mappable(house, o: int, config: HouseConfig = HouseConfig()) -> float:
+def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None) -> float:
     """Share of the view cells of object slot o's support (`view_cells`) from which the head camera,
     facing o, has it in line of sight with >= MIN_VIEW_PIXELS pixels; 0 without a support or cells."""
     h = _np(house)
     f = int(h.obj_support[o])
-    xy = view_cells(house, f, config) if f >= 0 else np.zeros((0, 2))
+    xy = view_cells(house, f, config, free) if f >= 0 else np.zeros((0, 2))
     if not len(xy):
         return 0.0
     v = h.obj_pos[o, :2] - xy
@@ -483,7 +485,8 @@ def _seen_first(house, objs: list[int], config: HouseConfig) -> list[int]:
     h = _np(house)
     F = h.furn_mask.shape[0]
     objs = [i for i in objs if h.obj_support[i - F] >= 0] or objs
-    share = {i: mappable(house, i - F, config) for i in objs}
+    free = free_grid(house, config)
+    share = {i: mappable(house, i - F, config, free) for i in objs}
     for least in (1e-9, MIN_VIEW_FRACTION):
         objs = [i for i in objs if share[i] >= least] or objs
     return objs
