@@ -425,9 +425,17 @@ def _one(task, hi, house, starts, rng, level, config, max_events, per_house):
 # cabinet it sees none of its top. Traced with any object on a support (episodes 0-7), the 4th target was
 # never in view in subtask 1 where it succeeded (a remote, a cup: 0-1 pixels; a clock on a 0.73 m cabinet:
 # hidden by the cabinet's edge from every pose of the approach).
-_HEAD = Camera.from_fov(64, 48)      # the configs' head camera (DESIGN.md: 79 deg horizontal, 64 x 48)
-HEAD_PIXEL = 1.0 / float(_HEAD.fy)    # tan-plane size of one pixel
-HEAD_HALF = float(_HEAD.cy) / float(_HEAD.fy)    # tan of half the vertical field of view
+
+
+@functools.cache
+def _head_pixel() -> tuple[float, float]:
+    """(tan-plane size of one pixel, tan of half the vertical FOV) of the configs' head camera (DESIGN.md:
+    79 deg horizontal, 64 x 48). Built on first use: a JAX value made at import would start the backend
+    before `jax.distributed.initialize` (eval/multihost)."""
+    cam = Camera.from_fov(64, 48)
+    return 1.0 / float(cam.fy), float(cam.cy) / float(cam.fy)
+
+
 MIN_VIEW_PIXELS = 8        # the memory's min_detection_points: fewer depth pixels and a detection is dropped
 MIN_VIEW_FRACTION = 0.25   # preferred least share of the support's view cells that map the object
 VIEW_CELLS = 32            # view cells examined per support (evenly spaced among the free ones)
@@ -458,9 +466,10 @@ def view_pixels(house, xy, o) -> np.ndarray:
     depth = 2 * (u[:, 0] * h.obj_half[o, 0] + u[:, 1] * h.obj_half[o, 1])
     cam = np.maximum(dist - HEAD_CAMERA[0], 0.05)                   # the camera is on the line towards o
     near = np.maximum(cam - depth / 2, 0.05)
+    pixel, half = _head_pixel()
     z = h.obj_pos[o, 2] + np.array([-1.0, 1.0])[:, None] * h.obj_half[o, 2] - HEAD_CAMERA[1]
-    lo, hi = (np.clip(z / near, -HEAD_HALF, HEAD_HALF) for z in z)
-    return (width / cam) * (hi - lo) / HEAD_PIXEL ** 2
+    lo, hi = (np.clip(z / near, -half, half) for z in z)
+    return (width / cam) * (hi - lo) / pixel ** 2
 
 
 def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None) -> float:
