@@ -10,4 +10,6 @@ world: {head: [64, 48]}
 # 10 cm voxels: at 64 x 48 a pixel spans ~7 cm at 3 m, so 5 cm voxels rarely overlap between views and
 # every view of an object starts a new instance (measured on objectnav episodes 2 and 9: all 64 slots
 # full with 5 cm voxels, 16 and 41 instances with 10 cm).
-memory: {voxel_size: 0.1}
+# 128 instance slots: since objects on furniture are mapped as themselves (memory.assoc_same_class,
+# 2026-12-21), 23 of the 5,000 episodes filled the default 64 (one H100, results/README.md); with 128, none.
+memory: {voxel_size: 0.1, max_instances: 128}

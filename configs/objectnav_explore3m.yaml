@@ -9,5 +9,5 @@ chunk_size: 1024
 seed: 0
 houses: {count: 64, seed: 1000, min_rooms: 3, max_rooms: 8}
 world: {head: [64, 48]}
-memory: {voxel_size: 0.1}
+memory: {voxel_size: 0.1, max_instances: 128}
 params: {memory: {explore_range: 3.0}}
