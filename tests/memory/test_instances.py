@@ -5,6 +5,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from omninav_jax import analytic, geometry
 from omninav_jax.memory import instances
@@ -156,6 +158,33 @@ def test_an_object_does_not_merge_into_its_support():
         got[gate] = slots, [sorted(np.flatnonzero(v).tolist()) for v in votes]
     assert got[False] == ([0, 0, 0], [sorted(cats)])
     assert got[True] == ([0, 1, 1], [[cats[0]], sorted(cats[1:])])
+
+
+@settings(max_examples=20)
+@given(seed=st.integers(0, 2**16), cats=st.lists(st.integers(0, 39), min_size=6, max_size=6))
+def test_class_gate_keeps_every_instance_within_one_mobility_class(seed, cats):
+    """Property of the gate (assoc_same_class): two detections of the same pixels per frame, over three frames,
+    reporting any categories (geometry alone would fuse them all into one instance): no instance's votes mix
+    objects and furniture, and every detection that joined an instance is of that instance's class."""
+    rng = np.random.default_rng(seed)
+    lo, hi = _boxes(rng, 1)
+    mov = np.asarray(PARAMS.movable)
+    m = instances.init(CFG)
+    joined = {}
+    for t in range(3):
+        frame, dets = _frame_and_dets(rng, lo, hi, np.ones(1, bool), d=2)
+        c = np.asarray(cats[2 * t:2 * t + 2])
+        dets = dets.replace(mask=jnp.stack([dets.mask[0], dets.mask[0]]), category=jnp.asarray(c),
+                            valid=jnp.asarray([True, True]))
+        m, a = _fuse(m, dets, frame, t, jax.random.PRNGKey(t), PARAMS, CFG)
+        for slot, cat in zip(np.asarray(a).tolist(), c.tolist()):
+            if slot >= 0:
+                joined.setdefault(slot, set()).add(bool(mov[cat]))
+    valid = np.asarray(m.instances.valid)
+    votes = np.asarray(m.instances.category_votes)
+    for g in np.flatnonzero(valid):
+        assert len(set(mov[np.flatnonzero(votes[g])].tolist())) == 1, votes[g]
+        assert joined.get(int(g), set()) <= {bool(mov[np.flatnonzero(votes[g])[0]])}
 
 
 def test_batched_fusion_equals_row_by_row():
