@@ -150,7 +150,8 @@ SHARDED = textwrap.dedent("""
 
 def test_four_devices_share_the_pool_and_give_the_single_device_table(full, tmp_path):
     raw = dict(copy.deepcopy(RAW), chunk_size=4, out=str(tmp_path / "x"), wandb={"mode": "disabled"})
-    env = dict(os.environ, XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, "-c", SHARDED, json.dumps(raw)], env=env, capture_output=True, text=True,
                        timeout=900, cwd=ROOT)
     assert r.returncode == 0, r.stderr[-3000:]
