@@ -45,16 +45,16 @@ def table(headers: list[str], rows: list[list]) -> str:
 
 
 def record(section: str, text: str) -> None:
-    """Replace (or append) `## section` in BENCHMARKS.md with a dated entry."""
+    """Add a dated entry at the top of `## section` in BENCHMARKS.md (the section is created if missing).
+    Earlier entries stay below it: a section is a history, newest first, with what each run meant."""
     path = ROOT / "BENCHMARKS.md"
-    body = path.read_text() if path.exists() else "# Benchmarks\n\nNumbers measured by `benchmarks/*.py`; each section is rewritten by its script.\n"
+    body = path.read_text() if path.exists() else "# Benchmarks\n\nNumbers measured by `benchmarks/*.py`; each script adds a dated entry at the top of its section.\n"
     stamp = datetime.date.today().isoformat()
-    entry = f"## {section}\n\n{stamp}, {machine()}\n\n{text.strip()}\n"
-    head = f"## {section}\n"
+    head = f"## {section}\n\n"
+    entry = f"{stamp}, {machine()}\n\n{text.strip()}\n\n"
     if head in body:
-        start = body.index(head)
-        nxt = body.find("\n## ", start + len(head))
-        body = body[:start] + entry + ("\n" + body[nxt + 1:] if nxt >= 0 else "")
+        at = body.index(head) + len(head)
+        body = body[:at] + entry + body[at:]
     else:
-        body = body.rstrip("\n") + "\n\n" + entry
+        body = body.rstrip("\n") + "\n\n" + head + entry.rstrip("\n") + "\n"
     path.write_text(body)
