@@ -3,7 +3,6 @@ compiled program has two fusions where it would have one. `xla.sparse_cond`: eve
 (against a row-by-row reference), the true branch runs only on the rows that take it, and a sharded batch
 keeps each row on its device. `xla.batch_span`: the union range over the batch, one loop."""
 import json
-import os
 import subprocess
 import sys
 
@@ -15,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from omninav_jax.xla import batch_span, cpu_fusion_barrier, sparse_cond
+from stand_ins import cpu_devices_env
 
 
 def test_values_pass_through_jit_vmap_and_grad():
@@ -135,8 +135,7 @@ print(json.dumps({"devices": jax.device_count(), "err": max(float(jnp.max(jnp.ab
 
 
 def test_sparse_cond_keeps_rows_on_their_device_when_the_batch_is_sharded():
-    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
-    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    env = cpu_devices_env(4)
     r = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])

@@ -430,8 +430,8 @@ def _one(task, hi, house, starts, rng, level, config, max_events, per_house):
 @functools.cache
 def _head_pixel() -> tuple[float, float, float]:
     """(tan-plane size of one pixel, tan of half the vertical FOV, minimum depth in m) of the configs' head
-    camera (DESIGN.md: 79 deg horizontal, 64 x 48). Built on first use: a JAX value made at import would start the backend
-    before `jax.distributed.initialize` (eval/multihost)."""
+    camera (DESIGN.md: 79 deg horizontal, 64 x 48). Built on first use: a JAX value made at import would
+    start the backend before `jax.distributed.initialize` (eval/multihost)."""
     cam = Camera.from_fov(64, 48)
     return 1.0 / float(cam.fy), float(cam.cy) / float(cam.fy), float(cam.min_depth)
 

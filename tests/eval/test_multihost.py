@@ -8,13 +8,14 @@
   `run._run_pool`'s host loop in both processes, with a toy rollout whose episodes have known, unequal
   lengths: both processes write the same rows with the same records, equal to the one-process run."""
 import json
-import os
 import socket
 import subprocess
 import sys
 import textwrap
 
 import numpy as np
+
+from stand_ins import cpu_devices_env
 
 SCRIPT = textwrap.dedent("""
     import json, sys
@@ -46,8 +47,7 @@ def _free_port():
 
 
 def _start(pid, n, port, script=SCRIPT):
-    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
-    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    env = cpu_devices_env(2)
     return subprocess.Popen([sys.executable, "-c", script, str(pid), str(n), str(port)], env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 

@@ -12,7 +12,6 @@ One module, so every run shares the one compiled pool (`run._program` keys it by
 import copy
 import importlib.util
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -24,7 +23,7 @@ import pytest
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
 from omninav_jax.sim import perception as per
-from stand_ins import TINY_CONFIG, fake_encode
+from stand_ins import TINY_CONFIG, cpu_devices_env, fake_encode
 
 RAW = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
 ROOT = Path(__file__).resolve().parents[2]
@@ -150,8 +149,7 @@ SHARDED = textwrap.dedent("""
 
 def test_four_devices_share_the_pool_and_give_the_single_device_table(full, tmp_path):
     raw = dict(copy.deepcopy(RAW), chunk_size=4, out=str(tmp_path / "x"), wandb={"mode": "disabled"})
-    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
-    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    env = cpu_devices_env(4)
     r = subprocess.run([sys.executable, "-c", SHARDED, json.dumps(raw)], env=env, capture_output=True, text=True,
                        timeout=900, cwd=ROOT)
     assert r.returncode == 0, r.stderr[-3000:]
