@@ -139,7 +139,8 @@ def id_mass(ids: Int[Array, "m l"], w: Float[Array, "m l"], found: Bool[Array, "
     compare-and-sum against every γ did m·L·n work and was a third of a detection's fusion on the CPU)."""
     w = jnp.where((ids >= 0) & found[:, None], w, 0.0)
     prob = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-12)
-    return jnp.zeros(n + 1, prob.dtype).at[jnp.where(ids >= 0, ids, n).ravel()].add(prob.ravel())[:n]
+    # Empty entries point past the bins and are dropped (one spare bin for them all was an atomic hot spot).
+    return jnp.zeros(n, prob.dtype).at[jnp.where(ids >= 0, ids, n).ravel()].add(prob.ravel(), mode="drop")
 
 
 def _compact(keep: Bool[Array, "m"], values, fill):
@@ -194,7 +195,7 @@ def detection_voxels(fv: FrameVoxels, pmask: Bool[Array, "m"]):
     `jnp.unique(..., return_index=True)` gives it."""
     m = pmask.shape[0]
     u = jnp.where(pmask, fv.pixel, m)
-    first = jnp.full(m + 1, m, jnp.int32).at[u].min(jnp.arange(m, dtype=jnp.int32))[:m]
+    first = jnp.full(m, m, jnp.int32).at[u].min(jnp.arange(m, dtype=jnp.int32), mode="drop")
     held = first < m
     return _compact(held, jnp.arange(m, dtype=jnp.int32), m), _compact(held, first, 0)
 
@@ -267,7 +268,7 @@ def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
     target = jnp.where(new_mask, target, p)
     # Among the new positions, a later stream index is a later array index: the latest to land on a slot
     # is the one of highest index.
-    winner = jnp.full(p + 1, -1, jnp.int32).at[target].max(jnp.arange(c.shape[0], dtype=jnp.int32))[:p]
+    winner = jnp.full(p, -1, jnp.int32).at[target].max(jnp.arange(c.shape[0], dtype=jnp.int32), mode="drop")
     src = jnp.clip(winner, 0)
     hit = winner >= 0
     points = jnp.where(hit[:, None], new_pts[src], points)
@@ -277,7 +278,10 @@ def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
 
 def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_free, t, key,
               params: MemoryParams, config: MemoryConfig):
-    """One detection against the instances and the frame's voxels `fv` (omap.voxels is not read)."""
+    """One detection against the instances and the frame's voxels `fv` (omap.voxels is not read).
+    frame_pts: the frame's world points as three [m] vectors (x, y, z): the box and the centroid sum are
+    then reductions over a vector's only axis, not over the middle axis of [rows, m, 3], which batched on
+    a GPU keeps 3 values per row and runs slowly (benchmarks/batched_forms.py)."""
     mask, category, embedding, attributes, valid = det
     n = config.max_instances
     inst = omap.instances
@@ -285,7 +289,7 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
     cu, first = detection_voxels(fv, pmask)
     m = pmask.shape[0]
     uvalid = cu < m
-    upts = frame_pts[first]
+    upts = [v[first] for v in frame_pts]                        # x, y, z of each voxel's first point
     n_vox = uvalid.sum()
     usable = (valid & (pmask.sum() >= params.min_detection_points) & (n_vox > 0)
               & (category >= 0) & (category < config.num_categories))
@@ -310,9 +314,10 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
     fv, newly, overflow_vox = _add_to_frame(fv, cu, uvalid & apply, gamma, n_free)
 
     g = gamma
-    pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], upts, newly, key)
-    lo = jnp.min(jnp.where(uvalid[:, None], upts, jnp.inf), 0)
-    hi = jnp.max(jnp.where(uvalid[:, None], upts, -jnp.inf), 0)
+    pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], jnp.stack(upts, -1),
+                                 newly, key)
+    lo = jnp.stack([jnp.min(jnp.where(uvalid, v, jnp.inf)) for v in upts])
+    hi = jnp.stack([jnp.max(jnp.where(uvalid, v, -jnp.inf)) for v in upts])
     # Free slots always hold the values of `_empty_instances` (init and `remove` guarantee it), so a new
     # instance and an existing one are updated by the same formulas.
     cur = jax.tree.map(lambda f: f[g], inst)
@@ -329,7 +334,7 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
         points=row(inst.points, pts),
         point_valid=row(inst.point_valid, pv),
         n_fused=row(inst.n_fused, nf),
-        position_sum=row(inst.position_sum, cur.position_sum + jnp.where(newly[:, None], upts, 0).sum(0)),
+        position_sum=row(inst.position_sum, cur.position_sum + jnp.stack([jnp.where(newly, v, 0).sum() for v in upts])),
         bbox_min=row(inst.bbox_min, jnp.minimum(cur.bbox_min, lo)),
         bbox_max=row(inst.bbox_max, jnp.maximum(cur.bbox_max, hi)),
         n_obs=row(inst.n_obs, cur.n_obs + 1),
@@ -362,6 +367,7 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     keys = jax.random.split(key, d)
     vkeys, inside = voxel_keys(pts, config)
     fv = frame_voxels(omap.voxels, jnp.where(fvalid & inside, vkeys, EMPTY_KEY))
+    cols = (pts[:, 0], pts[:, 1], pts[:, 2])
     n_free = omap.voxels.keys.shape[0] - omap.voxels.occupied.sum()
 
     def fuse_one(ops):
@@ -373,7 +379,7 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
 
     def body(carry, xs):
         det, k = xs
-        ops = (carry, det, k, pts, fvalid, n_free, t, params)
+        ops = (carry, det, k, cols, fvalid, n_free, t, params)
         if not xla.on_cpu():
             return fuse_one(ops)
         # Most detection slots are padding (16 of 64 valid on 8 house frames), and a detection that cannot

@@ -217,9 +217,16 @@ def _mark(ncell, shape, ix, iy, ok):
     """Scatter-set of True at the in-grid cells (ix, iy) where `ok` (as one flat bool grid)."""
     ok = ok & (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])
     lin = cpu_fusion_barrier(jnp.where(ok, ix * shape[1] + iy, ncell))
-    # Every write to a cell writes the same value, so duplicates need no atomics or ordering; masked
-    # entries point past the grid and are dropped, so no index wraps or clips.
-    return jnp.zeros(ncell, bool).at[lin.ravel()].set(True, mode="drop")
+    return _scatter_true(ncell, lin)
+
+
+def _scatter_true(ncell, lin):
+    """Flat bool grid [ncell], True at the indices `lin` (any shape; indices >= ncell are dropped, so none
+    wraps or clips). Every write to a cell writes the same value, so repeats need no ordering. Written as
+    an int32 scatter: XLA's GPU scatter of bytes is a compare-and-swap loop on the enclosing word, slow
+    where many rays repeat a cell (benchmarks/batched_forms.py, H100, 1,024 rows x 101k indices: bool
+    7.98 ms, int32 2.43 ms; the 2-core CPU: 10.5 -> 6.2 ms at 16 rows)."""
+    return jnp.zeros(ncell, jnp.int32).at[lin.ravel()].set(1, mode="drop") > 0
 
 
 @jax.named_scope("progress_map")
@@ -273,7 +280,7 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
 
     seen = sparse_cond(exact, lambda o: every_slot(o[:3]), packed, (g0, g1, valid, counts, end))
     lin_end = end[..., 0] * shape[1] + end[..., 1]
-    hit = jnp.zeros(ncell, bool).at[jnp.where(explored, lin_end, ncell).ravel()].set(True, mode="drop")
+    hit = _scatter_true(ncell, jnp.where(explored, lin_end, ncell))
     upd = jnp.where(hit, EXPLORED, jnp.where(seen, OBSERVED, UNKNOWN)).astype(jnp.int8).reshape(shape)
     state = jnp.maximum(pm.state, upd)
 
@@ -399,6 +406,7 @@ def region_cell_counts(state: Int[Array, "gx gy"], cell_region: Int[Array, "gx g
     r = cell_region.ravel()
     seg = jnp.where((r >= 0) & (r < num_regions), r, num_regions)
     st = state.ravel()
-    n_e = jax.ops.segment_sum((st == EXPLORED).astype(jnp.int32), seg, num_regions + 1)[:num_regions]
-    n_o = jax.ops.segment_sum((st == OBSERVED).astype(jnp.int32), seg, num_regions + 1)[:num_regions]
+    # segment_sum drops ids outside [0, num_regions): background cells add to no bin
+    n_e = jax.ops.segment_sum((st == EXPLORED).astype(jnp.int32), seg, num_regions)
+    n_o = jax.ops.segment_sum((st == OBSERVED).astype(jnp.int32), seg, num_regions)
     return n_e, n_o
