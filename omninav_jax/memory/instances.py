@@ -19,8 +19,8 @@ Fusing one detection (mask, category, caption embedding, attributes) with depth 
 5. the instance's category votes, attribute counts, embedding (running mean), N_obs, t_last, centroid
    (mean of all fused positions) and axis-aligned box (running min / max) are updated.
 
-Detections are fused one after another (a `lax.scan`), so two detections of one new object in a frame
-merge. Every detection's voxels are voxels of the frame's valid points, so those are gathered from the map
+Detections are fused one after another (a loop over those that may be used), so two detections of one
+new object in a frame merge. Every detection's voxels are voxels of the frame's valid points, so those are gathered from the map
 once per frame (`frame_voxels`), the detections read and update that small table, and it is written back
 with one merge of the new voxels per frame (`write_back`): the same map as merging per detection.
 Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated object
@@ -29,6 +29,8 @@ Capacity: a new instance with no free slot, or voxels beyond V, set `overflow_*`
 is ever overwritten.
 """
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
@@ -256,14 +258,18 @@ def write_back(voxels: VoxelMap, fv: FrameVoxels, scatter: bool = False) -> Voxe
                     weight=jnp.concatenate([voxels.weight, jnp.where(new[:, None], fv.weight, 0.0)])[order])
 
 
-def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
+def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key, draw_len: int = 0):
     """Algorithm R over a batch: the i-th new position (stream index c_i) goes to slot c_i while the
     reservoir is filling, else to a slot drawn uniformly from [0, c_i] if that is < P. Where several land
-    on one slot the latest wins, exactly as the sequential algorithm overwrites."""
+    on one slot the latest wins, exactly as the sequential algorithm overwrites.
+    draw_len (static): draw at least this many numbers and use the first ones, so that a batch of c
+    positions draws what the first c of a longer one would (randint is elementwise in its bounds)."""
     p = points.shape[0]
     rank = jnp.cumsum(new_mask) - 1
     c = n_seen + rank
-    j = jax.random.randint(key, c.shape, 0, jnp.maximum(c, 0) + 1)
+    hi = jnp.maximum(c, 0) + 1
+    hi = jnp.concatenate([hi, jnp.ones(max(draw_len - c.shape[0], 0), hi.dtype)])
+    j = jax.random.randint(key, hi.shape, 0, hi)[:c.shape[0]]
     target = jnp.where(c < p, c, jnp.where(j < p, j, p))
     target = jnp.where(new_mask, target, p)
     # Among the new positions, a later stream index is a later array index: the latest to land on a slot
@@ -277,7 +283,7 @@ def _reservoir_add(points, point_valid, n_seen, new_pts, new_mask, key):
 
 
 def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_free, t, key,
-              params: MemoryParams, config: MemoryConfig):
+              params: MemoryParams, config: MemoryConfig, draw_len: int):
     """One detection against the instances and the frame's voxels `fv` (omap.voxels is not read).
     frame_pts: the frame's world points as three [m] vectors (x, y, z): the box and the centroid sum are
     then reductions over a vector's only axis, not over the middle axis of [rows, m, 3], which batched on
@@ -285,7 +291,7 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
     mask, category, embedding, attributes, valid = det
     n = config.max_instances
     inst = omap.instances
-    pmask = mask.reshape(-1) & frame_valid
+    pmask = mask & frame_valid
     cu, first = detection_voxels(fv, pmask)
     m = pmask.shape[0]
     uvalid = cu < m
@@ -315,7 +321,7 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
 
     g = gamma
     pts, pv, nf = _reservoir_add(inst.points[g], inst.point_valid[g], inst.n_fused[g], jnp.stack(upts, -1),
-                                 newly, key)
+                                 newly, key, draw_len)
     lo = jnp.stack([jnp.min(jnp.where(uvalid, v, jnp.inf)) for v in upts])
     hi = jnp.stack([jnp.max(jnp.where(uvalid, v, -jnp.inf)) for v in upts])
     # Free slots always hold the values of `_empty_instances` (init and `remove` guarantee it), so a new
@@ -352,7 +358,14 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
 def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, params: MemoryParams,
          config: MemoryConfig):
     """Fuse a frame's detections into the map, one after another. Returns (map, assigned slot per
-    detection, -1 for ignored ones: padding, unknown category, too few valid depth pixels, or no free slot)."""
+    detection, -1 for ignored ones: padding, unknown category, too few valid depth pixels, or no free slot).
+
+    Only the pixels under a valid detection's mask take part: every other pixel's voxel would be gathered
+    and written back unchanged. When those pixels fit the static budget `config.detection_pixels` (a
+    fraction of the frame), they alone, compacted in pixel order, are fused; a frame over the budget is
+    fused over all its pixels (`xla.sparse_cond`: batched, only such rows do that work). The two give the
+    same map up to float summation order: the same voxels in the same order, and the reservoir draws the
+    same numbers (drawn at the full frame's length)."""
     d, h, w = detections.mask.shape
     if (h, w) != frame.depth.shape:
         raise ValueError(f"detection masks are {h}x{w} but the depth image is {frame.depth.shape}")
@@ -362,9 +375,34 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     if detections.attributes.shape[-1] != config.num_attributes:
         raise ValueError(f"attributes have dim {detections.attributes.shape[-1]}, config.num_attributes "
                          f"is {config.num_attributes}")
+    m = h * w
     pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth)).reshape(-1, 3)
     fvalid = frame.valid.reshape(-1)
-    keys = jax.random.split(key, d)
+    dets = detections.replace(mask=detections.mask.reshape(d, m) & fvalid)
+    ops = (omap, dets, pts, fvalid, t, jax.random.split(key, d), params)
+    budget = min(m, max(1, math.ceil(config.detection_pixels * m)))
+    full = lambda o: _fuse_pixels(*o, config, m)
+    if budget == m:
+        return full(ops)
+
+    def compact(o):
+        omap, dets, pts, _, t, keys, params = o
+        union = jnp.any(dets.mask & dets.valid[:, None], 0)
+        idx = _compact(union, jnp.arange(m, dtype=jnp.int32), m)[:budget]
+        ok = idx < m
+        at = jnp.clip(idx, 0, m - 1)
+        return _fuse_pixels(omap, dets.replace(mask=dets.mask[:, at] & ok), pts[at], ok, t, keys, params,
+                            config, m)
+
+    over = jnp.sum(jnp.any(dets.mask & dets.valid[:, None], 0)) > budget
+    # ~4% of rows over half the frame (params.py): one pass of 64 rows takes them on an accelerator
+    return xla.sparse_cond(over, full, compact, ops, chunk=None if xla.on_cpu() else 64)
+
+
+def _fuse_pixels(omap: ObjectMap, dets: Detections, pts, fvalid, t, keys, params: MemoryParams,
+                 config: MemoryConfig, draw_len: int):
+    """`fuse` over the pixels given: points [m, 3], fvalid [m], dets.mask [d, m] (flat, valid depth only);
+    draw_len: the full frame's pixel count (the reservoir's draws)."""
     vkeys, inside = voxel_keys(pts, config)
     fv = frame_voxels(omap.voxels, jnp.where(fvalid & inside, vkeys, EMPTY_KEY))
     cols = (pts[:, 0], pts[:, 1], pts[:, 2])
@@ -372,28 +410,32 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
 
     def fuse_one(ops):
         carry, det, k, pts, fvalid, n_free, t, params = ops
-        return _fuse_one(*carry, det, pts, fvalid, n_free, t, k, params, config)
+        return _fuse_one(*carry, det, pts, fvalid, n_free, t, k, params, config, draw_len)
 
     def skip(ops):
         return ops[0], jnp.int32(-1)
 
-    def body(carry, xs):
-        det, k = xs
-        ops = (carry, det, k, cols, fvalid, n_free, t, params)
-        if not xla.on_cpu():
-            return fuse_one(ops)
-        # Most detection slots are padding (16 of 64 valid on 8 house frames), and a detection that cannot
-        # be used changes nothing, so on the CPU only the rows whose detection may be usable fuse it (the
-        # map's voxels stay out of the operands: a detection reads the frame's table `fv` alone). Batched
-        # on an accelerator every row runs every slot, as before (a pass per few rows: unmeasured there).
-        mask, category, _, _, valid = det
-        may = (valid & ((mask.reshape(-1) & fvalid).sum() >= params.min_detection_points)
-               & (category >= 0) & (category < config.num_categories))
-        return xla.sparse_cond(may, fuse_one, skip, ops)
+    # A detection that cannot be used changes nothing (its masks gate every write), so the loop visits
+    # only those that may be, in their order; batched, every row runs to the batch's largest count
+    # (`xla.batch_span`: one trip count, the carry updated in place), a row past its own count fusing an
+    # unusable detection, i.e. nothing. Most slots are padding (2.7 of 8 used per ObjectNav frame).
+    may = (dets.valid & (jnp.sum(dets.mask & fvalid, -1) >= params.min_detection_points)
+           & (dets.category >= 0) & (dets.category < config.num_categories))
+    order = jnp.argsort(~may, stable=True).astype(jnp.int32)
+    _, count = xla.batch_span(jnp.int32(0), jnp.sum(may, dtype=jnp.int32))
+    fields = (dets.mask, dets.category.astype(jnp.int32), dets.embedding, dets.attributes, dets.valid)
 
-    xs = ((detections.mask, detections.category.astype(jnp.int32), detections.embedding,
-           detections.attributes, detections.valid), keys)
-    (objects, fv), assigned = jax.lax.scan(body, (omap.replace(voxels=None), fv), xs)
+    def body(i, carry):
+        state, assigned = carry
+        j = order[i]
+        det = tuple(f[j] for f in fields)
+        ops = (state, det, keys[j], cols, fvalid, n_free, t, params)
+        # On the CPU a row whose detection is unusable skips it (batched: only the other rows run it).
+        state, a = xla.sparse_cond(may[j], fuse_one, skip, ops) if xla.on_cpu() else fuse_one(ops)
+        return state, assigned.at[j].set(a)
+
+    assigned = jnp.full(dets.valid.shape, -1, jnp.int32)
+    (objects, fv), assigned = jax.lax.fori_loop(0, count, body, ((omap.replace(voxels=None), fv), assigned))
     return objects.replace(voxels=write_back(omap.voxels, fv, config.merge_by_scatter)), assigned
 
 

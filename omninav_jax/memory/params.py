@@ -47,6 +47,12 @@ class MemoryConfig:
     # cumsum compaction (no sort: for accelerators, where batched sorts dominate), "auto" = "sort" on the
     # CPU backend, "scatter" otherwise (chosen when traced).
     voxel_merge: str = "auto"
+    # Pixels a frame's detections may cover, as a fraction of the frame, for fusion over those pixels alone
+    # (instances.fuse: every other pixel's voxel is only read and written back unchanged); a frame whose
+    # masks cover more is fused over all its pixels. Same map either way (up to float summation order).
+    # Measured on 1,193 ObjectNav frames (10 episodes x 300 steps, 64 x 48, masks within the 3 m fuse
+    # range): median 387 of 3,072 pixels, p90 1,175, p95 1,458; 3.9% of frames over half the frame.
+    detection_pixels: float = 0.5
 
     def __post_init__(self):
         for f in ("max_instances", "max_points", "max_voxels", "voxel_slots", "max_regions",
@@ -59,6 +65,8 @@ class MemoryConfig:
             raise ValueError(f"MemoryConfig.voxel_merge must be auto|sort|scatter, got {self.voxel_merge!r}")
         if self.voxel_size <= 0 or self.cell_size <= 0:
             raise ValueError("MemoryConfig.voxel_size and cell_size must be positive")
+        if not 0 < self.detection_pixels <= 1:
+            raise ValueError(f"MemoryConfig.detection_pixels must be in (0, 1], got {self.detection_pixels!r}")
         if len(self.world_origin) != 3 or len(self.world_extent) != 3 or min(self.world_extent) <= 0:
             raise ValueError("MemoryConfig.world_origin / world_extent must be 3 numbers, extent > 0")
         if int(np.prod(self.voxel_dims)) >= 2**31 - 1:

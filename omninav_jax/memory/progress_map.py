@@ -38,7 +38,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .. import geometry
 from ..types import DepthFrame
-from ..xla import cpu_fusion_barrier, sparse_cond
+from ..xla import batch_span, cpu_fusion_barrier, sparse_cond
 from .params import MemoryConfig, MemoryParams
 
 UNKNOWN, OBSERVED, EXPLORED = 0, 1, 2
@@ -360,8 +360,14 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
 
     # Step 1 instance by instance, each on its own k x k window of the grid (no scatter): a cell keeps the
     # lexicographically smallest (centroid distance, region) over the instances whose footprint meets it.
-    def footprint(n, carry):
+    # Only usable instances can mark a cell, and the result is a minimum (order-free): the loop visits
+    # those alone, to the batch's largest count (`xla.batch_span`; the rest of a row's slots are unusable).
+    visit = jnp.argsort(~usable, stable=True).astype(jnp.int32)
+    _, n_use = batch_span(jnp.int32(0), jnp.sum(usable, dtype=jnp.int32))
+
+    def footprint(i, carry):
         best_d, best_r = carry
+        n = visit[i]
         ci, cj = corner[n, 0], corner[n, 1]
         ii, jj = ci + win[:, None], cj + win[None, :]                              # [k, k] cell indices
         hit = ((ii >= g_lo[n, 0]) & (ii < g_hi[n, 0]) & (jj >= g_lo[n, 1]) & (jj < g_hi[n, 1]) & usable[n])
@@ -376,25 +382,26 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
                 jax.lax.dynamic_update_slice(best_r, jnp.where(take, rid[n], wr), (ci, cj)))
 
     init = (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32))
-    _, r_fp = jax.lax.fori_loop(0, inst_region.shape[0], footprint, init)
+    _, r_fp = jax.lax.fori_loop(0, n_use, footprint, init)
 
     xs, ys = cell_axes(config)
     xs, ys = xs[:, None], ys[None, :]                    # broadcast to [gx, gy] where used
 
     # Step 2 over the valid regions only, in ascending index order (a loop over all R slots cost ~1 ns per
-    # cell and slot, most of this function; few slots are in use). Under vmap the loop runs the batch's
-    # largest count, the rows past their own count unchanged.
+    # cell and slot, most of this function; few slots are in use). Batched, the loop runs the batch's
+    # largest count (`batch_span`: one trip count, so the grids are updated in place rather than selected
+    # whole every iteration); past its own count a row meets invalid regions, which change nothing.
     order = jnp.argsort(~region_valid, stable=True).astype(jnp.int32)
-    count = region_valid.sum()
+    _, count = batch_span(jnp.int32(0), jnp.sum(region_valid, dtype=jnp.int32))
 
-    def nearest(carry):
-        i, best_d, best_r = carry
+    def nearest(i, carry):
+        best_d, best_r = carry
         r = order[i]
         d = jnp.sqrt((xs - rc[r, 0]) ** 2 + (ys - rc[r, 1]) ** 2)
-        better = (d <= params.r_max) & (d < best_d)                        # strict: ties keep the lower r
-        return i + 1, jnp.where(better, d, best_d), jnp.where(better, r, best_r)
+        better = region_valid[r] & (d <= params.r_max) & (d < best_d)   # strict: ties keep the lower r
+        return jnp.where(better, d, best_d), jnp.where(better, r, best_r)
 
-    _, _, r_nn = jax.lax.while_loop(lambda c: c[0] < count, nearest, (jnp.int32(0),) + init)
+    _, r_nn = jax.lax.fori_loop(0, count, nearest, init)
     out = jnp.where(r_fp < num_r, r_fp, jnp.where(r_nn < num_r, r_nn, -1))
     return out.astype(jnp.int32)
 

@@ -219,6 +219,58 @@ def test_batched_fusion_equals_row_by_row():
     assert -1 in assigned and max(assigned) >= 0                     # both kinds of slot were in the batch
 
 
+def _union_pixels(frame, dets):
+    return int(np.sum(np.any(np.asarray(dets.mask) & np.asarray(dets.valid)[:, None, None], 0)
+                      & np.asarray(frame.valid)))
+
+
+def _assert_maps_equal(got, want):
+    """Same map: integers and flags exactly, floats to rounding (sums over fewer pixels are ordered anew)."""
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        g, w = np.asarray(g), np.asarray(w)
+        if np.issubdtype(w.dtype, np.floating):
+            np.testing.assert_allclose(g, w, rtol=1e-6, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(g, w)
+
+
+def test_fusion_over_detection_pixels_equals_fusion_over_all():
+    """MemoryConfig.detection_pixels: fusing only the pixels under the detections' masks (compacted, when
+    they fit the budget) or over every pixel (over the budget, or with the budget at 1) gives the same
+    map, the reservoir's sampled points included; alone and vmapped over rows on either side of the budget."""
+    full, part = dataclasses.replace(CFG, detection_pixels=1.0), dataclasses.replace(CFG, detection_pixels=0.07)
+    budget = int(np.ceil(0.07 * CAM.width * CAM.height))
+    rng = np.random.default_rng(5)
+    lo, hi = _boxes(rng)
+    m_full = m_part = instances.init(CFG)
+    sides, rows = set(), []
+    for t in range(5):
+        frame, dets = _frame_and_dets(rng, lo, hi, np.ones(4, bool))
+        if t == 2:                                        # one frame with a single small detection
+            dets = dets.replace(valid=jnp.asarray([True, False, False, False]))
+        key = jax.random.PRNGKey(t)
+        sides.add(_union_pixels(frame, dets) > budget)
+        rows.append((m_part, dets, frame, key))
+        m_full, a_full = _fuse(m_full, dets, frame, t, key, PARAMS, full)
+        m_part, a_part = _fuse(m_part, dets, frame, t, key, PARAMS, part)
+        np.testing.assert_array_equal(np.asarray(a_part), np.asarray(a_full))
+        _assert_maps_equal(m_part, m_full)
+    assert sides == {True, False}                         # frames under and over the budget were fused
+    stack = lambda i: jax.tree.map(lambda *x: jnp.stack(x), *[row[i] for row in rows])
+    batched = jax.jit(jax.vmap(lambda m, d, f, k: instances.fuse(m, d, f, 9, k, PARAMS, part)))
+    got_map, got_assigned = batched(stack(0), stack(1), stack(2), stack(3))
+    for i, (m, dets, frame, key) in enumerate(rows):
+        want_map, want = _fuse(m, dets, frame, 9, key, PARAMS, full)
+        np.testing.assert_array_equal(np.asarray(got_assigned[i]), np.asarray(want))
+        _assert_maps_equal(jax.tree.map(lambda x: x[i], got_map), want_map)
+
+
+def test_detection_pixel_budget_is_checked():
+    for bad in (0.0, -0.1, 1.5):
+        with pytest.raises(ValueError, match="detection_pixels"):
+            dataclasses.replace(CFG, detection_pixels=bad)
+
+
 def test_reservoir_is_uniform():
     """Every streamed position is kept with probability P / n, whatever the batch it came in."""
     p, n, batch, trials = 8, 64, 16, 400
