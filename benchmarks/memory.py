@@ -49,7 +49,8 @@ def numpy_loop(belief, active, points, point_valid, category, last_check, t, dep
         ne = np.count_nonzero(ok & (d > z + tau))
         no = np.count_nonzero(ok & (d < z - tau))
         sched = p["movable"][category[i]] or (t - last_check[i] >= p["check_period"])
-        if sched and ns + ne >= p["min_points"]:
+        need = min(p["min_points"], max(1.0, np.ceil(p["min_point_fraction"] * point_valid[i].sum())))
+        if sched and ns + ne >= need:
             n = np.array([ns, ne, no], float)
             b_hat = (1 - p["epsilon"]) * belief[i]
             l1, l0 = n @ log1, n @ log0

@@ -100,7 +100,12 @@ class MemoryParams:
       tau0, kappa  depth tolerance τ_d(d̂) = τ0 + κ d̂² (m, 1/m): 5 cm plus a quadratic term that is
                    ~14 cm at 3 m, the usual growth of a stereo / ToF sensor's error.
       tau_death    τ_death: remove the instance when b < τ_death.
-      min_points   the filter runs only with at least this many informative (support + empty) points.
+      min_points   the filter runs only with enough informative (support + empty) points ("sufficient
+                   valid projected surface points"): at least min_points, or for an instance that stores
+                   fewer than min_points / min_point_fraction points, min_point_fraction of them (at least
+                   1). A 6 cm cup fused into 4 voxels stores 4 points: a fixed 10 could never be met, so
+                   the filter never checked it and a moved cup stayed in memory (results/README.md).
+      min_point_fraction  the fraction above, in (0, 1].
       check_period K: structural (non-movable) categories are checked every K frames.
       movable      [num_categories] bool, the category -> schedule-class table.
       dynamic      False disables the persistence update (the OmniNav* ablation: stale instances stay).
@@ -133,6 +138,7 @@ class MemoryParams:
     kappa: Float[Array, ""] = _f32(0.01)
     tau_death: Float[Array, ""] = _f32(0.1)
     min_points: Float[Array, ""] = _f32(10.0)
+    min_point_fraction: Float[Array, ""] = _f32(0.5)
     check_period: Float[Array, ""] = _f32(10.0)
     movable: Bool[Array, "k"] = struct.field(default_factory=lambda: jnp.asarray(vocabulary.movable_table()))
     dynamic: Bool[Array, ""] = _bool(True)
@@ -168,6 +174,7 @@ class MemoryParams:
         need(1 - v["phi_s_pos"] - v["phi_o"] > 0, "phi_s_pos + phi_o must be < 1 (phi_e_pos > 0)")
         need(1 - v["phi_s_neg"] - v["phi_o"] > 0, "phi_s_neg + phi_o must be < 1 (phi_e_neg > 0)")
         need(v["tau0"] >= 0, "tau0 must be >= 0")
+        need((v["min_point_fraction"] > 0) & (v["min_point_fraction"] <= 1), "min_point_fraction must be in (0, 1]")
         need(v["kappa"] >= 0, "kappa must be >= 0")
         need((v["tau_death"] >= 0) & (v["tau_death"] < 1), "tau_death must be in [0, 1)")
         need(v["check_period"] >= 1, "check_period must be >= 1")

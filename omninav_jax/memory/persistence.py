@@ -10,8 +10,9 @@ b = P(z = 1 | O_1:t) is updated from depth-consistency counts of its surface poi
     b' < τ_death  ⇒  γ leaves Γ_t                                                (death_rule)
 
 The multinomial coefficient is common to both states and cancels; the update is done in log space, so
-hundreds of points never underflow. An update happens only when the instance is scheduled and has at least
-`min_points` informative (support + empty) points; otherwise b is unchanged. Counting only support + empty
+hundreds of points never underflow. An update happens only when the instance is scheduled and has enough
+informative (support + empty) points (`sufficient_points`: min_points, fewer for an instance that stores
+few); otherwise b is unchanged. Counting only support + empty
 for that gate makes occlusion exactly neutral: since φ_o is shared, occluded points cancel from the
 likelihood ratio, and a fully occluded instance is not "sufficiently observed" to be checked, so neither
 its likelihood nor the prediction step touches b (the paper: occlusion is neutral evidence).
@@ -114,6 +115,14 @@ def scheduled(category: Int[Array, "n"], last_check: Int[Array, "n"], t, params:
     return movable | (t - last_check >= params.check_period)
 
 
+def sufficient_points(point_valid: Bool[Array, "n p"], params: MemoryParams) -> Float[Array, "n"]:
+    """Informative points an instance needs for a filter update (the paper: "sufficient valid projected
+    surface points"): min(min_points, max(1, ceil(min_point_fraction * stored points))). A small object
+    stores few points (one per voxel it was fused into), so a fixed count could exclude it forever."""
+    stored = point_valid.sum(-1).astype(jnp.float32)
+    return jnp.minimum(params.min_points, jnp.maximum(jnp.ceil(params.min_point_fraction * stored), 1.0))
+
+
 @jax.named_scope("persistence")
 def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Array, "n p 3"],
            point_valid: Bool[Array, "n p"], category: Int[Array, "n"], last_check: Int[Array, "n"], t,
@@ -130,7 +139,8 @@ def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Ar
       t: the current frame index (int scalar); frame: the posed `DepthFrame` (`DepthFrame.create`);
       params: `MemoryParams`. Defaults used here: τ_d = τ0 + κ d̂² with τ0 = 0.05 m, κ = 0.01 /m;
         φ_s⁺ = 0.6, φ_s⁻ = 0.05, φ_o = 0.25; ε = 0.01; τ_death = 0.1; min_points = 10 informative
-        (support + empty) points; structural categories checked every K = 10 frames, movable ones every
+        (support + empty) points, or half of an instance's stored points if it stores fewer than 20
+        (`sufficient_points`); structural categories checked every K = 10 frames, movable ones every
         frame.
     Returns a dict with `belief` [N] (b_t), `checked` [N] (the filter ran), `died` [N] (b_t < τ_death,
     so γ leaves Γ_t: Eq. death_rule), `counts` [N, 3] float (n_s, n_e, n_o) and `last_check` [N]
@@ -144,7 +154,7 @@ def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Ar
     counts = count_observations(points, point_valid, frame, params)
     informative = counts[:, SUPPORT] + counts[:, EMPTY]
     checked = (active & params.dynamic & scheduled(category, last_check, t, params)
-               & (informative >= params.min_points))
+               & (informative >= sufficient_points(point_valid, params)))
     new_belief = jnp.where(checked, filter_update(belief, counts, params), belief)
     died = active & (new_belief < params.tau_death)
     return dict(belief=new_belief, checked=checked, died=died, counts=counts,

@@ -6,6 +6,7 @@
 #   span     the geodesic's row loop as the CPU's fori_loop over the traversable span (traced trip count)
 #   attr     defaults with XLA's command buffers off, so every kernel is attributed to its stage
 #   attrlate attr, mid-episode (as late)
+#   cmdbuflate cmdbuf, mid-episode (as late)
 #   cmdbuf   defaults with while loops and conditionals as CUDA-graph nodes (no host round trip per loop
 #            iteration: XLA command buffers +WHILE,+CONDITIONAL)
 #   late     defaults, mid-episode: the episode pool advanced 6 calls of 25 steps, then one call profiled
@@ -31,6 +32,7 @@ for v in "${@:-auto span}"; do
       attr) XLA_FLAGS="--xla_gpu_enable_command_buffer=" prof attr 200 ;;
       attrlate) XLA_FLAGS="--xla_gpu_enable_command_buffer=" prof attrlate 260 --steps 25 --after 6 ;;
       cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuf 200 ;;
+      cmdbuflate) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuflate 260 --steps 25 --after 6 ;;
       late) prof late 260 --steps 25 --after 6 ;;      # the later --steps wins (argparse)
       late2k) prof late2k 320 --steps 25 --after 6 --rows 2048 ;;   # the later --rows wins
       kernel) prof kernel 200 agent.search.sweep_loop=kernel ;;

@@ -61,7 +61,11 @@ def test_update_matches_reference(seed):
     rng = np.random.default_rng(seed)
     n = 6
     frame, pts, pv = _random_scene(rng, n=n)
-    params = PARAMS.replace(min_points=float(rng.integers(1, 8)), epsilon=float(rng.uniform(0, 0.2)),
+    pv[2:4] &= np.arange(pv.shape[1]) < rng.integers(2, 8, (2, 1))  # two small instances (2-7 points)
+    # min_points small, or large enough that the gate's fraction rule binds for every instance (fractions
+    # exact in float32, as the reference computes in float64)
+    params = PARAMS.replace(min_points=float(rng.integers(1, 8) if seed % 2 == 0 else rng.integers(16, 40)), epsilon=float(rng.uniform(0, 0.2)),
+                            min_point_fraction=float(rng.choice([0.25, 0.5]) if seed % 2 == 0 else 0.25),
                             tau0=float(rng.uniform(0.01, 0.2)), kappa=float(rng.uniform(0, 0.05)))
     belief = rng.uniform(0.05, 1.0, n).astype(np.float32)
     belief[0] = 1.0
@@ -69,8 +73,8 @@ def test_update_matches_reference(seed):
     category = rng.integers(-1, params.movable.shape[0] + 1, n)
     last_check = rng.integers(0, 20, n)
     t = 20
-    active[:2] = True
-    category[:2] = (20, 0)           # one movable (mug) and one structural (table) due for a check
+    active[:4] = True
+    category[:4] = (20, 0, 20, 20)   # movable (mug) and structural (table) instances due for a check
     last_check[1] = 0
     got = _update(jnp.asarray(belief), jnp.asarray(active), jnp.asarray(pts), jnp.asarray(pv),
                   jnp.asarray(category), jnp.asarray(last_check), t, frame, params)
@@ -167,6 +171,25 @@ def test_empty_evidence_kills_and_support_keeps():
     assert not bool(out["died"][0]) and float(out["belief"][0]) > 0.99
 
 
+@pytest.mark.parametrize("stored", [1, 4, 9, 19, 20, 40])
+def test_gate_of_a_small_instance_is_a_fraction_of_its_points(stored):
+    """An instance storing fewer than min_points / min_point_fraction points is checked once that fraction
+    of them is informative: a 4-point cup seen as empty space loses belief (a fixed gate of 10 never let
+    the filter run on it); one informative point short of the gate leaves it exactly unchanged."""
+    frame, _, _ = _one_instance_frame(4.0)                          # empty space behind every point
+    need = int(min(10, max(1, np.ceil(0.5 * stored))))
+    pts = jnp.asarray(np.tile(np.array([[2.0, 0.0, 1.0]], np.float32), (1, 40, 1)))
+    for seen, checked in ((need, True), (need - 1, False)):
+        # `stored` valid points, of which `seen` project into the image (the rest pushed off to the side)
+        p = np.asarray(pts).copy()
+        p[0, seen:, 1] = 50.0
+        pv = jnp.asarray(np.arange(40) < stored)[None]
+        out = _step(frame, jnp.asarray(p), pv)
+        assert np.asarray(out["counts"])[0].tolist() == [0.0, float(max(seen, 0)), 0.0]
+        assert bool(out["checked"][0]) == checked
+        assert (float(out["belief"][0]) < 1.0) == checked         # unchecked: exactly unchanged
+
+
 def test_schedule_structural_every_k_frames_and_dynamic_switch():
     frame, pts, pv = _one_instance_frame(4.0)
     table = 0                                        # "table" is structural
@@ -213,6 +236,9 @@ def test_params_check_rejects_bad_values():
         MemoryParams(phi_s_pos=0.8, phi_o=0.3).check()
     with pytest.raises(ValueError, match="epsilon"):
         MemoryParams(epsilon=1.5).check()
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="min_point_fraction"):
+            MemoryParams(min_point_fraction=bad).check()
     MemoryParams().check()
 
 

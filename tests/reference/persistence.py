@@ -101,7 +101,9 @@ def update(belief, active, points, point_valid, category, last_check, t, depth, 
         cat = int(category[i])
         movable = p["movable"][cat] if 0 <= cat < len(p["movable"]) else True
         is_scheduled = movable or (t - last_check[i] >= p["check_period"])
-        run = bool(active[i]) and p["dynamic"] and is_scheduled and counts[0] + counts[1] >= p["min_points"]
+        # "sufficient valid projected surface points": min_points, or a fraction of a small instance's
+        need = min(p["min_points"], max(1.0, math.ceil(p["min_point_fraction"] * int(np.sum(point_valid[i])))))
+        run = bool(active[i]) and p["dynamic"] and is_scheduled and counts[0] + counts[1] >= need
         b = filter_step(float(belief[i]), counts, p["epsilon"], p["phi_s_pos"], p["phi_s_neg"], p["phi_o"]) \
             if run else float(belief[i])
         out_b.append(b)
