@@ -13,9 +13,11 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax_cache"))
 # XLA's CPU backend at LLVM optimisation level 0: the suite's time is mostly XLA compiles of programs that then
 # run a few tiny steps, and level 0 compiles the agent's pool ~25% faster (jit(advance) of the tiny run:
-# 75 s against 101 s, measured on this 2-core machine). The same programs, so the same results: the tests
-# check semantics, which no optimisation level may change (XLA never enables fast-math here); speed is
-# measured in benchmarks/, at the default level. Subprocesses inherit the flag (they append to XLA_FLAGS).
+# 75 s against 101 s, measured on this 2-core machine). The same programs and, but for one case, the same
+# results (XLA never enables fast-math here): the progress map's two traversal forms, bit-equal at the
+# default level, can break an exact lattice-corner tie differently at level 0, so that property runs in a
+# subprocess at the default level (test_progress_map.py). Speed is measured in benchmarks/, at the default
+# level. Subprocesses inherit the flag (they append to XLA_FLAGS).
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
