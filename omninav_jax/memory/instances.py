@@ -20,9 +20,10 @@ Fusing one detection (mask, category, caption embedding, attributes) with depth 
    (mean of all fused positions) and axis-aligned box (running min / max) are updated.
 
 Detections are fused one after another (a loop over those that may be used), so two detections of one
-new object in a frame merge. Every detection's voxels are voxels of the frame's valid points, so those are gathered from the map
-once per frame (`frame_voxels`), the detections read and update that small table, and it is written back
-with one merge of the new voxels per frame (`write_back`): the same map as merging per detection.
+new object in a frame merge. Every detection's voxels are voxels of the frame's valid points under some
+detection's mask, so those are gathered from the map once per frame (`frame_voxels`), the detections read
+and update that small table, and it is written back with one merge of the new voxels per frame
+(`write_back`): the same map as merging per detection.
 Dead instances are never matched again: their voxel entries are cleared (`remove`), and a relocated object
 seen elsewhere has no voxel overlap with its old instance, so it becomes a new instance.
 Capacity: a new instance with no free slot, or voxels beyond V, set `overflow_*` flags; nothing existing
@@ -340,7 +341,8 @@ def _fuse_one(omap: ObjectMap, fv: FrameVoxels, det, frame_pts, frame_valid, n_f
         points=row(inst.points, pts),
         point_valid=row(inst.point_valid, pv),
         n_fused=row(inst.n_fused, nf),
-        position_sum=row(inst.position_sum, cur.position_sum + jnp.stack([jnp.where(newly, v, 0).sum() for v in upts])),
+        position_sum=row(inst.position_sum,
+                         cur.position_sum + jnp.stack([jnp.where(newly, v, 0).sum() for v in upts])),
         bbox_min=row(inst.bbox_min, jnp.minimum(cur.bbox_min, lo)),
         bbox_max=row(inst.bbox_max, jnp.maximum(cur.bbox_max, hi)),
         n_obs=row(inst.n_obs, cur.n_obs + 1),
