@@ -1,6 +1,8 @@
 # Experiment 3: dynamic long-horizon ObjectNav, 4 sequential targets, the 4th relocated after subtask 1.
 task: dynamic
-methods: [omninav, omninav_star]
+# without_dynamic_memory (persistence off, confirmation kept) separates the stale instance's effect from
+# OmniNav*'s trust on arrival (results/README.md, dynamic).
+methods: [omninav, omninav_star, without_dynamic_memory]
 episodes: 1000
 max_steps: 500
 chunk_size: 1024

@@ -37,8 +37,10 @@ METHODS = {
     # InstanceNav: confirmation ablations (w/o VLM evidence is the memory-only variant)
     "without_vlm": _search(use_vlm=False),
     "without_ee": _search(use_ee=False),
-    # Dynamic long-horizon
+    # Dynamic long-horizon; without_dynamic_memory is OmniNav* without its trust on arrival (the candidate
+    # is still confirmed at the goal), which separates the stale instance's cost from the trust's
     "omninav_star": _omninav_star,
+    "without_dynamic_memory": lambda p: p.replace(memory=p.memory.replace(dynamic=jnp.bool_(False))),
     # Pick-and-place
     "okrobot_star": _interact(base_alignment=False, recovery=False),
     "without_base_alignment": _interact(base_alignment=False),

@@ -50,6 +50,8 @@ def test_omninav_star_switches_off_dynamic_memory_and_trusts_it():
     assert changed(p) == {".memory.dynamic", ".nav.trust_memory"}
     assert not bool(p.memory.dynamic) and bool(p.nav.trust_memory)
     assert changed(methods.get("omninav")) == set()
+    q = methods.get("without_dynamic_memory")
+    assert changed(q) == {".memory.dynamic"} and not bool(q.memory.dynamic) and not bool(q.nav.trust_memory)
 
 
 def test_overrides_reach_every_method_without_undoing_it():
