@@ -414,6 +414,9 @@ def region_cell_counts(state: Int[Array, "gx gy"], cell_region: Int[Array, "gx g
     seg = jnp.where((r >= 0) & (r < num_regions), r, num_regions)
     st = state.ravel()
     # segment_sum drops ids outside [0, num_regions): background cells add to no bin
-    n_e = jax.ops.segment_sum((st == EXPLORED).astype(jnp.int32), seg, num_regions)
-    n_o = jax.ops.segment_sum((st == OBSERVED).astype(jnp.int32), seg, num_regions)
-    return n_e, n_o
+    e, o = (st == EXPLORED).astype(jnp.int32), (st == OBSERVED).astype(jnp.int32)
+    if st.size < 1 << 16:
+        # One scatter instead of two: Explored in the low 16 bits, Observed above (no count reaches 2^16).
+        both = jax.ops.segment_sum(e + (o << 16), seg, num_regions)
+        return both & 0xFFFF, both >> 16
+    return jax.ops.segment_sum(e, seg, num_regions), jax.ops.segment_sum(o, seg, num_regions)

@@ -519,3 +519,15 @@ def test_cell_regions_batched_equals_reference_row_by_row():
         np.testing.assert_array_equal(got[i], ref.cell_regions(*args, float(PARAMS.r_max), CFG.world_origin[:2],
                                                                CFG.cell_size, GRID))
     assert (got[2] == -1).all() and all((got[i] >= 0).any() for i in (0, 1, 3))
+
+
+@pytest.mark.parametrize("side", [32, 256])
+def test_region_cell_counts_on_small_and_large_grids(side):
+    """Both forms of the count (one packed scatter below 2^16 cells, two above) against the reference."""
+    rng = np.random.default_rng(side)
+    state = rng.choice(3, (side, side)).astype(np.int8)
+    region = rng.integers(-1, R + 1, (side, side)).astype(np.int32)          # -1 and R: dropped
+    n_e, n_o = jax.jit(lambda s, r: pm.region_cell_counts(s, r, R))(jnp.asarray(state), jnp.asarray(region))
+    e_e, e_o = ref.region_cell_counts(state, region, R)
+    np.testing.assert_array_equal(np.asarray(n_e), e_e)
+    np.testing.assert_array_equal(np.asarray(n_o), e_o)
