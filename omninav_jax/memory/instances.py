@@ -381,22 +381,22 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
     pts = geometry.transform(frame.pose, geometry.backproject(frame.camera, frame.depth)).reshape(-1, 3)
     fvalid = frame.valid.reshape(-1)
     dets = detections.replace(mask=detections.mask.reshape(d, m) & fvalid)
-    ops = (omap, dets, pts, fvalid, t, jax.random.split(key, d), params)
     budget = min(m, max(1, math.ceil(config.detection_pixels * m)))
-    full = lambda o: _fuse_pixels(*o, config, m)
     if budget == m:
-        return full(ops)
+        return _fuse_pixels(omap, dets, pts, fvalid, t, jax.random.split(key, d), params, config, m)
+    union = jnp.any(dets.mask & dets.valid[:, None], 0)            # the pixels any detection may fuse
+    ops = (omap, dets, pts, fvalid, t, jax.random.split(key, d), params, union)
+    full = lambda o: _fuse_pixels(*o[:-1], config, m)
 
     def compact(o):
-        omap, dets, pts, _, t, keys, params = o
-        union = jnp.any(dets.mask & dets.valid[:, None], 0)
+        omap, dets, pts, _, t, keys, params, union = o
         idx = _compact(union, jnp.arange(m, dtype=jnp.int32), m)[:budget]
         ok = idx < m
         at = jnp.clip(idx, 0, m - 1)
         return _fuse_pixels(omap, dets.replace(mask=dets.mask[:, at] & ok), pts[at], ok, t, keys, params,
                             config, m)
 
-    over = jnp.sum(jnp.any(dets.mask & dets.valid[:, None], 0)) > budget
+    over = jnp.sum(union) > budget
     # ~4% of rows over half the frame (params.py): one pass of 64 rows takes them on an accelerator
     return xla.sparse_cond(over, full, compact, ops, chunk=None if xla.on_cpu() else 64)
 

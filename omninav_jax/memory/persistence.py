@@ -12,10 +12,10 @@ b = P(z = 1 | O_1:t) is updated from depth-consistency counts of its surface poi
 The multinomial coefficient is common to both states and cancels; the update is done in log space, so
 hundreds of points never underflow. An update happens only when the instance is scheduled and has enough
 informative (support + empty) points (`sufficient_points`: min_points, fewer for an instance that stores
-few); otherwise b is unchanged. Counting only support + empty
-for that gate makes occlusion exactly neutral: since φ_o is shared, occluded points cancel from the
-likelihood ratio, and a fully occluded instance is not "sufficiently observed" to be checked, so neither
-its likelihood nor the prediction step touches b (the paper: occlusion is neutral evidence).
+few); otherwise b is unchanged. Counting only support + empty for that gate makes occlusion exactly
+neutral: since φ_o is shared, occluded points cancel from the likelihood ratio, and a fully occluded
+instance is not "sufficiently observed" to be checked, so neither its likelihood nor the prediction step
+touches b (the paper: occlusion is neutral evidence).
 """
 from __future__ import annotations
 

@@ -410,10 +410,9 @@ def region_cell_counts(state: Int[Array, "gx gy"], cell_region: Int[Array, "gx g
     """(N_Explored^r, N_Observed^r), int32 [num_regions] each: cells of region r in state EXPLORED, and in
     state OBSERVED (exactly, i.e. not EXPLORED), as in Eq. expl_prog η_r = N_E / (N_E + N_O). Background
     (-1) and out-of-range region ids are dropped."""
-    r = cell_region.ravel()
-    seg = jnp.where((r >= 0) & (r < num_regions), r, num_regions)
+    seg = cell_region.ravel()
     st = state.ravel()
-    # segment_sum drops ids outside [0, num_regions): background cells add to no bin
+    # segment_sum drops ids outside [0, num_regions): background (-1) cells add to no bin
     e, o = (st == EXPLORED).astype(jnp.int32), (st == OBSERVED).astype(jnp.int32)
     if st.size < 1 << 16:
         # One scatter instead of two: Explored in the low 16 bits, Observed above (no count reaches 2^16).

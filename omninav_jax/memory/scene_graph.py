@@ -190,7 +190,8 @@ def pairwise_free(inst_centroid: Float[Array, "inst 3"], inst_bbox_min: Float[Ar
         return k + 1, f.at[a, b].max(ok.astype(jnp.int32))
 
     # int32, not bool: a GPU scatter of bytes is a compare-and-swap loop (benchmarks/batched_forms.py)
-    _, f = jax.lax.while_loop(lambda s: s[0] * chunk < n_pairs, body, (jnp.int32(0), jnp.zeros((n, n), jnp.int32)))
+    _, f = jax.lax.while_loop(lambda s: s[0] * chunk < n_pairs, body,
+                              (jnp.int32(0), jnp.zeros((n, n), jnp.int32)))
     f = f > 0
     return f | f.T | jnp.eye(n, dtype=bool)
 

@@ -190,6 +190,22 @@ def test_gate_of_a_small_instance_is_a_fraction_of_its_points(stored):
         assert (float(out["belief"][0]) < 1.0) == checked         # unchecked: exactly unchanged
 
 
+_sufficient = jax.jit(persistence.sufficient_points)
+
+
+@given(st.integers(1, 40), st.sampled_from([0.25, 0.5, 0.75, 1.0]))
+def test_sufficient_points_is_bounded_and_monotone(min_points, frac):
+    """The gate lies in [1, min_points], never falls as an instance stores more points, and is min_points
+    from min_points / fraction stored points on (the paper's fixed gate for every large instance)."""
+    p = PARAMS.replace(min_points=float(min_points), min_point_fraction=frac)
+    pv = jnp.asarray(np.arange(64)[None, :] < np.arange(65)[:, None])            # 0 .. 64 stored points
+    need = np.asarray(_sufficient(pv, p))
+    assert need.min() >= 1 and need.max() <= min_points and np.all(np.diff(need) >= 0)
+    big = np.arange(65) >= min_points / frac
+    assert np.all(need[big] == min_points)
+    np.testing.assert_array_equal(need, [min(min_points, max(1, np.ceil(frac * s))) for s in range(65)])
+
+
 def test_schedule_structural_every_k_frames_and_dynamic_switch():
     frame, pts, pv = _one_instance_frame(4.0)
     table = 0                                        # "table" is structural
