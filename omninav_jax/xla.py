@@ -72,9 +72,11 @@ def sparse_cond(pred, true_fn, false_fn, operands, chunk: int | None = None):
             at = jnp.where(take, rows, 0)
             sub = jax.tree.map(lambda x, b: jax.vmap(lambda xg, r: xg[r])(x, at) if b else x, ops_g, ops_b)
             res = branch(sub)                                                                 # [g, k, ...]
-            to = jnp.where(take, rows, m)                                                     # m: dropped
-            out_g = jax.tree.map(lambda o, r: jax.vmap(lambda og, t, rg: og.at[t].set(rg, mode="drop"))(o, to, r),
-                                 out_g, res)
+            # padding goes to distinct out-of-range rows (dropped), so every index is unique: the write-back
+            # is a plain store, not an atomic one (on GPUs a bool leaf's scatter is otherwise a CAS loop)
+            to = jnp.where(take, rows, m + jnp.arange(k, dtype=jnp.int32))
+            put = lambda og, t, rg: og.at[t].set(rg, mode="drop", unique_indices=True)
+            out_g = jax.tree.map(lambda o, r: jax.vmap(put)(o, to, r), out_g, res)
             return i + k, out_g
 
         _, out_g = jax.lax.while_loop(lambda c: c[0] < jnp.max(n), body, (jnp.int32(0), out_g))
