@@ -1,5 +1,6 @@
 """How XLA compiles and batches our kernels: a backend-specific fusion barrier, a conditional whose
-costly branch stays sparse under vmap, and a loop range that stays one range under vmap."""
+costly branch stays sparse under vmap, a loop range that stays one range under vmap, and loops with a
+traced trip count unrolled on accelerators."""
 from __future__ import annotations
 
 import jax
@@ -108,3 +109,43 @@ def batch_span(lo, hi):
         return f(lo, hi), (False, False)        # f again: an outer vmap takes the union over its axis too
 
     return f(lo, hi)
+
+
+def loop_unroll() -> int:
+    """Iterations per trip of a loop with a traced trip count (`while_unrolled`, `fori_unrolled`): 1 on the
+    CPU, 8 on accelerators. There a while loop's host reads its predicate back after every trip (~10 us on
+    a GPU, beside bodies of a few us); eight iterations a trip read it an eighth as often."""
+    return 1 if on_cpu() else 8
+
+
+def while_unrolled(cond, body, init, unroll: int | None = None):
+    """`lax.while_loop(cond, body, init)`, `unroll` (default `loop_unroll()`) iterations per trip, each
+    applied only while `cond` holds: the same result, bit for bit (a state past its end is kept)."""
+    u = loop_unroll() if unroll is None else unroll
+    if u == 1:
+        return jax.lax.while_loop(cond, body, init)
+
+    def trip(s):
+        for _ in range(u):
+            go = cond(s)
+            s = jax.tree.map(lambda a, b: jax.numpy.where(go, a, b), body(s), s)
+        return s
+
+    return jax.lax.while_loop(cond, trip, init)
+
+
+def fori_unrolled(upper, body, init, unroll: int | None = None):
+    """`lax.fori_loop(0, upper, body, init)` with `unroll` (default `loop_unroll()`) iterations per trip:
+    the trip count is ceil(upper / unroll) and `body` runs for i up to that times unroll, so it must leave
+    the carry unchanged for i >= upper (its guard is the caller's: cheaper there than a select of the
+    whole carry). Same result, bit for bit, under that condition."""
+    u = loop_unroll() if unroll is None else unroll
+    if u == 1:
+        return jax.lax.fori_loop(0, upper, body, init)
+
+    def trip(j, carry):
+        for k in range(u):
+            carry = body(j * u + k, carry)
+        return carry
+
+    return jax.lax.fori_loop(0, (upper + u - 1) // u, trip, init)

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from omninav_jax.xla import batch_span, cpu_fusion_barrier, sparse_cond
+from omninav_jax.xla import batch_span, cpu_fusion_barrier, fori_unrolled, sparse_cond, while_unrolled
 from stand_ins import cpu_devices_env
 
 
@@ -179,3 +179,29 @@ def test_a_loop_over_a_batch_span_keeps_an_unbatched_trip_count():
     loops = [e for e in jaxpr.eqns if e.primitive.name == "while"]
     assert len(loops) == 1
     assert loops[0].params["cond_jaxpr"].out_avals[0].shape == ()
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.lists(st.integers(1, 60), min_size=1, max_size=6), st.sampled_from([2, 3, 8]))
+def test_unrolled_loops_equal_the_plain_loops_batched(starts, unroll):
+    """Collatz walks (trip counts differ per row and are not multiples of `unroll`) and a sum over a
+    traced count: unrolled and vmapped, each row gets the plain loop's values, bit for bit."""
+    x0 = jnp.asarray(starts, jnp.int32)
+    cond = lambda s: (s[0] != 1) & (s[1] < 40)
+    body = lambda s: (jnp.where(s[0] % 2 == 0, s[0] // 2, 3 * s[0] + 1), s[1] + 1)
+    walk = lambda u: jax.jit(jax.vmap(lambda x: while_unrolled(cond, body, (x, jnp.int32(0)), u)))(x0)
+    np.testing.assert_array_equal(np.asarray(walk(unroll)[1]), np.asarray(walk(1)[1]))
+    np.testing.assert_array_equal(np.asarray(walk(unroll)[0]), np.asarray(walk(1)[0]))
+
+    # fori_unrolled: the body's own guard makes i >= n a no-op, as the contract asks
+    def total(n, u):
+        return fori_unrolled(n, lambda i, c: c + jnp.where(i < n, jnp.sin(i * 0.3 + c), 0.0), jnp.float32(0), u)
+    got = jax.jit(jax.vmap(lambda n: total(n, unroll)))(x0)
+    want = np.float32(0) * np.ones(len(starts), np.float32)
+    for r, n in enumerate(starts):
+        c = np.float32(0)
+        for i in range(n):
+            c = np.float32(c + np.sin(np.float32(i * 0.3) + c, dtype=np.float32))
+        want[r] = c
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.jit(jax.vmap(lambda n: total(n, 1)))(x0)))
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from .. import xla
 from ..memory import progress_map
 
 # NumPy, not jnp: importing the package must not start a JAX backend (jax.distributed.initialize comes first).
@@ -46,9 +47,11 @@ def planning_map(traversable: Bool[Array, "gx gy"], occupied: Bool[Array, "gx gy
 
 
 @jax.named_scope("waypoint")
-def waypoint(dist: Float[Array, "gx gy"], goal: Int[Array, "2"], lookahead: float, max_steps: int):
+def waypoint(dist: Float[Array, "gx gy"], goal: Int[Array, "2"], lookahead: float, max_steps: int,
+             unroll: int | None = None):
     """Walk from `goal` down the geodesic field `dist` (m, from the robot) until a cell with
-    dist <= lookahead (m). Returns (cell [2], ok): ok False when the goal is unreachable (inf)."""
+    dist <= lookahead (m). Returns (cell [2], ok): ok False when the goal is unreachable (inf).
+    unroll: walk steps per loop trip (default `xla.loop_unroll()`; the result does not depend on it)."""
     gx, gy = dist.shape
     pad = jnp.pad(dist, 1, constant_values=jnp.inf)
 
@@ -66,7 +69,8 @@ def waypoint(dist: Float[Array, "gx gy"], goal: Int[Array, "2"], lookahead: floa
 
     goal = jnp.clip(goal, 0, jnp.array([gx - 1, gy - 1]))
     ok = jnp.isfinite(dist[goal[0], goal[1]])
-    c, _ = jax.lax.while_loop(cond, body, (goal, jnp.where(ok, 0, max_steps)))
+    # up to max_steps iterations, the batch's longest walk: unrolled on accelerators (xla.while_unrolled)
+    c, _ = xla.while_unrolled(cond, body, (goal, jnp.where(ok, 0, max_steps)), unroll)
     return c, ok
 
 

@@ -38,7 +38,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .. import geometry
 from ..types import DepthFrame
-from ..xla import batch_span, cpu_fusion_barrier, sparse_cond
+from ..xla import batch_span, cpu_fusion_barrier, fori_unrolled, sparse_cond
 from .params import MemoryConfig, MemoryParams
 
 UNKNOWN, OBSERVED, EXPLORED = 0, 1, 2
@@ -327,7 +327,7 @@ def cell_axes(config: MemoryConfig) -> tuple[Float[Array, "gx"], Float[Array, "g
 def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array, "r"],
                  inst_bbox_min: Float[Array, "n 3"], inst_bbox_max: Float[Array, "n 3"],
                  inst_region: Int[Array, "n"], inst_valid: Bool[Array, "n"],
-                 params: MemoryParams, config: MemoryConfig) -> Int[Array, "gx gy"]:
+                 params: MemoryParams, config: MemoryConfig, unroll: int | None = None) -> Int[Array, "gx gy"]:
     """Region of every grid cell, int32 [gx, gy], -1 for background (paper Section ExpProg).
 
     region_centroid [R, 3] (m, world; only x, y used), region_valid [R]; instance boxes inst_bbox_min /
@@ -341,7 +341,8 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
     2. Otherwise the nearest valid region centroid (xy distance from the cell centre) within r_max (m, <=).
     3. Otherwise -1. Ties go to the lowest region index.
     A footprint is rasterised within a window of config.max_footprint_cells cells per axis (default 40,
-    4 m at 0.1 m cells): cells of a larger box beyond that window are not marked by step 1."""
+    4 m at 0.1 m cells): cells of a larger box beyond that window are not marked by step 1.
+    unroll: loop iterations per trip (default `xla.loop_unroll()`; the result does not depend on it)."""
     num_r = region_centroid.shape[0]
     gx, gy = config.grid_shape
     k = min(config.max_footprint_cells, gx, gy)
@@ -367,10 +368,11 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
 
     def footprint(i, carry):
         best_d, best_r = carry
-        n = visit[i]
+        n = visit[jnp.minimum(i, visit.shape[0] - 1)]
         ci, cj = corner[n, 0], corner[n, 1]
         ii, jj = ci + win[:, None], cj + win[None, :]                              # [k, k] cell indices
-        hit = ((ii >= g_lo[n, 0]) & (ii < g_hi[n, 0]) & (jj >= g_lo[n, 1]) & (jj < g_hi[n, 1]) & usable[n])
+        hit = ((ii >= g_lo[n, 0]) & (ii < g_hi[n, 0]) & (jj >= g_lo[n, 1]) & (jj < g_hi[n, 1]) & usable[n]
+               & (i < n_use))                                     # past the count: a no-op (fori_unrolled)
         # Cell centres from indices; x and y kept apart (XLA on CPU is slow on trailing axes of size 2).
         cx = origin[0] + (ii.astype(jnp.float32) + 0.5) * cs - rc[rid[n], 0]
         cy = origin[1] + (jj.astype(jnp.float32) + 0.5) * cs - rc[rid[n], 1]
@@ -382,7 +384,7 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
                 jax.lax.dynamic_update_slice(best_r, jnp.where(take, rid[n], wr), (ci, cj)))
 
     init = (jnp.full((gx, gy), jnp.inf, jnp.float32), jnp.full((gx, gy), num_r, jnp.int32))
-    _, r_fp = jax.lax.fori_loop(0, n_use, footprint, init)
+    _, r_fp = fori_unrolled(n_use, footprint, init, unroll)
 
     xs, ys = cell_axes(config)
     xs, ys = xs[:, None], ys[None, :]                    # broadcast to [gx, gy] where used
@@ -396,12 +398,13 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
 
     def nearest(i, carry):
         best_d, best_r = carry
-        r = order[i]
+        r = order[jnp.minimum(i, num_r - 1)]
         d = jnp.sqrt((xs - rc[r, 0]) ** 2 + (ys - rc[r, 1]) ** 2)
-        better = region_valid[r] & (d <= params.r_max) & (d < best_d)   # strict: ties keep the lower r
+        # strict: ties keep the lower r; past the count a no-op (fori_unrolled)
+        better = region_valid[r] & (d <= params.r_max) & (d < best_d) & (i < count)
         return jnp.where(better, d, best_d), jnp.where(better, r, best_r)
 
-    _, r_nn = jax.lax.fori_loop(0, count, nearest, init)
+    _, r_nn = fori_unrolled(count, nearest, init, unroll)
     out = jnp.where(r_fp < num_r, r_fp, jnp.where(r_nn < num_r, r_nn, -1))
     return out.astype(jnp.int32)
 

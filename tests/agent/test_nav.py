@@ -5,6 +5,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings, strategies as st
 from scipy import ndimage
 
@@ -68,6 +69,24 @@ def test_waypoint_lies_on_the_descent_path_within_lookahead(seed):
         want = next(c for c in path if dist[c] <= look + 1e-6)
         assert tuple(np.asarray(wp)) == want
         assert dist[tuple(np.asarray(wp))] <= look + 1e-6
+
+
+@pytest.mark.parametrize("max_steps", [400, 7])
+def test_waypoint_batched_and_unrolled_equals_one_step_a_trip(max_steps):
+    """The walk batched over goals, 8 steps a loop trip (the accelerators' default) or 3, gives each goal
+    the cell of the plain loop, also where the step cap (7) ends a walk inside a trip."""
+    rng = np.random.default_rng(5)
+    trav = rng.uniform(size=(30, 30)) > 0.15
+    trav[0, 0] = True
+    dist = geodesic.geodesic_distance(jnp.asarray(trav), jnp.asarray((0, 0)), 0.1, 256)[0]
+    goals = jnp.asarray(rng.integers(0, 30, (16, 2)), jnp.int32)
+    walk = lambda u: jax.jit(jax.vmap(lambda g: nav.waypoint(dist, g, 0.3, max_steps, u)))(goals)
+    (w1, ok1), steps = walk(1), [walk(3), walk(8)]
+    for w, ok in steps:
+        np.testing.assert_array_equal(np.asarray(w), np.asarray(w1))
+        np.testing.assert_array_equal(np.asarray(ok), np.asarray(ok1))
+    moved = np.any(np.asarray(w1) != np.asarray(goals), axis=1)
+    assert moved.sum() >= 8                              # most walks take steps, so the trips matter
 
 
 def test_approach_cell_is_the_reachable_cell_near_the_box_closest_to_the_robot():

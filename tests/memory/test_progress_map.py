@@ -501,10 +501,12 @@ def test_cell_regions_and_counts_match_reference(seed):
     assert np.asarray(n_e).sum() + np.asarray(n_o).sum() == ((state > 0) & (got >= 0)).sum()
 
 
-def test_cell_regions_batched_equals_reference_row_by_row():
+@pytest.mark.parametrize("unroll", [1, 3, 8])
+def test_cell_regions_batched_equals_reference_row_by_row(unroll):
     """Batched, the footprint and nearest-centroid loops run to the batch's largest count of usable
-    instances and valid regions (xla.batch_span); each row still gets the reference's map, rows with few
-    or no valid regions or instances included."""
+    instances and valid regions (xla.batch_span), `unroll` iterations a trip (8 is the accelerators'
+    default, 3 divides neither count); each row still gets the reference's map, rows with few or no valid
+    regions or instances included."""
     rng = np.random.default_rng(3)
     rows = []
     for n_region, n_inst in ((R, N), (1, 2), (0, N), (R - 1, 0)):           # valid regions, instances
@@ -514,7 +516,7 @@ def test_cell_regions_batched_equals_reference_row_by_row():
         rows.append((cen, np.arange(R) < n_region, lo, hi, rng.integers(0, R, N).astype(np.int32),
                      np.arange(N) < n_inst))
     stacked = [jnp.asarray(np.stack(col)) for col in zip(*rows)]
-    got = np.asarray(jax.jit(jax.vmap(lambda *a: pm.cell_regions(*a, PARAMS, CFG)))(*stacked))
+    got = np.asarray(jax.jit(jax.vmap(lambda *a: pm.cell_regions(*a, PARAMS, CFG, unroll)))(*stacked))
     for i, args in enumerate(rows):
         np.testing.assert_array_equal(got[i], ref.cell_regions(*args, float(PARAMS.r_max), CFG.world_origin[:2],
                                                                CFG.cell_size, GRID))
