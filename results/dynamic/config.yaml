@@ -1,9 +1,11 @@
 # Experiment 3: dynamic long-horizon ObjectNav, 4 sequential targets, the 4th relocated after subtask 1.
-# The config this store was run with (configs/dynamic.yaml, code of 1ba9739): resume with
+# The config this store was run with (configs/dynamic.yaml, code of 66f26ca, RESULTS_VERSION 3; one NVIDIA H200): resume with
 #   omninav run results/dynamic/config.yaml out=results/dynamic
 name: dynamic
 task: dynamic
-methods: [omninav, omninav_star]
+# without_dynamic_memory (persistence off, confirmation kept) separates the stale instance's effect from
+# OmniNav*'s trust on arrival (results/README.md, dynamic).
+methods: [omninav, omninav_star, without_dynamic_memory]
 episodes: 1000
 max_steps: 500
 chunk_size: 1024

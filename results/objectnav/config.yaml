@@ -1,5 +1,5 @@
 # Experiment 1 (paper Table ON, in our houses): ObjectNav, 500 steps, success = stop within 1 m.
-# The config this store was run with (configs/objectnav.yaml, code of 1ba9739 with memory.max_instances=128): resume with
+# The config this store was run with (configs/objectnav.yaml, code of 66f26ca, RESULTS_VERSION 3; one NVIDIA H200): resume with
 #   omninav run results/objectnav/config.yaml out=results/objectnav
 name: objectnav
 task: objectnav
