@@ -1,6 +1,6 @@
 # Experiment 1 with EXPLORED cells only within 3 m (params.memory.explore_range = the agent's fuse_range):
-# The config this store was run with (configs/objectnav_explore3m.yaml, code of 1ba9739 with memory.max_instances=128): resume with
-#   omninav run results/objectnav_explore3m/config.yaml out=results/objectnav_explore3m
+# The config this store was run with (configs/objectnav_explore3m.yaml, code of 1ba9739 with memory.max_instances=128).
+# A record of RESULTS_VERSION 2 (before the persistence gate for small instances): it no longer resumes.
 name: objectnav_explore3m
 task: objectnav
 methods: [omninav, without_progress, without_dpa, nearest_frontier, semantic_prior_only]
