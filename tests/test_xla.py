@@ -1,10 +1,12 @@
 """`xla.cpu_fusion_barrier`: values pass through unchanged (jit, vmap, grad), and on the CPU backend the
 compiled program has two fusions where it would have one. `xla.sparse_cond`: every row gets its branch
 (against a row-by-row reference), the true branch runs only on the rows that take it, and a sharded batch
-keeps each row on its device. `xla.batch_span`: the union range over the batch, one loop."""
+keeps each row on its device. `xla.batch_span`: the union range over the batch, one loop. The unrolled
+loops equal the plain ones; benchmarks/loops.py reads trip counts from compiled HLO."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -205,3 +207,19 @@ def test_unrolled_loops_equal_the_plain_loops_batched(starts, unroll):
         want[r] = c
     np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.jit(jax.vmap(lambda n: total(n, 1)))(x0)))
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
+
+
+def test_loop_listing_tells_known_trip_counts_from_read_ones():
+    """benchmarks/loops.py's HLO reading: a fori_loop of static bounds has a known trip count, one of a
+    traced bound is read each trip, and the loop is charged to its named scope."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from loops import while_loops
+
+    @jax.named_scope("waypoint")
+    def f(n, x):
+        x = jax.lax.fori_loop(0, 7, lambda i, c: c * 1.5 + i, x)
+        return jax.lax.fori_loop(0, n, lambda i, c: jnp.sin(c) + i, x)
+
+    loops = while_loops(jax.jit(f).lower(jnp.int32(3), jnp.ones(4)).compile().as_text())
+    assert sorted(n or 0 for _, _, n in loops) == [0, 7]
+    assert {stage for stage, _, _ in loops} == {"waypoint"}
