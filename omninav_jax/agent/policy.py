@@ -324,7 +324,9 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     spin = jnp.where(spinning, state.spin - pn.w_max * DT, jnp.where(mode == EXPLORE, state.spin, 0.0))
 
     # What the pictures show (eval.viz); unused outputs cost nothing under jit.
-    maps = dict(frontier=front, frontier_score=fs, cell_region=cell_region)
+    # persistence_*: this frame's filter per slot of the previous memory (counts n_s, n_e, n_o; checked).
+    maps = dict(frontier=front, frontier_score=fs, cell_region=cell_region,
+                persistence_counts=minfo["counts"], persistence_checked=minfo["checked"])
 
     # ---- subtask bookkeeping
     active = state.mode != DONE

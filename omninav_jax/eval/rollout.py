@@ -271,8 +271,9 @@ def _trace_goals(ep: Episode, obs: dict, raw: per.RawDetections) -> dict:
 def _trace_maps(ag: policy.AgentState, info: dict, params: AgentParams, ev: dict) -> dict:
     """Per-step maps of a traced rollout, compactly (eval.viz draws them): the progress map (int8),
     occupancy, the cell -> region map (int8), the region posterior, the frontier mask and the
-    TRACE_FRONTIERS best-scored frontier cells, the instances (xy, belief, category, validity) and the
-    world's events of the step."""
+    TRACE_FRONTIERS best-scored frontier cells, the instances (xy, belief, category, validity, stored
+    points) and this frame's persistence filter on the slots of the step before (counts n_s, n_e, n_o;
+    whether it ran), and the world's events of the step."""
     mem, m = ag.memory, info["maps"]
     inst = mem.objects.instances
     fs = m["frontier_score"]
@@ -283,7 +284,9 @@ def _trace_maps(ag: policy.AgentState, info: dict, params: AgentParams, ev: dict
                 cell_region=m["cell_region"].astype(jnp.int8), posterior=info["posterior"],
                 frontier=m["frontier"], frontier_cells=cells, frontier_scores=top,
                 inst_xy=inst.centroid[:, :2], inst_belief=inst.belief, inst_category=inst.category,
-                inst_valid=inst.valid, events=ev)
+                inst_valid=inst.valid, inst_points=jnp.sum(inst.point_valid, -1).astype(jnp.int16),
+                inst_counts=m["persistence_counts"].astype(jnp.int16), inst_checked=m["persistence_checked"],
+                events=ev)
 
 
 def _manip_record(ag: policy.AgentState) -> dict:
