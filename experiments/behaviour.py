@@ -92,14 +92,20 @@ def parse_range(text: str) -> np.ndarray:
     return np.asarray(out)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def trace_parser(description: str, episodes: str) -> argparse.ArgumentParser:
+    """The arguments of the scripts that re-run a config's episodes traced (this one, deaths.py)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("config")
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
-    ap.add_argument("--episodes", default="0-15", help="episode ids: 0-15 or 1,4,9-12")
+    ap.add_argument("--episodes", default=episodes, help=f"episode ids: {episodes} or 1,4,9-12")
     ap.add_argument("--methods", default="", help="comma-separated subset of the config's methods")
     ap.add_argument("--batch", type=int, default=8, help="rows traced at once")
-    a = ap.parse_intermixed_args(argv)     # key=value overrides before or after options
+    return ap
+
+
+def selected_rows(a):
+    """(config, experiment, methods, rows) of parsed `trace_parser` arguments: the rows `omninav run`
+    computes for those episodes and methods (episode-major)."""
     config = cfg_mod.load(a.config, a.overrides)
     eps = parse_range(a.episodes)
     config["episodes"] = max(config["episodes"], int(eps.max()) + 1)   # episode i is the same for any count
@@ -109,7 +115,12 @@ def main(argv=None) -> int:
     if unknown:
         raise SystemExit(f"methods {unknown} are not in the config's {exp.methods}")
     m_idx = [exp.methods.index(m) for m in methods]
-    rows = np.asarray([e * len(exp.methods) + k for e in eps for k in m_idx])
+    return config, exp, methods, np.asarray([e * len(exp.methods) + k for e in eps for k in m_idx])
+
+
+def main(argv=None) -> int:
+    a = trace_parser(__doc__.splitlines()[0], "0-15").parse_intermixed_args(argv)   # overrides anywhere
+    config, exp, methods, rows = selected_rows(a)
     v_max = float(np.asarray(exp.params.nav.v_max).reshape(-1)[0])
     max_steps = int(config["max_steps"])
     stats = []

@@ -11,7 +11,6 @@ empty space at the image's edge or at grazing view (results/README.md, dynamic).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -19,10 +18,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from behaviour import parse_range  # noqa: E402
+from behaviour import selected_rows, trace_parser  # noqa: E402
 
-from omninav_jax.eval import config as cfg_mod  # noqa: E402
-from omninav_jax.eval import run as run_mod, tasks, viz  # noqa: E402
+from omninav_jax.eval import tasks, viz  # noqa: E402
 
 
 def removals(valid, xy, category, counts, points, truth_lo, truth_hi, truth_cat) -> list[dict]:
@@ -57,24 +55,11 @@ def table(rows: list[tuple[str, list[dict]]], methods: list[str], near: float) -
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("config")
-    ap.add_argument("overrides", nargs="*", help="key=value config overrides")
-    ap.add_argument("--episodes", default="0-7", help="episode ids: 0-7 or 1,4,9-12")
-    ap.add_argument("--methods", default="", help="comma-separated subset of the config's methods")
-    ap.add_argument("--batch", type=int, default=8, help="rows traced at once")
+    ap = trace_parser(__doc__.splitlines()[0], "0-7")
     ap.add_argument("--near", type=float, default=1.0, help="m: a removal this close to a true thing is false")
     a = ap.parse_intermixed_args(argv)
-    config = cfg_mod.load(a.config, a.overrides)
-    eps = parse_range(a.episodes)
-    config["episodes"] = max(config["episodes"], int(eps.max()) + 1)   # episode i is the same for any count
-    exp = run_mod.build(config)
-    methods = [m for m in a.methods.split(",") if m] or list(exp.methods)
-    unknown = sorted(set(methods) - set(exp.methods))
-    if unknown:
-        raise SystemExit(f"methods {unknown} are not in the config's {exp.methods}")
+    config, exp, methods, rows = selected_rows(a)
     M = len(exp.methods)
-    rows = np.asarray([e * M + exp.methods.index(m) for e in eps for m in methods])
     bank, houses = exp.host_bank, exp.host_episodes.house
     out = []
     for i in range(0, len(rows), a.batch):
