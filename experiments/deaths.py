@@ -14,6 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
         rec, tr = viz.trace_rows(exp, np.concatenate([idx, np.repeat(idx[-1:], a.batch - len(idx))]))
         for j, r in enumerate(idx):
             h = int(houses[r // M])
-            house = type(bank)(**{f: getattr(bank, f)[h] for f in bank.__dataclass_fields__})
+            house = jax.tree.map(lambda x: x[h], bank)                     # the row's house
             lo, hi = tasks.footprints(house, np.asarray(rec.obj_pos)[j])
             cat = np.concatenate([house.furn_category, house.obj_category])
             rs = removals(tr["inst_valid"][j], tr["inst_xy"][j], tr["inst_category"][j], tr["inst_counts"][j],
