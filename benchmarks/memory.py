@@ -28,6 +28,12 @@ def numpy_loop(belief, active, points, point_valid, category, last_check, t, dep
     died = np.zeros_like(active)
     fx, fy, cx, cy = cam
     h, w = depth.shape
+    # the EMPTY test's windows: smallest depth within r pixels, invalid / outside the image reading 0
+    pooled = [np.where(dvalid, depth, 0.0)]
+    for _ in range(p["margin_px"]):
+        q = np.pad(pooled[-1], 1)
+        pooled.append(np.min([q[i:i + h, j:j + w] for i in range(3) for j in range(3)], axis=0))
+    pooled = np.stack(pooled)
     log1 = np.log([p["phi_s_pos"], 1 - p["phi_s_pos"] - p["phi_o"], p["phi_o"]])
     log0 = np.log([p["phi_s_neg"], 1 - p["phi_s_neg"] - p["phi_o"], p["phi_o"]])
     for i in range(belief.shape[0]):
@@ -46,7 +52,8 @@ def numpy_loop(belief, active, points, point_valid, category, last_check, t, dep
         ok &= dvalid[r, c]
         tau = p["tau0"] + p["kappa"] * z**2
         ns = np.count_nonzero(ok & (np.abs(d - z) < tau))
-        ne = np.count_nonzero(ok & (d > z + tau))
+        rad = np.clip(np.ceil(fx * p["empty_margin"] / zs), 0, p["margin_px"]).astype(int)
+        ne = np.count_nonzero(ok & (pooled[rad, r, c] > z + tau))
         no = np.count_nonzero(ok & (d < z - tau))
         sched = p["movable"][category[i]] or (t - last_check[i] >= p["check_period"])
         need = min(p["min_points"], max(1.0, np.ceil(p["min_point_fraction"] * point_valid[i].sum())))
@@ -91,6 +98,7 @@ def main(argv=None):
     pd = {k: np.asarray(getattr(params, k)) for k in params.__dataclass_fields__}
     pd = {k: (v if v.ndim else v.item()) for k, v in pd.items()}
     pd["max_depth"] = float(cam.max_depth)
+    pd["margin_px"] = persistence.MARGIN_PX
     np_args = (belief.astype(np.float64), active, points.astype(np.float64), point_valid, category, last_check, t,
                np.asarray(frame.depth, np.float64), np.asarray(frame.valid), np.asarray(pose.rot, np.float64),
                np.asarray(pose.trans, np.float64), (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)), pd)

@@ -38,8 +38,9 @@ NON_RESULT_SEARCH_KEYS = ("sweep_loop", "sweep_unroll")
 # version existed; 1 (2026-12-20): the dynamic task's 4th target and 1st subtask changed (eval/tasks.py);
 # 2 (2026-12-21): association gated by mobility class (memory.assoc_same_class), every task's results move;
 # 3 (2026-12-21): the persistence gate scales with a small instance's stored points (memory.persistence.
-# sufficient_points), and fusion runs over the detections' pixels (float sums in another order).
-RESULTS_VERSION = 3
+# sufficient_points), and fusion runs over the detections' pixels (float sums in another order);
+# 4 (2026-12-22): a point reads EMPTY only with its lateral margin seen through (memory.empty_margin).
+RESULTS_VERSION = 4
 MANIFEST = "manifest.json"
 _CHUNK = re.compile(r"^chunk_(\d{5,})\.npz$")
 _TMP = re.compile(r"^\.(chunk_\d{5,}\.npz|manifest\.json)\..+\.tmp$")  # what _atomic_write names

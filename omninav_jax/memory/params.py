@@ -99,6 +99,10 @@ class MemoryParams:
                    φ_e⁺ = 1 − φ_s⁺ − φ_o and φ_e⁻ = 1 − φ_s⁻ − φ_o complete the two multinomials.
       tau0, kappa  depth tolerance τ_d(d̂) = τ0 + κ d̂² (m, 1/m): 5 cm plus a quadratic term that is
                    ~14 cm at 3 m, the usual growth of a stereo / ToF sensor's error.
+      empty_margin δ (m): a point reads EMPTY only if every pixel within δ of it laterally reads a valid
+                   depth beyond d̂ + τ_d, not just the pixel it projects to (persistence.py's docstring:
+                   surface points are voxel centres, and at 64 x 48 the one-pixel test killed objects that
+                   had not moved). 0: the paper's one-pixel test. 5 cm: half a voxel.
       tau_death    τ_death: remove the instance when b < τ_death.
       min_points   the filter runs only with enough informative (support + empty) points ("sufficient
                    valid projected surface points"): at least min_points, or for an instance that stores
@@ -136,6 +140,7 @@ class MemoryParams:
     phi_o: Float[Array, ""] = _f32(0.25)
     tau0: Float[Array, ""] = _f32(0.05)
     kappa: Float[Array, ""] = _f32(0.01)
+    empty_margin: Float[Array, ""] = _f32(0.05)
     tau_death: Float[Array, ""] = _f32(0.1)
     min_points: Float[Array, ""] = _f32(10.0)
     min_point_fraction: Float[Array, ""] = _f32(0.5)
@@ -176,6 +181,7 @@ class MemoryParams:
         need(v["tau0"] >= 0, "tau0 must be >= 0")
         need((v["min_point_fraction"] > 0) & (v["min_point_fraction"] <= 1), "min_point_fraction must be in (0, 1]")
         need(v["kappa"] >= 0, "kappa must be >= 0")
+        need(v["empty_margin"] >= 0, "empty_margin must be >= 0 (0: the paper's one-pixel test)")
         need((v["tau_death"] >= 0) & (v["tau_death"] < 1), "tau_death must be in [0, 1)")
         need(v["check_period"] >= 1, "check_period must be >= 1")
         need((v["assoc_threshold"] > 0) & (v["assoc_threshold"] <= 1), "assoc_threshold must be in (0, 1]")

@@ -3,7 +3,7 @@
 Each instance γ has a latent z ∈ {1 valid, 0 invalid} with an absorbing invalid state; its belief
 b = P(z = 1 | O_1:t) is updated from depth-consistency counts of its surface points:
 
-    τ_d(d̂) = τ0 + κ d̂²        support |d − d̂| < τ_d,  empty d > d̂ + τ_d,  occluded d < d̂ − τ_d
+    τ_d(d̂) = τ0 + κ d̂²        support |d − d̂| < τ_d,  empty d_win > d̂ + τ_d,  occluded d < d̂ − τ_d
     n | z=1 ~ Mult(N, (φ_s⁺, φ_e⁺, φ_o)),   n | z=0 ~ Mult(N, (φ_s⁻, φ_e⁻, φ_o))        (obs_model)
     b̂ = (1 − ε) b                                                                (persistence_prediction)
     b' = P(n|1) b̂ / (P(n|1) b̂ + P(n|0)(1 − b̂))                                  (filter_update)
@@ -16,6 +16,17 @@ few); otherwise b is unchanged. Counting only support + empty for that gate make
 neutral: since φ_o is shared, occluded points cancel from the likelihood ratio, and a fully occluded
 instance is not "sufficiently observed" to be checked, so neither its likelihood nor the prediction step
 touches b (the paper: occlusion is neutral evidence).
+
+One deviation, in the EMPTY test (`MemoryParams.empty_margin`, δ = 5 cm; δ = 0 is the paper's test at the
+projected pixel alone): a point is EMPTY only if every pixel within δ of it laterally (a window of radius
+ceil(f δ / d̂) pixels, at most `margin_px`) reads a valid depth beyond d̂ + τ_d. d_win is the smallest
+depth of that window, with invalid pixels and pixels outside the image reading 0. Its pixel reading
+beyond while d_win does not gives no observation. Why: surface points are voxel centres, up to half a
+voxel (5 cm) off the surface, and a 64 x 48 pixel is ~5 cm wide at 2.5 m, so with the one-pixel test the
+points at an object's silhouette edge read the wall behind it. Traced in dynamic episodes (2026-12-22): 23
+of 30 removals were of objects that had not moved, killed by points projected at the image border (the
+object just out of view), on a face seen edge-on, or next to the object's pixels closer than the sensor's
+minimum depth (invalid, so they read as nothing rather than as an obstacle).
 """
 from __future__ import annotations
 
@@ -28,13 +39,30 @@ from ..xla import cpu_fusion_barrier
 from .params import MemoryParams
 
 SUPPORT, EMPTY, OCCLUDED = 0, 1, 2
+# Static cap on the EMPTY test's window radius in pixels (`empty_margin`). 4 covers 5 cm down to the head
+# camera's 0.5 m minimum depth at 64 x 48 (f = 38.8 px: ceil(38.8 * 0.05 / 0.5) = 4).
+MARGIN_PX = 4
 
 
-def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams):
-    """Projected depth d̂, observed depth d, tolerance τ_d(d̂) and the mask of points that give an observation.
+def free_window_depth(frame: DepthFrame, margin_px: int) -> Float[Array, "r hw"]:
+    """[margin_px + 1, H*W]: row r is the smallest depth within r pixels (Chebyshev) of each pixel, where an
+    invalid pixel or one outside the image reads 0. Row 0 is the depth image itself (0 where invalid).
+
+    The EMPTY test reads it: a point is seen through only if every pixel of its window reads beyond it."""
+    depth = jnp.where(frame.valid, frame.depth, 0.0)          # 0: invalid (too near, too far, dropout)
+    rows = [depth]
+    for _ in range(margin_px):                                # a 3 x 3 min r times = the (2r + 1)^2 min
+        padded = jnp.pad(rows[-1], 1)                         # outside the image reads 0: unverifiable
+        rows.append(jax.lax.reduce_window(padded, jnp.inf, jax.lax.min, (3, 3), (1, 1), "VALID"))
+    return jnp.stack(rows).reshape(margin_px + 1, -1)
+
+
+def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margin_px: int):
+    """Projected depth d̂, observed depth d, the window's smallest depth d_win (`free_window_depth`),
+    tolerance τ_d(d̂) and the mask of points that give an observation.
 
     Written per coordinate (not as a matrix product over the trailing axis of 3) and with a single gather
-    from the depth image: this is the hot loop of the memory factor, over instances x points."""
+    of (d, d_win) rows: this is the hot loop of the memory factor, over instances x points."""
     cam = frame.camera
     rot, trans = frame.pose.rot, frame.pose.trans
     w = [points[..., i] - trans[i] for i in range(3)]
@@ -46,34 +74,38 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams):
     # index is computed only under `ok`, where u, v >= 0 makes truncation equal to floor.
     ok = ((d_hat > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height) & point_valid
           & (d_hat <= cam.max_depth))
+    # The lateral margin in pixels at this depth, ceil(f δ / d̂), capped by the table's rows.
+    r = jnp.clip(jnp.ceil(cam.fx * params.empty_margin * inv_z), 0, margin_px).astype(jnp.int32)
     pix = jnp.where(ok, v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
-    pix = cpu_fusion_barrier(pix)            # the projection fused into the gather runs unvectorised on CPU
-    depth = jnp.where(frame.valid, frame.depth, 0.0).reshape(-1)       # 0 marks an invalid measurement
-    d = depth[pix]
+    pix, r = cpu_fusion_barrier((pix, r))    # the projection fused into the gather runs unvectorised on CPU
+    win = free_window_depth(frame, margin_px)
+    d = win[0][pix]
+    d_win = win.reshape(-1)[r * (cam.width * cam.height) + pix]
     ok = ok & (d > 0)                     # d = 0: invalid pixel (zeroed above), no second gather of `valid`
     tau = params.tau0 + params.kappa * d_hat * d_hat
-    return d_hat, d, tau, ok
+    return d_hat, d, d_win, tau, ok
 
 
 def classify_points(points: Float[Array, "n p 3"], point_valid: Bool[Array, "n p"], frame: DepthFrame,
-                    params: MemoryParams) -> Int[Array, "n p"]:
+                    params: MemoryParams, margin_px: int = MARGIN_PX) -> Int[Array, "n p"]:
     """Per-point label SUPPORT / EMPTY / OCCLUDED, or -1 for points that give no observation.
 
     A point gives no observation when it is padding, projects outside the image or behind the camera, its
     projected depth d̂ is beyond the sensor's max range, the observed depth there is invalid, or
-    |d − d̂| = τ_d exactly (the paper's three cases are strict inequalities)."""
-    d_hat, d, tau, ok = _observe(points, point_valid, frame, params)
+    |d − d̂| = τ_d exactly (the paper's three cases are strict inequalities), or its pixel reads beyond it
+    but a pixel within the lateral margin does not (`empty_margin`: an edge or a border, not free space)."""
+    d_hat, d, d_win, tau, ok = _observe(points, point_valid, frame, params, margin_px)
     label = jnp.where(jnp.abs(d - d_hat) < tau, SUPPORT,
-                      jnp.where(d > d_hat + tau, EMPTY, jnp.where(d < d_hat - tau, OCCLUDED, -1)))
+                      jnp.where(d_win > d_hat + tau, EMPTY, jnp.where(d < d_hat - tau, OCCLUDED, -1)))
     return jnp.where(ok, label, -1)
 
 
 def count_observations(points: Float[Array, "n p 3"], point_valid: Bool[Array, "n p"], frame: DepthFrame,
-                       params: MemoryParams) -> Float[Array, "n 3"]:
+                       params: MemoryParams, margin_px: int = MARGIN_PX) -> Float[Array, "n 3"]:
     """Count vector n_t = (n_s, n_e, n_o) per instance (floats, so the filter is differentiable in φ)."""
-    d_hat, d, tau, ok = _observe(points, point_valid, frame, params)
+    d_hat, d, d_win, tau, ok = _observe(points, point_valid, frame, params, margin_px)
     s = ok & (jnp.abs(d - d_hat) < tau)
-    e = ok & (d > d_hat + tau)
+    e = ok & (d_win > d_hat + tau)
     o = ok & (d < d_hat - tau)
     if points.shape[-2] < 1024:
         # One reduction instead of three: pack the three counts into 10-bit fields of an int32.
@@ -126,7 +158,7 @@ def sufficient_points(point_valid: Bool[Array, "n p"], params: MemoryParams) -> 
 @jax.named_scope("persistence")
 def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Array, "n p 3"],
            point_valid: Bool[Array, "n p"], category: Int[Array, "n"], last_check: Int[Array, "n"], t,
-           frame: DepthFrame, params: MemoryParams):
+           frame: DepthFrame, params: MemoryParams, margin_px: int = MARGIN_PX):
     """The persistence step for all instances of one map (Eqs. obs_model, persistence_prediction,
     filter_update, death_rule): depth-consistency counts, gated filter update, death rule.
 
@@ -141,7 +173,8 @@ def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Ar
         φ_s⁺ = 0.6, φ_s⁻ = 0.05, φ_o = 0.25; ε = 0.01; τ_death = 0.1; min_points = 10 informative
         (support + empty) points, or half of an instance's stored points if it stores fewer than 20
         (`sufficient_points`); structural categories checked every K = 10 frames, movable ones every
-        frame.
+        frame; EMPTY needs the lateral margin empty_margin = 5 cm (module docstring).
+      margin_px: static cap on the EMPTY window's radius in pixels (`MARGIN_PX` = 4).
     Returns a dict with `belief` [N] (b_t), `checked` [N] (the filter ran), `died` [N] (b_t < τ_death,
     so γ leaves Γ_t: Eq. death_rule), `counts` [N, 3] float (n_s, n_e, n_o) and `last_check` [N]
     (t where checked). Inactive slots are never updated or killed. With params.dynamic False, no belief
@@ -151,7 +184,7 @@ def update(belief: Float[Array, "n"], active: Bool[Array, "n"], points: Float[Ar
     if points.shape[:-1] != point_valid.shape or points.shape[0] != belief.shape[0]:
         raise ValueError(f"points {points.shape}, point_valid {point_valid.shape} and belief "
                          f"{belief.shape} disagree on instances / points")
-    counts = count_observations(points, point_valid, frame, params)
+    counts = count_observations(points, point_valid, frame, params, margin_px)
     informative = counts[:, SUPPORT] + counts[:, EMPTY]
     checked = (active & params.dynamic & scheduled(category, last_check, t, params)
                & (informative >= sufficient_points(point_valid, params)))

@@ -13,7 +13,7 @@ from reference import persistence as ref
 
 CAM = Camera.from_fov(16, 12, hfov_deg=79.0, min_depth=0.3, max_depth=5.0)
 PARAMS = MemoryParams()
-_update = jax.jit(persistence.update)
+_update = jax.jit(persistence.update, static_argnames="margin_px")
 _filter = jax.jit(persistence.filter_update)
 
 
@@ -27,18 +27,22 @@ def _random_scene(rng, n=6, p=32):
     each point is placed on a pixel ray at that pixel's depth plus a random offset, so every label occurs."""
     pose = geometry.camera_pose_from_base(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi),
                                           rng.uniform(0.3, 1.2), rng.uniform(-0.3, 0.3))
-    depth = rng.uniform(0.4, 5.5, (CAM.height, CAM.width)).astype(np.float32)
+    # piecewise constant in 4 x 4 blocks, half of them one far wall, so a point's whole EMPTY window
+    # (lateral margin) often reads beyond it
+    blocks = rng.uniform(0.4, 5.5, (CAM.height // 4, CAM.width // 4))
+    blocks = np.where(rng.random(blocks.shape) < 0.5, 4.2, blocks)   # 4.2 + 0.5 < max_depth 5
+    depth = np.kron(blocks, np.ones((4, 4))).astype(np.float32)
     bad = rng.random(depth.shape)
-    depth[bad < 0.05] = np.nan
-    depth[(bad >= 0.05) & (bad < 0.08)] = 0.0
-    depth[(bad >= 0.08) & (bad < 0.1)] = np.inf
+    depth[bad < 0.015] = np.nan
+    depth[(bad >= 0.015) & (bad < 0.025)] = 0.0
+    depth[(bad >= 0.025) & (bad < 0.03)] = np.inf
     frame = DepthFrame.create(depth, pose, CAM)
     rows = rng.integers(-2, CAM.height + 2, (n, p))
     cols = rng.integers(-2, CAM.width + 2, (n, p))
     base = np.nan_to_num(depth, nan=2.0, posinf=2.0)
     base = np.where(base <= 0, 2.0, base)
     d_hat = base[np.clip(rows, 0, CAM.height - 1), np.clip(cols, 0, CAM.width - 1)]
-    d_hat = d_hat + rng.choice([0.0, 0.5, -0.5, 0.02, 3.0], (n, p))
+    d_hat = d_hat + rng.choice([0.0, 0.5, -0.5, -1.5, 0.02, 3.0], (n, p))
     d_hat = np.where(rng.random((n, p)) < 0.05, -1.0, d_hat)       # some behind the camera
     rays = np.asarray(geometry.pixel_rays(CAM))
     ray = rays[np.clip(rows, 0, CAM.height - 1), np.clip(cols, 0, CAM.width - 1)]
@@ -56,7 +60,7 @@ def _frame_np(frame):
             np.asarray(frame.pose.trans), intr, float(frame.camera.max_depth))
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(8))
 def test_update_matches_reference(seed):
     rng = np.random.default_rng(seed)
     n = 6
@@ -66,7 +70,9 @@ def test_update_matches_reference(seed):
     # exact in float32, as the reference computes in float64)
     params = PARAMS.replace(min_points=float(rng.integers(1, 8) if seed % 2 == 0 else rng.integers(16, 40)), epsilon=float(rng.uniform(0, 0.2)),
                             min_point_fraction=float(rng.choice([0.25, 0.5]) if seed % 2 == 0 else 0.25),
-                            tau0=float(rng.uniform(0.01, 0.2)), kappa=float(rng.uniform(0, 0.05)))
+                            tau0=float(rng.uniform(0.01, 0.2)), kappa=float(rng.uniform(0, 0.05)),
+                            empty_margin=0.0 if seed % 4 == 0 else float(rng.uniform(0.02, 0.15)))
+    margin_px = (1, 4)[seed % 2]
     belief = rng.uniform(0.05, 1.0, n).astype(np.float32)
     belief[0] = 1.0
     active = rng.random(n) < 0.8
@@ -77,8 +83,9 @@ def test_update_matches_reference(seed):
     category[:4] = (20, 0, 20, 20)   # movable (mug) and structural (table) instances due for a check
     last_check[1] = 0
     got = _update(jnp.asarray(belief), jnp.asarray(active), jnp.asarray(pts), jnp.asarray(pv),
-                  jnp.asarray(category), jnp.asarray(last_check), t, frame, params)
-    want = ref.update(belief, active, pts, pv, category, last_check, t, *_frame_np(frame), _ref_params(params))
+                  jnp.asarray(category), jnp.asarray(last_check), t, frame, params, margin_px=margin_px)
+    p_ref = _ref_params(params) | {"margin_px": margin_px}
+    want = ref.update(belief, active, pts, pv, category, last_check, t, *_frame_np(frame), p_ref)
     # Points within float32 rounding of a class boundary may classify differently: allow none here by
     # checking counts exactly, and say which instance differs if it happens.
     np.testing.assert_array_equal(np.asarray(got["counts"]), want["counts"])
@@ -87,6 +94,27 @@ def test_update_matches_reference(seed):
     np.testing.assert_array_equal(np.asarray(got["died"]), want["died"])
     np.testing.assert_array_equal(np.asarray(got["last_check"]), want["last_check"])
     assert want["checked"].any() and want["counts"].sum() > 0   # the scene exercises the filter
+    assert want["counts"][:, 1].sum() > 0                         # ... and the EMPTY test
+    if seed % 4:   # the margin matters: some points read beyond at their pixel but not over the window
+        literal = ref.update(belief, active, pts, pv, category, last_check, t, *_frame_np(frame),
+                             p_ref | {"empty_margin": 0.0})
+        assert literal["counts"][:, 1].sum() > want["counts"][:, 1].sum()
+
+
+_counts = jax.jit(persistence.count_observations)
+
+
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 0.5), st.floats(0.0, 0.5))
+def test_margin_only_removes_empty_points(seed, m1, m2):
+    """The lateral margin touches EMPTY alone: support and occluded counts are the paper's one-pixel
+    counts at any margin, and EMPTY never grows as the margin widens (a wider window is a superset)."""
+    lo, hi = sorted((m1, m2))
+    frame, pts, pv = _random_scene(np.random.default_rng(seed))
+    c0, c_lo, c_hi = (np.asarray(_counts(jnp.asarray(pts), jnp.asarray(pv), frame, PARAMS.replace(empty_margin=m)))
+                      for m in (0.0, lo, hi))
+    np.testing.assert_array_equal(c_lo[:, [0, 2]], c0[:, [0, 2]])
+    np.testing.assert_array_equal(c_hi[:, [0, 2]], c0[:, [0, 2]])
+    assert np.all(c_hi[:, 1] <= c_lo[:, 1]) and np.all(c_lo[:, 1] <= c0[:, 1])
 
 
 counts_st = st.tuples(st.integers(0, 300), st.integers(0, 300), st.integers(0, 300))
@@ -160,6 +188,32 @@ def test_occlusion_only_leaves_belief_exactly_unchanged():
     out = _step(frame, pts, pv, belief=0.7)
     assert np.asarray(out["counts"]).tolist() == [[0.0, 0.0, 20.0]]
     assert not bool(out["checked"][0]) and float(out["belief"][0]) == np.float32(0.7)
+
+
+def _points_at_pixel(frame, row, col, d_hat, n=20):
+    """n points at camera depth d_hat on the ray through pixel (row, col)'s centre."""
+    ray = np.asarray(geometry.pixel_rays(CAM))[row, col]
+    pw = np.asarray(geometry.transform(frame.pose, jnp.asarray(ray * d_hat, jnp.float32)))
+    return jnp.asarray(np.tile(pw[None, None], (1, n, 1))), jnp.ones((1, n), bool)
+
+
+@pytest.mark.parametrize("case", ["border", "invalid", "nearer", "open"])
+def test_empty_needs_the_whole_margin_seen_through(case):
+    """A wall at 4 m behind points at 2 m: the one-pixel test (margin 0) reads EMPTY everywhere; with the
+    5 cm margin (1 pixel here) a point in the image's last column, next to an invalid pixel or next to a
+    nearer surface gives no observation, and one with its whole window beyond still reads EMPTY."""
+    depth = np.full((CAM.height, CAM.width), 4.0, np.float32)
+    row, col = 6, (CAM.width - 1 if case == "border" else 8)
+    if case == "invalid":
+        depth[row - 1, col + 1] = np.nan
+    if case == "nearer":
+        depth[row + 1, col] = 2.0
+    frame = DepthFrame.create(depth, geometry.camera_pose_from_base(0.0, 0.0, 0.0, 1.0), CAM)
+    pts, pv = _points_at_pixel(frame, row, col, 2.0)
+    literal = np.asarray(_counts(pts, pv, frame, PARAMS.replace(empty_margin=0.0)))
+    margin = np.asarray(_counts(pts, pv, frame, PARAMS))
+    assert literal.tolist() == [[0.0, 20.0, 0.0]]
+    assert margin.tolist() == ([[0.0, 20.0, 0.0]] if case == "open" else [[0.0, 0.0, 0.0]])
 
 
 def test_empty_evidence_kills_and_support_keeps():
@@ -252,6 +306,8 @@ def test_params_check_rejects_bad_values():
         MemoryParams(phi_s_pos=0.8, phi_o=0.3).check()
     with pytest.raises(ValueError, match="epsilon"):
         MemoryParams(epsilon=1.5).check()
+    with pytest.raises(ValueError, match="empty_margin"):
+        MemoryParams(empty_margin=-0.01).check()
     for bad in (0.0, 1.5):
         with pytest.raises(ValueError, match="min_point_fraction"):
             MemoryParams(min_point_fraction=bad).check()

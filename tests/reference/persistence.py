@@ -22,8 +22,20 @@ def project_point(p_world, cam_rot, cam_trans, fx, fy, cx, cy):
     return z, int(math.floor(v)), int(math.floor(u))
 
 
-def classify(points, point_valid, depth, depth_valid, cam_rot, cam_trans, intr, max_depth, tau0, kappa):
-    """Counts (n_s, n_e, n_o) for one instance."""
+def seen_through(depth, depth_valid, row, col, radius, beyond):
+    """Every pixel within `radius` (Chebyshev) of (row, col) lies in the image, is valid, and reads > beyond."""
+    h, w = depth.shape
+    for r in range(row - radius, row + radius + 1):
+        for c in range(col - radius, col + radius + 1):
+            if not (0 <= r < h and 0 <= c < w) or not depth_valid[r, c] or not depth[r, c] > beyond:
+                return False
+    return True
+
+
+def classify(points, point_valid, depth, depth_valid, cam_rot, cam_trans, intr, max_depth, tau0, kappa,
+             empty_margin, margin_px):
+    """Counts (n_s, n_e, n_o) for one instance. EMPTY with our lateral margin (persistence.py): the pixels
+    within empty_margin of the point, ceil(fx * margin / d̂) pixels capped at margin_px, all read beyond."""
     fx, fy, cx, cy = intr
     h, w = depth.shape
     n_s = n_e = n_o = 0
@@ -40,7 +52,9 @@ def classify(points, point_valid, depth, depth_valid, cam_rot, cam_trans, intr, 
         if abs(d - d_hat) < tau:
             n_s += 1
         elif d > d_hat + tau:
-            n_e += 1
+            radius = min(margin_px, math.ceil(fx * empty_margin / d_hat))
+            if seen_through(depth, depth_valid, row, col, radius, d_hat + tau):
+                n_e += 1                  # else: an edge or the border, no observation
         elif d < d_hat - tau:
             n_o += 1
     return n_s, n_e, n_o
@@ -97,7 +111,7 @@ def update(belief, active, points, point_valid, category, last_check, t, depth, 
     out_b, checked, died, counts_all, out_last = [], [], [], [], []
     for i in range(n):
         counts = classify(points[i], point_valid[i], depth, depth_valid, cam_rot, cam_trans, intr,
-                          max_depth, p["tau0"], p["kappa"])
+                          max_depth, p["tau0"], p["kappa"], p["empty_margin"], p.get("margin_px", 4))
         cat = int(category[i])
         movable = p["movable"][cat] if 0 <= cat < len(p["movable"]) else True
         is_scheduled = movable or (t - last_check[i] >= p["check_period"])
