@@ -79,8 +79,10 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margi
     pix = jnp.where(ok, v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
     pix, r = cpu_fusion_barrier((pix, r))    # the projection fused into the gather runs unvectorised on CPU
     win = free_window_depth(frame, margin_px)
-    d = win[0][pix]
-    d_win = win.reshape(-1)[r * (cam.width * cam.height) + pix]
+    # one gather of (d, d_win) pairs packed as complex64 (two scalar gathers cost ~1.5x on the CPU)
+    table = jax.lax.complex(jnp.tile(win[0], margin_px + 1), win.reshape(-1))
+    dd = table[r * (cam.width * cam.height) + pix]
+    d, d_win = dd.real, dd.imag
     ok = ok & (d > 0)                     # d = 0: invalid pixel (zeroed above), no second gather of `valid`
     tau = params.tau0 + params.kappa * d_hat * d_hat
     return d_hat, d, d_win, tau, ok
