@@ -76,12 +76,12 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margi
           & (d_hat <= cam.max_depth))
     # The lateral margin in pixels at this depth, ceil(f δ / d̂), capped by the table's rows.
     r = jnp.clip(jnp.ceil(cam.fx * params.empty_margin * inv_z), 0, margin_px).astype(jnp.int32)
-    pix = jnp.where(ok, v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
-    pix, r = cpu_fusion_barrier((pix, r))    # the projection fused into the gather runs unvectorised on CPU
+    pix = jnp.where(ok, r * (cam.width * cam.height) + v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
+    pix = cpu_fusion_barrier(pix)            # the projection fused into the gather runs unvectorised on CPU
     win = free_window_depth(frame, margin_px)
-    # one gather of (d, d_win) pairs packed as complex64 (two scalar gathers cost ~1.5x on the CPU)
+    # one gather of (d, d_win) pairs packed as complex64 (two scalar gathers cost ~1.3x on the CPU)
     table = jax.lax.complex(jnp.tile(win[0], margin_px + 1), win.reshape(-1))
-    dd = table[r * (cam.width * cam.height) + pix]
+    dd = table[pix]
     d, d_win = dd.real, dd.imag
     ok = ok & (d > 0)                     # d = 0: invalid pixel (zeroed above), no second gather of `valid`
     tau = params.tau0 + params.kappa * d_hat * d_hat
