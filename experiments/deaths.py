@@ -75,7 +75,8 @@ def main(argv=None) -> int:
                           tr["inst_points"][j], lo, hi, cat)
             name = exp.methods[r % M]
             out.append((name, rs))
-            print(f"episode {r // M} {name}: {len(rs)} removals, {sum(x['dist'] <= a.near for x in rs)} of a thing "
+            won = "".join("1" if x else "0" for x in np.asarray(rec.success)[j])
+            print(f"episode {r // M} {name} (subtasks won {won}): {len(rs)} removals, {sum(x['dist'] <= a.near for x in rs)} of a thing "
                   "still there: " + "; ".join(f"t {x['step']} cat {x['category']} {x['points']} pts "
                                                f"{x['counts']} {x['dist']:.2f} m" for x in rs), flush=True)
     print(f"\n{config['name']}: episodes {a.episodes}\n")
