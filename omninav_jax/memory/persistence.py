@@ -62,7 +62,7 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margi
     tolerance τ_d(d̂) and the mask of points that give an observation.
 
     Written per coordinate (not as a matrix product over the trailing axis of 3) and with a single gather
-    of (d, d_win) rows: this is the hot loop of the memory factor, over instances x points."""
+    of (d, d_win) pairs: this is the hot loop of the memory factor, over instances x points."""
     cam = frame.camera
     rot, trans = frame.pose.rot, frame.pose.trans
     w = [points[..., i] - trans[i] for i in range(3)]

@@ -106,12 +106,13 @@ def filter_step_direct(b_prev, counts, eps, phi_s_pos, phi_s_neg, phi_o):
 
 def update(belief, active, points, point_valid, category, last_check, t, depth, depth_valid, cam_rot,
            cam_trans, intr, max_depth, p):
-    """One persistence step over all instances. `p` is a dict of parameters (MemoryParams' names)."""
+    """One persistence step over all instances. `p` is a dict of parameters (MemoryParams' names, plus
+    `margin_px`, the kernel's static cap on the EMPTY window's radius)."""
     n = len(belief)
     out_b, checked, died, counts_all, out_last = [], [], [], [], []
     for i in range(n):
         counts = classify(points[i], point_valid[i], depth, depth_valid, cam_rot, cam_trans, intr,
-                          max_depth, p["tau0"], p["kappa"], p["empty_margin"], p.get("margin_px", 4))
+                          max_depth, p["tau0"], p["kappa"], p["empty_margin"], p["margin_px"])
         cat = int(category[i])
         movable = p["movable"][cat] if 0 <= cat < len(p["movable"]) else True
         is_scheduled = movable or (t - last_check[i] >= p["check_period"])
