@@ -1,6 +1,6 @@
 # Experiment 1 (paper Table ON, in our houses): ObjectNav, 500 steps, success = stop within 1 m.
-# The config this store was run with (configs/objectnav.yaml, code of 66f26ca, RESULTS_VERSION 3; one NVIDIA H200): resume with
-#   omninav run results/objectnav/config.yaml out=results/objectnav
+# The config this store was run with (configs/objectnav.yaml, code of 66f26ca, RESULTS_VERSION 3; one NVIDIA H200).
+# A record of RESULTS_VERSION 3 (before the EMPTY lateral margin of version 4): it no longer resumes.
 name: objectnav
 task: objectnav
 methods: [omninav, without_progress, without_dpa, nearest_frontier, semantic_prior_only]

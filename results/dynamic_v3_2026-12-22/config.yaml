@@ -1,6 +1,6 @@
 # Experiment 3: dynamic long-horizon ObjectNav, 4 sequential targets, the 4th relocated after subtask 1.
-# The config this store was run with (configs/dynamic.yaml, code of 66f26ca, RESULTS_VERSION 3; one NVIDIA H200): resume with
-#   omninav run results/dynamic/config.yaml out=results/dynamic
+# The config this store was run with (configs/dynamic.yaml, code of 66f26ca, RESULTS_VERSION 3; one NVIDIA H200).
+# A record of RESULTS_VERSION 3 (before the EMPTY lateral margin of version 4): it no longer resumes.
 name: dynamic
 task: dynamic
 # without_dynamic_memory (persistence off, confirmation kept) separates the stale instance's effect from
