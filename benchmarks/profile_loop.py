@@ -142,6 +142,10 @@ def main(argv=None):
              f"{total / steps / 1e6:.2f} ms per step, {sum(cnt.values()) / steps:.0f} launches per step"
              f"{'' if on_gpu else ' (CPU thunks: nested and overlapping, rough)'}; first call {first:.0f} s"
              f"{f'; {100 * done:.0f}% of the episodes had ended (their slots idle)' if a.after else ''}.")
+    stats = jax.local_devices()[0].memory_stats() or {}          # None on the CPU
+    if "peak_bytes_in_use" in stats:
+        text += (f" Device memory: peak {stats['peak_bytes_in_use'] / 2**30:.1f} GiB of "
+                 f"{stats.get('bytes_limit', 0) / 2**30:.1f} GiB.")
     print(machine())
     print(text, flush=True)
     if a.top:

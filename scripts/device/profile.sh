@@ -11,6 +11,7 @@
 #            iteration: XLA command buffers +WHILE,+CONDITIONAL)
 #   late     defaults, mid-episode: the episode pool advanced 6 calls of 25 steps, then one call profiled
 #   late2k   late at 2,048 rows (the pool's throughput at twice the batch)
+#   late4k   late at 4,096 rows
 #   kernel   the geodesic's sweeps as one Pallas-Triton kernel per grid (agent.search.sweep_loop=kernel; = auto)
 #   geo      the geodesic's forms alone at 1024 grids (benchmarks/geodesic_forms.py, bit-equality checked)
 #   sort     the voxel merge by sort (memory.voxel_merge=sort) instead of the accelerator's scatter
@@ -35,6 +36,7 @@ for v in "${@:-auto span}"; do
       cmdbuflate) XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" prof cmdbuflate 260 --steps 25 --after 6 ;;
       late) prof late 260 --steps 25 --after 6 ;;      # the later --steps wins (argparse)
       late2k) prof late2k 320 --steps 25 --after 6 --rows 2048 ;;   # the later --rows wins
+      late4k) prof late4k 420 --steps 25 --after 6 --rows 4096 ;;
       kernel) prof kernel 200 agent.search.sweep_loop=kernel ;;
       geo) timeout 150 python3 benchmarks/geodesic_forms.py --rows 1024 --record 2>&1 | tee $OUT/geodesic_forms.txt ;;
       sort) prof sort 200 memory.voxel_merge=sort ;;
