@@ -76,7 +76,13 @@ def main(argv=None) -> int:
             name = exp.methods[r % M]
             out.append((name, rs))
             won = "".join("1" if x else "0" for x in np.asarray(rec.success)[j])
-            print(f"episode {r // M} {name} (subtasks won {won}): {len(rs)} removals, {sum(x['dist'] <= a.near for x in rs)} of a thing "
+            # the last subtask's goal categories (the dynamic task relocates that target after subtask 1): a
+            # far removal of one of them is the stale instance, not a false death
+            ep = r // M
+            last = int(np.asarray(exp.host_episodes.num_subtasks)[ep]) - 1
+            goal = sorted({int(c) for c in cat[np.asarray(exp.host_episodes.goal)[ep, last]]})
+            print(f"episode {ep} {name} (subtasks won {won}; last target category {goal}): {len(rs)} removals, "
+                  f"{sum(x['dist'] <= a.near for x in rs)} of a thing "
                   "still there: " + "; ".join(f"t {x['step']} cat {x['category']} {x['points']} pts "
                                                f"{x['counts']} {x['dist']:.2f} m" for x in rs), flush=True)
     print(f"\n{config['name']}: episodes {a.episodes}\n")
