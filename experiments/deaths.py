@@ -42,6 +42,13 @@ def removals(valid, xy, category, counts, points, truth_lo, truth_hi, truth_cat)
     return out
 
 
+def last_target_categories(goal, num_subtasks: int, category) -> list[int]:
+    """Categories of the last subtask's goal instances: goal bool [S, K] over the house's truth instances,
+    category [K]. The dynamic task relocates that target after subtask 1, so a far removal of one of these
+    categories is its stale instance, not a false death."""
+    return sorted({int(c) for c in np.asarray(category)[np.asarray(goal)[num_subtasks - 1]]})
+
+
 def table(rows: list[tuple[str, list[dict]]], methods: list[str], near: float) -> str:
     lines = [f"| method | episodes | removals | of a thing still there (<= {near} m) | their median stored points "
              "| their mean counts s / e / o |", "|---|---:|---:|---:|---:|---|"]
@@ -61,13 +68,15 @@ def main(argv=None) -> int:
     a = ap.parse_intermixed_args(argv)
     config, exp, methods, rows = selected_rows(a)
     M = len(exp.methods)
-    bank, houses = exp.host_bank, exp.host_episodes.house
+    bank, eps = exp.host_bank, exp.host_episodes
+    houses = eps.house
     out = []
     for i in range(0, len(rows), a.batch):
         idx = rows[i:i + a.batch]
         rec, tr = viz.trace_rows(exp, np.concatenate([idx, np.repeat(idx[-1:], a.batch - len(idx))]))
         for j, r in enumerate(idx):
-            h = int(houses[r // M])
+            ep = r // M
+            h = int(houses[ep])
             house = jax.tree.map(lambda x: x[h], bank)                     # the row's house
             lo, hi = tasks.footprints(house, np.asarray(rec.obj_pos)[j])
             cat = np.concatenate([house.furn_category, house.obj_category])
@@ -76,11 +85,7 @@ def main(argv=None) -> int:
             name = exp.methods[r % M]
             out.append((name, rs))
             won = "".join("1" if x else "0" for x in np.asarray(rec.success)[j])
-            # the last subtask's goal categories (the dynamic task relocates that target after subtask 1): a
-            # far removal of one of them is the stale instance, not a false death
-            ep = r // M
-            last = int(np.asarray(exp.host_episodes.num_subtasks)[ep]) - 1
-            goal = sorted({int(c) for c in cat[np.asarray(exp.host_episodes.goal)[ep, last]]})
+            goal = last_target_categories(eps.goal[ep], int(eps.num_subtasks[ep]), cat)
             print(f"episode {ep} {name} (subtasks won {won}; last target category {goal}): {len(rs)} removals, "
                   f"{sum(x['dist'] <= a.near for x in rs)} of a thing "
                   "still there: " + "; ".join(f"t {x['step']} cat {x['category']} {x['points']} pts "

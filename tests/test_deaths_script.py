@@ -36,3 +36,13 @@ def test_removals_of_a_category_the_house_lacks_are_far():
     got = deaths.removals(valid, np.zeros((2, 1, 2)), np.array([[5], [5]]), np.zeros((2, 1, 3), int),
                           np.ones((2, 1), int), np.zeros((1, 2)), np.ones((1, 2)), np.array([3]))
     assert got[0]["dist"] == np.inf
+
+
+def test_last_target_categories_are_those_of_the_last_subtask_goal():
+    goal = np.zeros((4, 5), bool)
+    goal[0, 1] = True                                     # subtask 1: truth instance 1
+    goal[2, [0, 3]] = True                                # subtask 3 (the last of 3): instances 0 and 3
+    goal[3, 4] = True                                     # padding beyond num_subtasks: not read
+    category = np.array([7, 2, 9, 7, 5])
+    assert deaths.last_target_categories(goal, 3, category) == [7]
+    assert deaths.last_target_categories(goal, 1, category) == [2]
