@@ -11,6 +11,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from . import geometry
 from .types import Camera, Pose
+from .xla import einsum
 
 FLOOR, NOTHING = -1, -2
 
@@ -33,7 +34,7 @@ def render(camera: Camera, pose: Pose, box_lo: Float[Array, "b 3"], box_hi: Floa
     """Depth (camera z, m; 0 where nothing is hit within max_depth) and the id image (box index,
     FLOOR or NOTHING)."""
     rays_cam = geometry.pixel_rays(camera)                          # z component 1, so t == depth
-    rays = jnp.einsum("ij,hwj->hwi", pose.rot, rays_cam)
+    rays = einsum("ij,hwj->hwi", pose.rot, rays_cam)
     o = pose.trans
     tb = ray_box(o, rays, box_lo, box_hi)
     tb = jnp.where(box_present, tb, jnp.inf)

@@ -5,21 +5,22 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .types import Camera, Pose
+from .xla import einsum, matmul
 
 
 def transform(pose: Pose, pts: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
     """p_parent = R p + t for points in the pose's frame."""
-    return jnp.einsum("ij,...j->...i", pose.rot, pts) + pose.trans
+    return einsum("ij,...j->...i", pose.rot, pts) + pose.trans
 
 
 def inverse(pose: Pose) -> Pose:
     rt = jnp.swapaxes(pose.rot, -1, -2)
-    return Pose(rot=rt, trans=-jnp.einsum("ij,j->i", rt, pose.trans))
+    return Pose(rot=rt, trans=-einsum("ij,j->i", rt, pose.trans))
 
 
 def compose(a: Pose, b: Pose) -> Pose:
     """a ∘ b: first b, then a."""
-    return Pose(rot=a.rot @ b.rot, trans=transform(a, b.trans))
+    return Pose(rot=matmul(a.rot, b.rot), trans=transform(a, b.trans))
 
 
 def rot_z(yaw) -> Float[Array, "3 3"]:
@@ -39,7 +40,7 @@ def camera_pose_from_base(x, y, yaw, height, pitch=0.0) -> Pose:
     z, o = jnp.zeros_like(cp), jnp.ones_like(cp)
     # Rotation about the base's y axis by +pitch tilts the forward axis down.
     pitch_rot = jnp.stack([jnp.stack([cp, z, sp]), jnp.stack([z, o, z]), jnp.stack([-sp, z, cp])])
-    rot = rot_z(yaw) @ pitch_rot @ cam_in_base
+    rot = matmul(matmul(rot_z(yaw), pitch_rot), cam_in_base)
     return Pose(rot=rot.astype(jnp.float32), trans=jnp.stack([x, y, height]).astype(jnp.float32))
 
 

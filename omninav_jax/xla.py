@@ -1,10 +1,39 @@
-"""How XLA compiles and batches our kernels: a backend-specific fusion barrier, a conditional whose
-costly branch stays sparse under vmap, a loop range that stays one range under vmap, and loops with a
-traced trip count unrolled on accelerators."""
+"""How XLA compiles and batches our kernels: float32 dot products on every backend, a backend-specific
+fusion barrier, a conditional whose costly branch stays sparse under vmap, a loop range that stays one
+range under vmap, and loops with a traced trip count unrolled on accelerators."""
 from __future__ import annotations
 
+import functools
+
 import jax
+import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
+
+# On NVIDIA GPUs since Ampere JAX computes a float32 dot product in TF32 unless told otherwise (inputs
+# rounded to a 10-bit mantissa, ~5e-4 relative). Measured on an H100: the base-pose energy of a swarm
+# 2.8e-4 off its float64 NumPy reference (CPU: 1e-7). Every dot product of ours states full float32.
+F32 = jax.lax.Precision.HIGHEST
+
+
+def matmul(a, b):
+    """`a @ b` in float32 on every backend."""
+    return jnp.matmul(a, b, precision=F32)
+
+
+def einsum(spec: str, *operands):
+    """`jnp.einsum` in float32 on every backend."""
+    return jnp.einsum(spec, *operands, precision=F32)
+
+
+def f32_dots(fn):
+    """`fn` traced with float32 as the default dot-product precision: for code we call but do not write
+    (MJX's physics, kinematics and ray casting), whose dot products state no precision. The setting is
+    read when a dot product is traced, so it holds inside `fn` wherever `fn` is jitted or vmapped."""
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+    return wrapped
 
 
 def on_cpu() -> bool:

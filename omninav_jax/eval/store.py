@@ -39,8 +39,10 @@ NON_RESULT_SEARCH_KEYS = ("sweep_loop", "sweep_unroll")
 # 2 (2026-12-21): association gated by mobility class (memory.assoc_same_class), every task's results move;
 # 3 (2026-12-21): the persistence gate scales with a small instance's stored points (memory.persistence.
 # sufficient_points), and fusion runs over the detections' pixels (float sums in another order);
-# 4 (2026-12-22): a point reads EMPTY only with its lateral margin seen through (memory.empty_margin).
-RESULTS_VERSION = 4
+# 4 (2026-12-22): a point reads EMPTY only with its lateral margin seen through (memory.empty_margin);
+# 5 (2026-12-22): every float dot product at full float32 (xla.matmul / einsum / f32_dots around MJX): on
+# GPUs they ran in TF32, so GPU results move; CPU results do not.
+RESULTS_VERSION = 5
 MANIFEST = "manifest.json"
 _CHUNK = re.compile(r"^chunk_(\d{5,})\.npz$")
 _TMP = re.compile(r"^\.(chunk_\d{5,}\.npz|manifest\.json)\..+\.tmp$")  # what _atomic_write names

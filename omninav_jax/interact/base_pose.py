@@ -15,6 +15,7 @@ import optax
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
+from ..xla import einsum, matmul
 from .params import InteractConfig, InteractParams
 from .shell import Shell, d_in, d_out
 
@@ -97,9 +98,9 @@ def _quadric_coeffs(x: Float[Array, "n 3"], R: Float[Array, "n 3 3"], c: Float[A
     x with rotation R (yaw): p̃ − c = Rᵀ(p − m) with m = b + R c, so the form is (p − m)ᵀ A (p − m),
     A = R E_s Rᵀ (E_s = sym. part)."""
     Es = 0.5 * (E + E.T)
-    A = R @ Es @ jnp.swapaxes(R, 1, 2)
-    m = jnp.concatenate([x[:, :2], jnp.zeros_like(x[:, :1])], -1) + R @ c
-    Am = jnp.einsum("nij,nj->ni", A, m)
+    A = matmul(matmul(R, Es), jnp.swapaxes(R, 1, 2))
+    m = jnp.concatenate([x[:, :2], jnp.zeros_like(x[:, :1])], -1) + matmul(R, c)
+    Am = einsum("nij,nj->ni", A, m)
     return jnp.concatenate([A[:, [0, 1, 2], [0, 1, 2]], A[:, [0, 0, 1], [1, 2, 2]], -2.0 * Am,
                             jnp.sum(m * Am, -1, keepdims=True)], -1)
 
@@ -131,13 +132,13 @@ def swarm_energy(X: Float[Array, "n 3"], target: Float[Array, "3"], obs: Float[A
     z0 = jnp.zeros_like(X[:, 0])
     w_r = jnp.stack([1 + z0, 1 + z0, z0, z0, z0, z0, -2 * X[:, 0], -2 * X[:, 1], z0,
                      X[:, 0] ** 2 + X[:, 1] ** 2], -1)
-    q = jnp.stack([w_out, w_in, w_r]) @ _features(obs)                                   # [3, n, P]
+    q = matmul(jnp.stack([w_out, w_in, w_r]), _features(obs))                             # [3, n, P]
     wv = obs_valid.astype(q.dtype)
     cnt = jnp.maximum(jnp.sum(wv), 1.0)
-    js = (jax.nn.relu(1.0 - q[0]) * jax.nn.sigmoid(q[1] - 1.0)) @ wv / cnt
+    js = matmul(jax.nn.relu(1.0 - q[0]) * jax.nn.sigmoid(q[1] - 1.0), wv) / cnt
     r = jnp.sqrt(jnp.maximum(q[2], 0.0) + 1e-12)
     z = (params.r_b + params.delta_safe) - r
-    jc = (jax.nn.relu(z) + jnp.log1p(jnp.exp(-jnp.abs(z)))) @ wv / cnt                 # softplus, stable
+    jc = matmul(jax.nn.relu(z) + jnp.log1p(jnp.exp(-jnp.abs(z))), wv) / cnt             # softplus, stable
     ja = jax.vmap(lambda x: j_align(x, t))(X)
     jt = jax.vmap(lambda x: j_target(shell, to_base_frame(x, t)))(X)
     wsum = params.w_align + params.w_reach + params.w_collision

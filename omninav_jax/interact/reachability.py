@@ -30,6 +30,7 @@ import optax
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
+from ..xla import einsum, matmul
 from . import analytic_ik, robot
 from . import unrolled as U
 
@@ -270,8 +271,8 @@ def segment_distance(a0, a1, b0, b1):
     """Distance between segments [a0, a1] and [b0, b1] (closest points with clamping, Ericson,
     Real-Time Collision Detection §5.1.9); a zero-length segment is a point."""
     d1, d2, r = a1 - a0, b1 - b0, a0 - b0
-    a, e, f = d1 @ d1, d2 @ d2, d2 @ r
-    c, b = d1 @ r, d1 @ d2
+    a, e, f = matmul(d1, d1), matmul(d2, d2), matmul(d2, r)
+    c, b = matmul(d1, r), matmul(d1, d2)
     eps = 1e-12
     a_s, e_s = jnp.maximum(a, eps), jnp.maximum(e, eps)
     # Ericson's a e - b^2 and b f - c e through the cross product n = d1 x d2 (the same values:
@@ -279,8 +280,8 @@ def segment_distance(a0, a1, b0, b1):
     # (relative error ~eps / sin^2 of their angle, measured: 18 um off for touching segments 0.6 deg
     # apart), the cross-product forms lose only ~eps / sin.
     n = jnp.cross(d1, d2)
-    denom = n @ n
-    s_gen = jnp.where(denom > eps, jnp.clip((jnp.cross(n, d2) @ r) / jnp.maximum(denom, eps), 0.0, 1.0), 0.0)
+    denom = matmul(n, n)
+    s_gen = jnp.where(denom > eps, jnp.clip(matmul(jnp.cross(n, d2), r) / jnp.maximum(denom, eps), 0.0, 1.0), 0.0)
     t_gen = (b * s_gen + f) / e_s
     s_gen = jnp.where(t_gen < 0.0, jnp.clip(-c / a_s, 0.0, 1.0),
                       jnp.where(t_gen > 1.0, jnp.clip((b - c) / a_s, 0.0, 1.0), s_gen))
@@ -294,7 +295,7 @@ def segment_distance(a0, a1, b0, b1):
 
 def _point_box_distance(p, c, rot, half):
     """Distance from a point to a box (0 inside)."""
-    local = rot.T @ (p - c)
+    local = matmul(rot.T, p - c)
     return jnp.linalg.norm(jnp.maximum(jnp.abs(local) - half, 0.0))
 
 
@@ -318,8 +319,8 @@ def self_collision_distance(chain: robot.ArmChain, q: Float[Array, "6"], n_box_s
     Negative = in collision."""
     pos, rot, _, _, _ = robot.fk(chain, q)
     li = np.asarray(chain.cap_link)
-    a = pos[li] + jnp.einsum("cij,cj->ci", rot[li], chain.cap_a)
-    b = pos[li] + jnp.einsum("cij,cj->ci", rot[li], chain.cap_b)
+    a = pos[li] + einsum("cij,cj->ci", rot[li], chain.cap_a)
+    b = pos[li] + einsum("cij,cj->ci", rot[li], chain.cap_b)
     r = chain.cap_r
     pairs, box_caps = collision_pairs(chain)
     i, j = pairs[:, 0], pairs[:, 1]
@@ -451,7 +452,7 @@ def _spd(l_flat):
     L = jnp.zeros((3, 3)).at[jnp.tril_indices(3)].set(l_flat)
     d = jax.nn.softplus(jnp.diag(L)) + 1e-3
     L = L.at[jnp.diag_indices(3)].set(d)
-    return L @ L.T
+    return matmul(L, L.T)
 
 
 def _inv_softplus(x):

@@ -22,6 +22,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
+from ..xla import f32_dots, matmul
 from . import unrolled as U
 
 MODEL_PATH = Path(__file__).resolve().parents[1] / "sim" / "assets" / "go2_x5.xml"
@@ -181,20 +182,20 @@ def fk_lists(chain: ArmChain, qs):
 def _axis_angle(axis, angle):
     """Rodrigues' rotation about a unit axis."""
     k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
+    return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * matmul(k, k)
 
 
 def _fk_one(chain: ArmChain, q):
     pos, rot = [jnp.zeros(3)], [jnp.eye(3)]
     axes = []
     for i in range(6):
-        p = pos[-1] + rot[-1] @ chain.offset_pos[i]
-        r = rot[-1] @ chain.offset_rot[i]
-        axes.append(r @ chain.axis[i])
+        p = pos[-1] + matmul(rot[-1], chain.offset_pos[i])
+        r = matmul(rot[-1], chain.offset_rot[i])
+        axes.append(matmul(r, chain.axis[i]))
         pos.append(p)
-        rot.append(r @ _axis_angle(chain.axis[i], q[i]))
-    ee_p = pos[-1] + rot[-1] @ chain.ee_pos
-    ee_r = rot[-1] @ chain.ee_rot
+        rot.append(matmul(r, _axis_angle(chain.axis[i], q[i])))
+    ee_p = pos[-1] + matmul(rot[-1], chain.ee_pos)
+    ee_r = matmul(rot[-1], chain.ee_rot)
     return jnp.stack(pos), jnp.stack(rot), jnp.stack(axes), ee_p, ee_r
 
 
@@ -231,6 +232,7 @@ def arm_dof_index(m: mujoco.MjModel) -> np.ndarray:
     return np.array([m.jnt_dofadr[m.joint(n).id] for n in ARM_JOINTS])
 
 
+@f32_dots
 def mjx_site_pose(mx, qpos: Float[Array, "nq"], site_id: int):
     """(pos [3], rot [3, 3]) of a site by `mjx.kinematics` (world frame)."""
     from mujoco import mjx
@@ -240,6 +242,7 @@ def mjx_site_pose(mx, qpos: Float[Array, "nq"], site_id: int):
     return d.site_xpos[site_id], d.site_xmat[site_id].reshape(3, 3)
 
 
+@f32_dots
 def mjx_site_jacobian(mx, qpos: Float[Array, "nq"], site_id: int, body_id: int):
     """(jacp [nv, 3], jacr [nv, 3]) of a site by `mjx.kinematics` + `mjx.com_pos` + `mjx.jac`."""
     from mujoco import mjx

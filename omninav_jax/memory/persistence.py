@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ..types import DepthFrame
-from ..xla import cpu_fusion_barrier
+from ..xla import cpu_fusion_barrier, matmul
 from .params import MemoryParams
 
 SUPPORT, EMPTY, OCCLUDED = 0, 1, 2
@@ -124,7 +124,7 @@ def log_likelihood_ratio(counts: Float[Array, "... 3"], params: MemoryParams) ->
     difference of two large numbers."""
     log_phi1 = jnp.log(jnp.stack([params.phi_s_pos, params.phi_e_pos, params.phi_o]))
     log_phi0 = jnp.log(jnp.stack([params.phi_s_neg, params.phi_e_neg, params.phi_o]))
-    return counts @ (log_phi1 - log_phi0)
+    return matmul(counts, log_phi1 - log_phi0)
 
 
 def filter_update(belief: Float[Array, "..."], counts: Float[Array, "... 3"],

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..text import lexicon
+from ..xla import matmul
 
 _M = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
 WHITE_D65 = np.array([0.95047, 1.0, 1.08883])
@@ -33,7 +34,7 @@ def srgb_to_lab(rgb):
     """sRGB in [0, 1] (..., 3) -> CIELAB (L*, a*, b*) under D65."""
     c = jnp.clip(jnp.asarray(rgb, jnp.float32), 0.0, 1.0)
     lin = jnp.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    xyz = lin @ jnp.asarray(_M.T, jnp.float32) / jnp.asarray(WHITE_D65, jnp.float32)
+    xyz = matmul(lin, jnp.asarray(_M.T, jnp.float32)) / jnp.asarray(WHITE_D65, jnp.float32)
     d = 6.0 / 29.0
     f = jnp.where(xyz > d ** 3, jnp.cbrt(jnp.maximum(xyz, d ** 3)), xyz / (3 * d * d) + 4.0 / 29.0)
     return jnp.stack([116.0 * f[..., 1] - 16.0, 500.0 * (f[..., 0] - f[..., 1]),

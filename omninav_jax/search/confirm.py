@@ -32,6 +32,7 @@ from . import colour, taxonomy
 from .region_belief import log_joint
 from .params import SearchParams
 from .query import ATTR_KINDS, QueryGraph
+from ..xla import matmul
 
 
 @struct.dataclass
@@ -99,7 +100,7 @@ def constraint_sat(query: QueryGraph, g: LocalGraph, params: SearchParams):
         tot = cnt.sum(-1)
         p = cnt / jnp.maximum(tot, 1e-12)[:, None]
         v = query.attr[:, k]                                           # [Q]
-        s = sims[kind][jnp.clip(v, 0, sims[kind].shape[0] - 1)] @ p.T   # [Q, M]
+        s = matmul(sims[kind][jnp.clip(v, 0, sims[kind].shape[0] - 1)], p.T)   # [Q, M]
         ok = compat & (tot > 0)[None, :]
         best = jnp.max(jnp.where(ok, s, -1.0), -1)
         att_sat.append(jnp.where(jnp.any(ok, -1), best, params.neutral))

@@ -29,6 +29,7 @@ from .. import geometry
 from ..types import Camera, DepthFrame, Pose, f32_field as _f32
 from . import world
 from .houses import House
+from ..xla import einsum, f32_dots, matmul
 
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0]).astype(np.float32)
 _SUN = np.array([0.3, 0.5, 0.81], np.float32) / np.linalg.norm([0.3, 0.5, 0.81])   # towards the light
@@ -59,13 +60,14 @@ def wrist_camera(width: int = 32, height: int = 24) -> Camera:
 
 def camera_pose(d: mjx.Data, cam_id: int) -> Pose:
     """Camera-to-world pose (OpenCV axes) of MJCF camera `cam_id`."""
-    return Pose(rot=d.cam_xmat[cam_id] @ jnp.asarray(_CV_FROM_MJ), trans=d.cam_xpos[cam_id])
+    return Pose(rot=matmul(d.cam_xmat[cam_id], jnp.asarray(_CV_FROM_MJ)), trans=d.cam_xpos[cam_id])
 
 
+@f32_dots
 def cast(m: mjx.Model, d: mjx.Data, pose: Pose, camera: Camera):
     """(dist [h, w], geom id [h, w]) of one ray per pixel by `mjx.ray` over every group-0 geom: dist is the
     camera-frame depth, -1 / -1 on a miss."""
-    vec = geometry.pixel_rays(camera).reshape(-1, 3) @ pose.rot.T
+    vec = matmul(geometry.pixel_rays(camera).reshape(-1, 3), pose.rot.T)
     dist, gid = jax.vmap(lambda v: mjx.ray(m, d, pose.trans, v, world.RAY_GROUPS))(vec)
     return dist.reshape(camera.height, camera.width), gid.reshape(camera.height, camera.width)
 
@@ -80,7 +82,7 @@ def _pools(tpl: world.Template):
 def _axis_components(xmat, vec):
     """The world ray directions [rays, 3] along each axis of k geom frames (rotations [k, 3, 3]): three
     [rays, k] arrays."""
-    return [vec @ xmat[:, :, a].T for a in range(3)]
+    return [matmul(vec, xmat[:, :, a].T) for a in range(3)]
 
 
 def _ray_boxes(size, pnt, xmat, vec):
@@ -150,6 +152,7 @@ def _ray_round(t: int, size, pnt, xmat, vec):
     return x
 
 
+@f32_dots
 def cast_culled(m: mjx.Model, d: mjx.Data, tpl: world.Template, pose: Pose, camera: Camera, caps: dict[int, int]):
     """`cast` over a culled candidate set: per geom type, the `caps[type]` nearest geoms whose bounding
     sphere meets the view frustum up to max_depth (plus the floor plane), tested with MJX's ray-geom
@@ -159,14 +162,14 @@ def cast_culled(m: mjx.Model, d: mjx.Data, tpl: world.Template, pose: Pose, came
     `mujoco.mj_ray` within max_depth whenever no pool overflows (tested). Returns (dist, geom id, overflow)."""
     from mujoco.mjx._src.ray import ray_geom
     rays = geometry.pixel_rays(camera).reshape(-1, 3)
-    vec = rays @ pose.rot.T
+    vec = matmul(rays, pose.rot.T)
     tx = (camera.width / 2) / camera.fx
     ty = (camera.height / 2) / camera.fy
     dists, ids, overflow = [], [], jnp.bool_(False)
     pools = {**_pools(tpl), int(mujoco.mjtGeom.mjGEOM_PLANE): np.array([tpl.floor])}
     for t, pool in pools.items():
         pool = jnp.asarray(pool)
-        c = (d.geom_xpos[pool] - pose.trans) @ pose.rot          # centres in the camera frame
+        c = matmul(d.geom_xpos[pool] - pose.trans, pose.rot)   # centres in the camera frame
         r = m.geom_rbound[pool]
         vis = m.geom_rgba[pool, 3] != 0
         if t != int(mujoco.mjtGeom.mjGEOM_PLANE):
@@ -180,13 +183,13 @@ def cast_culled(m: mjx.Model, d: mjx.Data, tpl: world.Template, pose: Pose, came
         overflow |= jnp.sum(vis) > k
         g = pool[sel]
         xmat, size = d.geom_xmat[g], m.geom_size[g]
-        lp = jnp.einsum("kji,kj->ki", xmat, pose.trans - d.geom_xpos[g])       # ray origin, geom frames
+        lp = einsum("kji,kj->ki", xmat, pose.trans - d.geom_xpos[g])           # ray origin, geom frames
         if t == int(mujoco.mjtGeom.mjGEOM_BOX):
             hit = _ray_boxes(size, lp, xmat, vec)
         elif t in _ROUND:
             hit = _ray_round(t, size, lp, xmat, vec)
         else:
-            lv = jnp.einsum("kji,nj->nki", xmat, vec)                          # [rays, k, 3]
+            lv = einsum("kji,nj->nki", xmat, vec)                              # [rays, k, 3]
             hit = jax.vmap(jax.vmap(lambda s_, p_, v_: ray_geom(s_, p_, v_, t), (0, 0, 0)), (None, None, 0))(size, lp, lv)
         dists.append(jnp.where(ok[None], hit, jnp.inf))
         ids.append(jnp.broadcast_to(g, hit.shape))
@@ -230,7 +233,7 @@ def _normals(m: mjx.Model, d: mjx.Data, gid, hit):
     """World-frame surface normal at `hit` on geom `gid` (box, sphere, capsule, ellipsoid, plane)."""
     g = jnp.maximum(gid, 0)
     rot, pos, size = d.geom_xmat[g], d.geom_xpos[g], m.geom_size[g]
-    q = jnp.einsum("...ji,...j->...i", rot, hit - pos)
+    q = einsum("...ji,...j->...i", rot, hit - pos)
     gt = jnp.asarray(m.geom_type)[g][..., None]
     T = mujoco.mjtGeom
     ax = jnp.argmax(jnp.abs(q) / jnp.maximum(size, 1e-6), -1)
@@ -239,16 +242,16 @@ def _normals(m: mjx.Model, d: mjx.Data, gid, hit):
     n = jnp.select([gt == T.mjGEOM_BOX, gt == T.mjGEOM_SPHERE, gt == T.mjGEOM_CAPSULE, gt == T.mjGEOM_ELLIPSOID],
                    [box, q, cap, q / jnp.maximum(size, 1e-6) ** 2], jnp.array([0.0, 0.0, 1.0]))
     n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
-    return jnp.einsum("...ij,...j->...i", rot, n)
+    return einsum("...ij,...j->...i", rot, n)
 
 
 def shade(m: mjx.Model, d: mjx.Data, tpl: world.Template, house: House, pose: Pose, camera: Camera,
           dist, gid, ambient):
     """RGB [h, w, 3]: geom colour x (ambient + (1 - ambient) max(0, n . sun)); sky-grey on a miss."""
-    hitv = geometry.pixel_rays(camera) @ pose.rot.T
+    hitv = matmul(geometry.pixel_rays(camera), pose.rot.T)
     hit = pose.trans + hitv * dist[..., None]
     n = _normals(m, d, gid, hit)
-    lam = ambient + (1.0 - ambient) * jnp.maximum(jnp.einsum("...i,i->...", n, jnp.asarray(_SUN)), 0.0)
+    lam = ambient + (1.0 - ambient) * jnp.maximum(einsum("...i,i->...", n, jnp.asarray(_SUN)), 0.0)
     col = m.geom_rgba[jnp.maximum(gid, 0), :3]
     # Floor: the colour of the room containing the hit point.
     inr = ((hit[..., None, :2] >= house.room_lo) & (hit[..., None, :2] <= house.room_hi)).all(-1) & house.room_mask

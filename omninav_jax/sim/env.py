@@ -32,6 +32,7 @@ from scipy import ndimage
 
 from .. import geometry
 from . import camera as cam
+from ..xla import f32_dots, matmul
 from . import events, houses, world
 from .houses import House
 from ..types import f32_field as _f32
@@ -179,6 +180,7 @@ class WorldEnv(brax_base.Env):
         yaw = jax.random.uniform(k_yaw, minval=-jnp.pi, maxval=jnp.pi)
         return self.reset_to(k_rest, i, jnp.concatenate([xy, yaw[None]]))
 
+    @f32_dots
     def reset_to(self, rng: jax.Array, house_index, start: Float[Array, "3"], obj_pos=None,
                  schedule: events.Schedule | None = None) -> brax_base.State:
         """A given episode: house `house_index` of the bank, base at `start` = (x, y, yaw); optionally the
@@ -211,6 +213,7 @@ class WorldEnv(brax_base.Env):
         return brax_base.State(pipeline_state=d, obs=obs, reward=jnp.float32(0.0), done=jnp.float32(0.0),
                                metrics=metrics, info={"world": ws, "rng": k_next, "events": self._no_events()})
 
+    @f32_dots
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         tpl = self.template
         ws, d = state.info["world"], state.pipeline_state
@@ -218,7 +221,7 @@ class WorldEnv(brax_base.Env):
         k_slip, k_dist, k_obs, k_next = jax.random.split(state.info["rng"], 4)
         action = jnp.asarray(action, jnp.float32)
         yaw = d.qpos[tpl.qpos_base[2]]
-        vw = yaw_rot(yaw)[:2, :2] @ action[:2]
+        vw = matmul(yaw_rot(yaw)[:2, :2], action[:2])
         grip = jnp.clip(action[9], 0.0, 1.0)
         ctrl = jnp.concatenate([vw, action[2:3], action[3:9], (world.GRIP_MAX * (1.0 - grip))[None]])
         ctrl = jnp.clip(ctrl, self._ctrl_lo, self._ctrl_hi)
@@ -246,9 +249,9 @@ class WorldEnv(brax_base.Env):
         attach = (grip > 0.5) & (ws.held < 0) & (dist[cand] <= p.grasp_radius)
         held = jnp.where(attach, cand, jnp.where(released, -1, held)).astype(jnp.int32)
         x6 = d.xpos[tpl.link6_body]
-        offset = jnp.where(attach, rot6.T @ (obj[cand] - x6), offset)
+        offset = jnp.where(attach, matmul(rot6.T, obj[cand] - x6), offset)
         h = jnp.clip(held, 0, obj.shape[0] - 1)
-        obj = jnp.where(held >= 0, obj.at[h].set(x6 + rot6 @ offset), obj)
+        obj = jnp.where(held >= 0, obj.at[h].set(x6 + matmul(rot6, offset)), obj)
         r = jnp.clip(ws.held, 0, obj.shape[0] - 1)
         obj = jnp.where(released, obj.at[r].set(self._drop(ws.house, obj[r], ws.house.obj_half[r])), obj)
         obj, disturbed = events.disturb(k_dist, obj, ws.target, held, gp, p.events)
