@@ -1,5 +1,5 @@
 # Experiment 3: dynamic long-horizon ObjectNav, 4 sequential targets, the 4th relocated after subtask 1.
-# The config this store was run with (configs/dynamic.yaml, code of 22048fb, RESULTS_VERSION 4; one NVIDIA H100): resume with
+# The config this store was run with (configs/dynamic.yaml, code of 23a6828, RESULTS_VERSION 5; one NVIDIA H100): resume with
 #   omninav run results/dynamic/config.yaml out=results/dynamic
 name: dynamic
 task: dynamic

@@ -1,5 +1,5 @@
 # Experiment 1 (paper Table ON, in our houses): ObjectNav, 500 steps, success = stop within 1 m.
-# The config this store was run with (configs/objectnav.yaml, code of 22048fb, RESULTS_VERSION 4; one NVIDIA H100): resume with
+# The config this store was run with (configs/objectnav.yaml, code of 23a6828, RESULTS_VERSION 5; one NVIDIA H100): resume with
 #   omninav run results/objectnav/config.yaml out=results/objectnav
 name: objectnav
 task: objectnav
