@@ -27,9 +27,9 @@ from mujoco import mjx
 
 from .. import geometry
 from ..types import Camera, DepthFrame, Pose, f32_field as _f32
+from ..xla import einsum, f32_dots, matmul
 from . import world
 from .houses import House
-from ..xla import einsum, f32_dots, matmul
 
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0]).astype(np.float32)
 _SUN = np.array([0.3, 0.5, 0.81], np.float32) / np.linalg.norm([0.3, 0.5, 0.81])   # towards the light

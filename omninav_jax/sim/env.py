@@ -32,10 +32,10 @@ from scipy import ndimage
 
 from .. import geometry
 from . import camera as cam
-from ..xla import f32_dots, matmul
 from . import events, houses, world
 from .houses import House
 from ..types import f32_field as _f32
+from ..xla import f32_dots, matmul
 
 
 @dataclasses.dataclass(frozen=True)
