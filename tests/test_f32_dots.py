@@ -12,17 +12,22 @@ import jax.numpy as jnp
 import numpy as np
 from jax.extend import core as jcore
 
+from mujoco import mjx
+
+from omninav_jax.agent import methods, policy
 from omninav_jax.agent.params import AgentConfig
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
+from omninav_jax.eval import tasks
 from omninav_jax.eval.rollout import Rollout
 from omninav_jax.interact import base_pose, reachability, robot
 from omninav_jax.interact.params import InteractConfig, InteractParams
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
 from omninav_jax.sim import camera
+from omninav_jax.sim import env as wenv
+from omninav_jax.sim import houses, world
 from omninav_jax.sim import perception as per
-from omninav_jax.agent import policy
 from omninav_jax.xla import einsum, f32_dots, matmul
 from stand_ins import TINY_CONFIG, fake_encode
 
@@ -79,11 +84,6 @@ def test_the_navigation_closed_loop_step(tmp_path, monkeypatch):
 
 def test_the_manipulation_closed_loop_step():
     """The pick-and-place agent: the skill's endpoint PSO, IK and recovery inside the step."""
-    from omninav_jax.eval import tasks
-    from omninav_jax.sim import env as wenv
-    from omninav_jax.sim import houses, world
-    from omninav_jax.agent import methods
-
     hc = houses.HouseConfig(min_rooms=2, max_rooms=2)
     bank, _ = houses.generate_batch((11,), hc)
     env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=(16, 12), rgb=False,
@@ -115,7 +115,6 @@ def test_the_kernels_a_planner_imports():
     assert loose_dots(jax.make_jaxpr(lambda a, b: reachability.solve_ik(chain, a, b, jnp.zeros((1, 6)), iters=2))(
         p[None], r[None])) == []
     m = robot.load_model()
-    from mujoco import mjx
     mx = mjx.put_model(m)
     assert loose_dots(jax.make_jaxpr(lambda x: robot.mjx_site_jacobian(mx, x, 0, 1))(jnp.zeros(m.nq))) == []
     d = mjx.make_data(mx)
