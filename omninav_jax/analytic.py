@@ -5,9 +5,8 @@ Used by the memory demo (`omninav demo memory`) and by the memory scene tests.
 """
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Bool, Float
 
 from . import geometry
 from .types import Camera, Pose

@@ -3,7 +3,6 @@ reachability_shell): the pytree and its distance functions. Pure JAX, no MuJoCo:
 kernel uses it; `reachability` builds it offline."""
 from __future__ import annotations
 
-import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
