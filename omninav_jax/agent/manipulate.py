@@ -43,7 +43,8 @@ from ..interact import analytic_ik, base_pose, reachability, recovery
 from ..interact.params import InteractConfig, InteractParams
 from ..interact.robot import ArmChain, ee_pose
 from ..interact.shell import Shell
-from ..sim.world import BUMPER_HALF, BUMPER_POS
+from ..robot import constants
+from ..robot.constants import BUMPER_HALF, BUMPER_POS
 from ..xla import sparse_cond
 
 # phases
@@ -55,10 +56,7 @@ PICK, PLACE = 0, 1
 NONE = -1
 OK, MANIP_FAIL, REACH_FAIL, TASK_FAIL = recovery.OK, recovery.MANIP_FAIL, recovery.REACH_FAIL, recovery.TASK_FAIL
 
-# The robot file (sim/assets/go2_x5.xml): the fingers sit 0.115 m along link 6's x and the "ee" site
-# 0.145 m, so the point between the fingers (the env's grasp point) is 0.03 m behind the site along the
-# approach axis (the EE x axis).
-EE_TO_GRASP = 0.145 - 0.115
+EE_TO_GRASP = constants.EE_TO_GRASP     # m: the grasp point behind the "ee" site along the approach axis
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +68,7 @@ class ManipConfig:
       open_steps 5 (the finger servo, kp 200 over a 0.044 m stroke, closes in ~0.2 s), lift_steps /
       retract_steps 20.
     Base drive (a go-to-pose controller): k_lin (1/s), k_ang (1/s) proportional gains; v_max 0.5 m/s and
-      w_max 1.0 rad/s: half the env's actuator ranges (±1 m/s, ±2 rad/s, sim/assets/go2_x5.xml), slow
+      w_max 1.0 rad/s: half the env's actuator ranges (±1 m/s, ±2 rad/s, robot/go2_x5.xml), slow
       enough to stop within a control step or two in a 0.6 m lane; turn_gate (rad): turn in place before driving while the
       goal direction is off by more than this; near (m): inside this distance the base translates
       holonomically (no turning toward the goal, which is ill-defined close to it); pos_tol 0.03 m and
@@ -381,8 +379,8 @@ def grasp_point(chain: ArmChain, base: Float[Array, "3"], q: Float[Array, "6"]) 
 
 def footprint_hits(pose: Float[Array, "3"], occupied: Bool[Array, "nx ny"], origin: Float[Array, "2"], cell_size,
                    margin: float = 0.03) -> Int[Array, ""]:
-    """Occupied cells under the chassis at base pose (x, y, θ): the bumper box of the robot file
-    (sim/world.py: x −0.385…0.33, y ±0.162 m) grown by `margin`, sampled on a 8 x 4 lattice; cells
+    """Occupied cells under the chassis at base pose (x, y, θ): the bumper box
+    (robot/constants.py: x −0.385…0.33, y ±0.162 m) grown by `margin`, sampled on a 8 x 4 lattice; cells
     outside the grid count as occupied (unknown)."""
     cx, cy = BUMPER_POS[0], BUMPER_POS[1]
     hx, hy = BUMPER_HALF[0] + margin, BUMPER_HALF[1] + margin

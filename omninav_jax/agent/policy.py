@@ -44,6 +44,7 @@ from ..search import confirm, frontier, geodesic, region_belief
 from ..search.query import QueryGraph
 from ..types import DepthFrame, Detections
 from ..interact import recovery
+from ..robot import constants
 from ..interact.robot import ArmChain
 from ..interact.shell import Shell
 from ..xla import sparse_cond
@@ -52,7 +53,7 @@ from .params import AgentConfig, AgentParams
 
 EXPLORE, APPROACH, VERIFY, DONE, MANIP = 0, 1, 2, 3, 4
 MODE_NAMES = ("explore", "approach", "verify", "done", "manip")
-DT = 0.1                               # control period (s): the world's 0.02 s x 5 substeps
+DT = constants.CONTROL_DT              # control period (s)
 STAGES = ("align_reached", "aligned", "grasp_reached", "grasped", "place_reached", "placed")
 PICK_SUBTASK, PLACE_SUBTASK = 0, 1
 

@@ -30,6 +30,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import xla
+from ..robot import constants as robot
 from ..types import Camera
 from ..search import geodesic, query as q
 from ..sim import events, houses
@@ -229,7 +230,7 @@ def _start_far(rng, starts, house, goal, min_dist):
     return starts[ok[0]] if ok else starts[int(np.argmax(d))]
 
 
-HEAD_CAMERA = (0.335, 0.35)   # m: the head camera's forward offset and height in the base frame (go2_x5.xml)
+HEAD_CAMERA = (robot.HEAD_CAMERA_POS[0], robot.HEAD_CAMERA_POS[2])   # m: forward offset and height
 
 
 def _segment_hits_box(p0, p1, lo, hi) -> np.ndarray:

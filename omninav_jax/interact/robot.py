@@ -22,14 +22,13 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
+from ..robot import constants
 from ..xla import f32_dots, matmul
 from . import unrolled as U
 
-MODEL_PATH = Path(__file__).resolve().parents[1] / "sim" / "assets" / "go2_x5.xml"
-ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
-BASE_JOINTS = ("base_x", "base_y", "base_yaw")
-EE_SITE = "ee"
-BASE_BODY = "base"
+MODEL_PATH = constants.MODEL_PATH
+ARM_JOINTS, BASE_JOINTS = constants.ARM_JOINTS, constants.BASE_JOINTS
+EE_SITE, BASE_BODY = constants.EE_SITE, constants.BASE_BODY
 
 
 def load_model(path: str | Path | None = None) -> mujoco.MjModel:

@@ -1,6 +1,6 @@
 """The template model: the robot plus a fixed pool of house geoms, compiled once; per-episode model fields.
 
-`build_template` loads the robot MJCF (`assets/go2_x5.xml`) with `mujoco.MjSpec` and appends:
+`build_template` loads the robot MJCF (`robot/go2_x5.xml`) with `mujoco.MjSpec` and appends:
 - `max_walls` + `max_furniture` static world boxes (group 0, visual only: contype = conaffinity = 0);
 - one mocap body per object slot of `HouseConfig.object_layout`, each with one geom of its slot's kind
   (box / sphere / capsule / ellipsoid; group 0, visual only), so relocation, removal and grasp attachment
@@ -41,19 +41,15 @@ from flax import struct
 from jaxtyping import Array, Float, Int
 from mujoco import mjx
 
+from ..robot import constants as robot
 from .houses import GEOMS, House, HouseConfig
 
-MODEL_PATH = Path(__file__).resolve().parent / "assets" / "go2_x5.xml"
+MODEL_PATH = robot.MODEL_PATH
 FAR = -100.0                     # z of parked geoms / bodies (m)
 _TINY = 1e-3                     # size of unused slots (MuJoCo rejects zero sizes at compile)
-BASE_GEOMS = ("trunk", "head", "fl_thigh", "fl_calf", "fl_foot", "fr_thigh", "fr_calf", "fr_foot",
-              "rl_thigh", "rl_calf", "rl_foot", "rr_thigh", "rr_calf", "rr_foot")
-ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
-# Bumper: x from the rear feet / calves (-0.385) to the head's front face (0.33), y +-0.162 (legs' outer
-# faces), z 0.02-0.38 (DESIGN.md: 0.715 x 0.324 x 0.377 m).
-BUMPER_POS = (-0.0275, 0.0, 0.20)
-BUMPER_HALF = (0.3575, 0.162, 0.18)
-GRIP_MAX = 0.044                 # finger stroke (m), the robot file's range
+BASE_GEOMS, ARM_JOINTS = robot.BASE_GEOMS, robot.ARM_JOINTS
+BUMPER_POS, BUMPER_HALF = robot.BUMPER_POS, robot.BUMPER_HALF     # the base's contact box
+GRIP_MAX = robot.GRIP_MAX        # finger stroke (m)
 PROXY_KINDS = ("box", "sphere", "capsule")     # object proxies; ellipsoids use the box proxy
 RAY_GROUPS = (1, 0, 0, 0, 0, 0)  # rays see group 0 only: floor, house, objects (no robot, no proxies)
 
@@ -72,8 +68,8 @@ class WorldConfig:
     settings (4). max_contact_points caps the contacts passed to the solver (the deepest are kept)."""
 
     house: HouseConfig = HouseConfig()
-    timestep: float = 0.02
-    substeps: int = 5
+    timestep: float = robot.TIMESTEP
+    substeps: int = robot.SUBSTEPS
     solver_iterations: int = 4
     ls_iterations: int = 4
     house_proxies: int = 4
@@ -319,3 +315,10 @@ def object_proxies(tpl: Template, fields: ModelFields, mocap_pos, house: House, 
         size = size.at[tpl.object_proxy[k]].set(s)
         rb = rb.at[tpl.object_proxy[k]].set(rbound(s[None], jnp.array([g]))[0])
     return fields.replace(geom_size=size, geom_rbound=rb), mocap_pos
+
+
+def contact_dist(d: mjx.Data) -> jax.Array:
+    """Signed distances of the contacts MJX found [ncon] (negative: penetration). MJX (3.x to 4.2) has no
+    public accessor for the JAX backend's contacts (`Data.impl` is the backend's name), so this one
+    function reads `Data._impl.contact`; nothing else touches MJX internals."""
+    return d._impl.contact.dist
