@@ -92,11 +92,11 @@ def test_the_manipulation_closed_loop_step():
                                           voxel_size=0.1), manipulation=True)
     ro = Rollout(env=env, config=cfg,
                  ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
-                                    arm_home=env._data0.qpos[jnp.asarray(env.template.qpos_arm)],
+                                    arm_home=env.arm_home,
                                     chain=reachability.chain_for(), shell=reachability.get_shell()),
                  perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=5,
                  num_steps=10)
-    eps, _ = tasks.sample("pickplace", bank, np.asarray(env._starts), 1, 0, levels=(1,), config=hc)
+    eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)
     ep, p, k = _one(eps), methods.get("omninav"), jax.random.PRNGKey(0)
     slot = jax.eval_shape(ro.start, ep, p, k)
     assert loose_dots(jax.make_jaxpr(ro.step)(slot, ep, p)) == []

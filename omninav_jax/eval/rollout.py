@@ -186,7 +186,7 @@ class Rollout:
         """A digest of everything the compiled programs are built from: the static configs and the bytes of
         every array closed over (house bank, world params, context, perception params, caption embeddings).
         Rollouts with equal digests compile the same programs (`eval.run` shares one episode pool)."""
-        trees = (self.env._bank, self.env.params, self.ctx, self.perception, self.captions)
+        trees = (self.env.bank, self.env.params, self.ctx, self.perception, self.captions)
         h = hashlib.sha256(repr((self.config, self.env.config, self.max_steps, self.num_steps, self.trace,
                                  jax.tree.structure(trees))).encode())
         for leaf in jax.tree.leaves(trees):
@@ -204,11 +204,8 @@ class Rollout:
         # Constants the program closes over (the house bank, the MJX model from mjx.put_model, tables) sit
         # on the first device; XLA needs them on every device of the mesh, so replicate them once.
         rep = NamedSharding(mesh, PartitionSpec())
-        for obj in (self.env, self.env.template):
-            for name, val in list(vars(obj).items()):
-                object.__setattr__(obj, name, _replicate(val, rep))
-        this = dataclasses.replace(self, ctx=_replicate(self.ctx, rep), perception=_replicate(self.perception, rep),
-                                   captions=_replicate(self.captions, rep))
+        this = dataclasses.replace(self, env=self.env.placed(rep), ctx=_replicate(self.ctx, rep),
+                                   perception=_replicate(self.perception, rep), captions=_replicate(self.captions, rep))
         return this, sh
 
     def compiled(self, rows: int):

@@ -157,11 +157,11 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
     bank, _ = houses.generate_batch(list(range(h["seed"], h["seed"] + h["count"])), hc)
     env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=tuple(config["world"]["head"]),
                                              rgb=False, starts_per_house=32))
-    eps, infos = tasks.sample(task, bank, np.asarray(env._starts), config["episodes"], config["seed"],
+    eps, infos = tasks.sample(task, bank, np.asarray(env.starts), config["episodes"], config["seed"],
                               config.get("levels") or (1, 2, 3), hc)
     acfg = agent_config(config)
     ctx = policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
-                         arm_home=env._data0.qpos[jnp.asarray(env.template.qpos_arm)])
+                         arm_home=env.arm_home)
     if task == "pickplace":      # the manipulation agent: only this task compiles the skill
         from ..interact import reachability
 

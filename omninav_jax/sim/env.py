@@ -19,6 +19,7 @@ Reward is 0 and done False: tasks and success belong to the evaluation code, whi
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import jax
@@ -121,6 +122,32 @@ class WorldEnv(brax_base.Env):
         self._data0 = mjx.make_data(tpl.model)
         types = [int(world._GEOM_TYPE[k]) for k in houses.GEOMS]
         self._caps = None if config.ray_caps is None else dict(zip(types, config.ray_caps))
+
+    # ---- what callers read (no caller touches an underscore name)
+    @property
+    def bank(self) -> House:
+        """The house bank (batched House [H, ...], jnp leaves)."""
+        return self._bank
+
+    @property
+    def starts(self) -> Float[Array, "h k 2"]:
+        """Start cells per house: xy of free cells of the start's connected free space (`start_cells`)."""
+        return self._starts
+
+    @property
+    def arm_home(self) -> Float[Array, "6"]:
+        """The arm's joint positions at reset (the MJCF's qpos0): its rest pose."""
+        return self._data0.qpos[jnp.asarray(self.template.qpos_arm)]
+
+    def placed(self, sharding) -> "WorldEnv":
+        """A copy of this env whose constant arrays (house bank, starts, cameras, initial data, control
+        ranges, world params and the template's MJX model) are placed with `jax.device_put(..., sharding)`,
+        e.g. replicated over a device mesh for a sharded program; this env is left as it is."""
+        new = copy.copy(self)
+        for name, val in vars(self).items():
+            setattr(new, name, _placed(val, sharding))
+        new.template = dataclasses.replace(self.template, model=_placed(self.template.model, sharding))
+        return new
 
     # ---- brax interface
     @property
@@ -233,7 +260,7 @@ class WorldEnv(brax_base.Env):
         d = d.replace(ctrl=ctrl, mocap_pos=mocap)
         with jax.named_scope("physics"):
             d = jax.lax.fori_loop(0, self.config.world.substeps, lambda _, x: mjx.step(m, x), d)
-        ncon = jnp.sum(d._impl.contact.dist < 0)
+        ncon = jnp.sum(world.contact_dist(d) < 0)
         # mjx.step leaves positions of the state before its integration: refresh them for the gripper.
         d = mjx.kinematics(m, d)
 
@@ -299,3 +326,9 @@ class WorldEnv(brax_base.Env):
             obs.update(wrist_depth=wr.depth, wrist_instance=wr.instance, wrist_camera=wr.pose)
             obs["ray_overflow"] = obs["ray_overflow"] | wr.overflow
         return obs
+
+
+def _placed(tree, sharding):
+    """`tree` with its jax.Array leaves put on `sharding` (other leaves as they are)."""
+    return jax.tree.map(lambda x: jax.device_put(x, sharding) if isinstance(x, jax.Array) else x, tree)
+

@@ -40,7 +40,7 @@ CFG = AgentConfig(memory=MemoryConfig(max_instances=64, max_voxels=8192, max_poi
 STEPS = 400
 RO = Rollout(env=ENV, config=CFG,
              ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
-                                arm_home=ENV._data0.qpos[jnp.asarray(ENV.template.qpos_arm)],
+                                arm_home=ENV.arm_home,
                                 chain=reachability.chain_for(), shell=reachability.get_shell()),
              perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=STEPS,
              num_steps=2 * STEPS, trace=True)
@@ -59,7 +59,7 @@ def level1_episode():
     h = house()
     F = h.furn_mask.shape[0]
     for seed in range(50):
-        eps, infos = tasks.sample("pickplace", BANK, np.asarray(ENV._starts), 1, seed, levels=(1,), config=HC)
+        eps, infos = tasks.sample("pickplace", BANK, np.asarray(ENV.starts), 1, seed, levels=(1,), config=HC)
         o = infos[0].goals[0][0] - F
         if 0.04 <= h.obj_half[o, 2] <= 0.13 and h.furn_hi[h.obj_support[o], 2] <= 0.6:
             return jax.tree.map(lambda x: x[0], eps), infos[0]
@@ -161,7 +161,7 @@ def test_results_table_carries_the_stage_flags():
 
 
 def test_levels_2_and_3_start_out_of_view_and_level_3_moves_the_object_on_its_support():
-    eps, infos = tasks.sample("pickplace", BANK, np.asarray(ENV._starts), 6, 3, levels=(2, 3), config=HC)
+    eps, infos = tasks.sample("pickplace", BANK, np.asarray(ENV.starts), 6, 3, levels=(2, 3), config=HC)
     h = house()
     F = h.furn_mask.shape[0]
     for i, info in enumerate(infos):

@@ -41,7 +41,7 @@ STEPS = 200
 # Stand-in caption embeddings: the loop only needs them to be consistent.
 RO = Rollout(env=ENV, config=CFG,
              ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
-                                arm_home=ENV._data0.qpos[jnp.asarray(ENV.template.qpos_arm)]),
+                                arm_home=ENV.arm_home),
              perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=STEPS,
              num_steps=2 * STEPS, trace=True)
 RUN = RO.compiled(2)

@@ -310,7 +310,7 @@ def test_start_cells_free_and_objects_reachable_on_the_grid():
         free = ~ref.occupancy(h, hc.world_origin, hc.cell_size, shape, hc.robot_radius)
         start = tuple(np.floor((h.start[:2] - np.asarray(hc.world_origin)) / hc.cell_size).astype(int))
         reach = ref.bfs(free, start)
-        cells = np.floor((np.asarray(ENV._starts[i]) - np.asarray(hc.world_origin)) / hc.cell_size).astype(int)
+        cells = np.floor((np.asarray(ENV.starts[i]) - np.asarray(hc.world_origin)) / hc.cell_size).astype(int)
         assert reach[cells[:, 0], cells[:, 1]].all()
         # Every object (a possible target) has a reachable cell within approach_dist of its footprint.
         cx = hc.world_origin[0] + (np.arange(shape[0]) + 0.5) * hc.cell_size

@@ -1,0 +1,36 @@
+"""Moving code moves no result: fixed traced episodes of every task (tests/golden.py) give the per-step
+actions and records stored in tests/golden/episodes.npz, bit for bit on the CPU model that wrote it.
+
+On another CPU model XLA may emit other vector code, so floats there are held to 1e-5 (relative) and
+every integer and boolean (modes, subtasks, goals, candidates, stops, success) still exactly."""
+import numpy as np
+import pytest
+
+import golden
+
+STORED = np.load(golden.PATH, allow_pickle=False)
+SAME_CPU = str(STORED["_cpu"]) == golden.cpu_model()
+NOW = golden.run_all()
+
+
+def test_the_same_arrays_are_recorded():
+    assert set(NOW) == set(STORED.files) - {"_cpu"}
+
+
+def test_the_episodes_exercise_every_task_and_ending():
+    """The fixed set is worth comparing: agents moved, subtasks ended by stops, the manipulation skill ran."""
+    for prog in ("nav", "pick"):
+        steps = STORED[f"{prog}/step/base"]
+        assert np.all(np.abs(steps[:, -1, :2] - steps[:, 0, :2]).sum(-1) > 0.1), prog
+    assert STORED["nav/record/stopped"].any() and STORED["nav/record/ended"][:, 1:].any()
+    assert (STORED["pick/step/manip_phase"] >= 0).any()
+
+
+@pytest.mark.parametrize("name", sorted(set(STORED.files) - {"_cpu"}))
+def test_identical_to_the_stored_episodes(name):
+    want, got = STORED[name], NOW[name]
+    assert got.shape == want.shape and got.dtype == want.dtype, (got.shape, want.shape, got.dtype, want.dtype)
+    if SAME_CPU or not np.issubdtype(want.dtype, np.floating):
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    else:
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=name)
