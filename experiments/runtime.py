@@ -45,7 +45,7 @@ from common import best_of, machine, record, table  # noqa: E402
 
 from omninav_jax import analytic, geometry, memory  # noqa: E402
 from omninav_jax.memory import progress_map as pm, scene_graph as sg  # noqa: E402
-from omninav_jax.memory.scene_graph import PREDICATES  # noqa: E402
+from omninav_jax.types import PREDICATES  # noqa: E402
 from omninav_jax.search import colour, commonsense, confirm, cooccurrence, frontier, query, region_belief  # noqa: E402
 from omninav_jax.search.params import SearchConfig, SearchParams  # noqa: E402
 from omninav_jax.sim import camera as sim_camera, perception  # noqa: E402

@@ -1,4 +1,4 @@
-"""Shared pytrees: a pinhole camera, an SE(3) pose and a posed depth frame.
+"""Shared pytrees: a pinhole camera, an SE(3) pose, a posed depth frame, detections and a local graph.
 
 Conventions used by every factor:
 - World frame: z up, metres. Camera frame: OpenCV (x right, y down, z forward).
@@ -102,6 +102,28 @@ class Detections:
         return cls(mask=jnp.zeros((d, height, width), bool), category=jnp.zeros(d, jnp.int32),
                    embedding=jnp.zeros((d, embed_dim), jnp.float32),
                    attributes=jnp.zeros((d, num_attributes), jnp.float32), valid=jnp.zeros(d, bool))
+
+
+# The scene graph's spatial predicates, in the order of every edge tensor's last axis.
+PREDICATES = ("on", "near", "above", "below")
+
+
+@struct.dataclass
+class LocalGraph:
+    """A candidate's local scene graph as one source of confirmation evidence sees it (the memory's
+    subgraph, or a VLM's reading of the current view): M nodes, node 0 the candidate.
+
+    category [M] int (-1 none), attributes [M, A] (colour, material, shape, size word weights), valid
+    [M], edges [M, M, 4] bool in PREDICATES order, n_obs: N_obs of the candidate (memory source only),
+    available: the source has evidence about this candidate at all, overflow: nodes were cut."""
+
+    category: Int[Array, "m"]
+    attributes: Float[Array, "m a"]
+    valid: Bool[Array, "m"]
+    edges: Bool[Array, "m m 4"]
+    n_obs: Float[Array, ""]
+    available: Bool[Array, ""]
+    overflow: Bool[Array, ""] = struct.field(default_factory=lambda: jnp.bool_(False))
 
 
 def f32_field(x):

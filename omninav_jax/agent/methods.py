@@ -10,12 +10,17 @@ import jax.numpy as jnp
 
 from .params import AgentParams
 
+def _set(part, kw):
+    """`part` with fields `kw` replaced by arrays of the fields' own dtypes (float32 / bool, never weak)."""
+    return part.replace(**{k: jnp.asarray(v, dtype=jnp.asarray(getattr(part, k)).dtype) for k, v in kw.items()})
+
+
 def _search(**kw):
-    return lambda p: p.replace(search=p.search.replace(**{k: jnp.asarray(v) for k, v in kw.items()}))
+    return lambda p: p.replace(search=_set(p.search, kw))
 
 
 def _interact(**kw):
-    return lambda p: p.replace(interact=p.interact.replace(**{k: jnp.asarray(v) for k, v in kw.items()}))
+    return lambda p: p.replace(interact=_set(p.interact, kw))
 
 
 def _omninav_star(p: AgentParams) -> AgentParams:
@@ -25,8 +30,8 @@ def _omninav_star(p: AgentParams) -> AgentParams:
 
 
 # Each method is a change of the base params (OmniNav's, or a config's), so a config's overrides apply to
-# every method and no override can undo what makes a method that method. The search and interaction
-# switches are the factors' own presets (SearchParams / InteractParams classmethods).
+# every method and no override can undo what makes a method that method. This table is the only place a
+# method is defined: the factors keep their switches as plain params fields.
 METHODS = {
     "omninav": lambda p: p,
     # ObjectNav: exploration-progress and DA-RPA ablations, two baselines

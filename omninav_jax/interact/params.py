@@ -91,17 +91,6 @@ class InteractParams:
     okrobot_w_close: Float[Array, ""] = _f32(8.0)
     okrobot_w_obs: Float[Array, ""] = _f32(8.0)
 
-    @classmethod
-    def method(cls, name: str) -> "InteractParams":
-        """The paper's methods as values: omninav, no_base_alignment, no_recovery, okrobot."""
-        p = cls()
-        table = {"omninav": p, "no_base_alignment": p.replace(base_alignment=jnp.bool_(False)),
-                 "no_recovery": p.replace(recovery=jnp.bool_(False)),
-                 "okrobot": p.replace(base_alignment=jnp.bool_(False), recovery=jnp.bool_(False))}
-        if name not in table:
-            raise ValueError(f"unknown method {name!r}; expected one of {sorted(table)}")
-        return table[name]
-
     def check(self) -> "InteractParams":
         """Raise a clear error for values outside their domain (on concrete, unbatched params)."""
         v = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}

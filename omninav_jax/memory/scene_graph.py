@@ -26,10 +26,10 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
+from ..types import PREDICATES
 from ..xla import on_cpu
 from .params import MemoryConfig, MemoryParams
 
-PREDICATES = ("on", "near", "above", "below")
 ON, NEAR, ABOVE, BELOW = range(len(PREDICATES))
 
 # Pairs of valid instances per iteration of the loop that tests them (pairwise_free): 64 measured best on

@@ -32,18 +32,8 @@ from . import colour, taxonomy
 from .region_belief import log_joint
 from .params import SearchParams
 from .query import ATTR_KINDS, QueryGraph
+from ..types import LocalGraph
 from ..xla import matmul
-
-
-@struct.dataclass
-class LocalGraph:
-    category: Int[Array, "m"]
-    attributes: Float[Array, "m a"]
-    valid: Bool[Array, "m"]
-    edges: Bool[Array, "m m 4"]
-    n_obs: Float[Array, ""]          # N_obs of the candidate (memory source; unused for the VLM's)
-    available: Bool[Array, ""]       # the source has evidence about this candidate at all
-    overflow: Bool[Array, ""] = struct.field(default_factory=lambda: jnp.bool_(False))
 
 
 def memory_subgraph(cand: Int[Array, ""], inst_valid, inst_category, inst_attributes, inst_n_obs,

@@ -78,8 +78,8 @@ def decide(traversable: Bool[Array, "gx gy"], frontier: Bool[Array, "gx gy"], ce
       cell_region [gx, gy] int, the region slot of each cell (-1: none); post [R] float, P(ξ_r | U_r)
       (`region_belief.region_posterior`); region_valid [R] bool; robot_cell [2] int (ix, iy);
       cell_size: m per cell (scalar); params: `SearchParams` (λ = 0.5, d_max = 10 m,
-      background_prior = 0.05 for frontiers in no valid region; `SearchParams.nearest_frontier()` etc.
-      are the baselines as values); config: `SearchConfig` (static: `max_passes` = 64 geodesic passes).
+      background_prior = 0.05 for frontiers in no valid region; the baselines are values of it,
+      see agent/methods.py); config: `SearchConfig` (static: `max_passes` = 64 geodesic passes).
     Returns a `FrontierDecision`: cell [2] (ix, iy), score, distance (m), exhausted (no reachable
     frontier: cell (-1, -1), score -inf, distance inf), converged. Pure: jit with `config` static; vmap
     over episodes and params. Inside a jit or vmap, pass NumPy arrays as arguments or convert closed-over

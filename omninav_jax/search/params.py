@@ -101,38 +101,6 @@ class SearchParams:
     use_vlm: Bool[Array, ""] = _bool(True)
     use_ee: Bool[Array, ""] = _bool(True)
 
-    # ----- the methods of experiments 1 and 2, as values (DESIGN.md, Experiments)
-    @classmethod
-    def omninav(cls) -> "SearchParams":
-        return cls()
-
-    @classmethod
-    def without_progress(cls) -> "SearchParams":
-        return cls(use_progress=jnp.bool_(False))
-
-    @classmethod
-    def without_dpa(cls) -> "SearchParams":
-        return cls(use_dpa=jnp.bool_(False))
-
-    @classmethod
-    def semantic_prior_only(cls) -> "SearchParams":
-        """SG-Nav-like: the plain co-occurrence noisy-OR decides (λ = 1, no DA-RPA, no η); distance only
-        breaks ties (see frontier.select)."""
-        return cls(use_progress=jnp.bool_(False), use_dpa=jnp.bool_(False), lam=jnp.float32(1.0))
-
-    @classmethod
-    def nearest_frontier(cls) -> "SearchParams":
-        """CoW-like: λ = 0 and d_max large enough (10 km) that no clipping ties distant frontiers."""
-        return cls(lam=jnp.float32(0.0), d_max=jnp.float32(1e4))
-
-    @classmethod
-    def without_vlm(cls) -> "SearchParams":
-        return cls(use_vlm=jnp.bool_(False))
-
-    @classmethod
-    def without_ee(cls) -> "SearchParams":
-        return cls(use_ee=jnp.bool_(False))
-
     def check(self) -> "SearchParams":
         """Raise a clear error for values outside their domain (concrete params)."""
         v = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}

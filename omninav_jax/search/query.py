@@ -29,7 +29,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Int
 
-from ..memory.scene_graph import PREDICATES
+from ..types import PREDICATES
 from ..text import lexicon, vocabulary
 from . import names
 

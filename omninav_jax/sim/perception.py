@@ -19,7 +19,7 @@ real model would report, so a real detector / captioner / VLM can replace each (
   embedding of "[colour] [material] <category>" in a `CaptionTable` computed on the host once per
   distinct caption (`text.embedding.encode`, all-MiniLM-L6-v2). Size and shape words enter the counts but
   not the embedding table: keeping them would make the table 21x larger (K x 13 x 10 captions now).
-- `VLM`: (key, candidate mask, image, truth, params) -> `search.confirm.LocalGraph` (the search factor's
+- `VLM`: (key, candidate mask, image, truth, params) -> `types.LocalGraph` (the search factor's
   VLM-subgraph schema): node 0 is the instance under most of the candidate mask's pixels, nodes 1.. the
   visible instances related to it in the ground truth (on / near / above / below), largest first; with
   error rates on categories (the confusion table), attributes (as the captioner) and edges (a true edge
@@ -37,10 +37,8 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
-from ..memory.scene_graph import PREDICATES
-from ..search.confirm import LocalGraph
 from ..text import lexicon, vocabulary
-from ..types import Detections
+from ..types import PREDICATES, Detections, LocalGraph
 from .camera import Image
 from .houses import House
 

@@ -1,5 +1,6 @@
 """Methods as values: every method is OmniNav's params with its switches changed, stackable into one batch;
-the switches are the factors' own presets; config overrides reach every method but cannot undo a method."""
+each is defined once (agent/methods.py) by the switches it changes; config overrides reach every method but
+cannot undo a method."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,22 +28,35 @@ def test_every_method_stacks_into_one_batch_with_float32_and_bool_leaves():
         assert v.dtype in (np.float32, np.bool_), (k, v.dtype)
 
 
-@pytest.mark.parametrize("name,preset", [
-    ("without_progress", SearchParams.without_progress), ("without_dpa", SearchParams.without_dpa),
-    ("nearest_frontier", SearchParams.nearest_frontier), ("semantic_prior_only", SearchParams.semantic_prior_only),
-    ("without_vlm", SearchParams.without_vlm), ("without_ee", SearchParams.without_ee)])
-def test_search_methods_are_the_search_presets(name, preset):
-    p = methods.get(name)
-    jax.tree.map(np.testing.assert_array_equal, p.search, preset())
-    assert all(k.startswith(".search") for k in changed(p))
+# What each method changes of OmniNav's params, and to what: nothing else may differ.
+SWITCHES = {
+    "without_progress": {".search.use_progress": False},
+    "without_dpa": {".search.use_dpa": False},
+    "nearest_frontier": {".search.lam": 0.0, ".search.d_max": 1e4},
+    "semantic_prior_only": {".search.use_progress": False, ".search.use_dpa": False, ".search.lam": 1.0},
+    "without_vlm": {".search.use_vlm": False},
+    "without_ee": {".search.use_ee": False},
+    "okrobot_star": {".interact.base_alignment": False, ".interact.recovery": False},
+    "without_base_alignment": {".interact.base_alignment": False},
+    "without_recovery": {".interact.recovery": False},
+}
 
 
-@pytest.mark.parametrize("name,preset", [("okrobot_star", "okrobot"), ("without_base_alignment", "no_base_alignment"),
-                                         ("without_recovery", "no_recovery")])
-def test_interaction_methods_are_the_interaction_presets(name, preset):
+@pytest.mark.parametrize("name", sorted(SWITCHES))
+def test_each_method_changes_only_its_switches(name):
     p = methods.get(name)
-    jax.tree.map(np.testing.assert_array_equal, p.interact, InteractParams.method(preset))
-    assert all(k.startswith(".interact") for k in changed(p))
+    assert changed(p) == set(SWITCHES[name])
+    assert not any(leaf.weak_type for leaf in jax.tree.leaves(p)), "a weak leaf retraces a kernel"
+    got = leaves(p)
+    for k, v in SWITCHES[name].items():
+        np.testing.assert_array_equal(got[k], np.asarray(v, got[k].dtype))
+
+
+def test_the_factors_have_no_method_presets():
+    """One methods table (agent/methods.py): the factors' params carry plain switches only."""
+    for cls in (SearchParams, InteractParams):
+        own = {k for k, v in vars(cls).items() if isinstance(v, classmethod)}
+        assert not own, f"{cls.__name__} defines method presets {sorted(own)}"
 
 
 def test_omninav_star_switches_off_dynamic_memory_and_trusts_it():

@@ -11,7 +11,7 @@ from omninav_jax.agent import policy
 from omninav_jax.agent.params import AgentConfig, AgentParams
 from omninav_jax.eval import tasks
 from omninav_jax.memory.params import MemoryConfig
-from omninav_jax.search.confirm import LocalGraph
+from omninav_jax.types import LocalGraph
 from omninav_jax.types import Detections
 from reference import search_confirm as ref
 

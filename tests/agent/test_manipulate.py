@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.agent import manipulate as M
 from omninav_jax.interact import base_pose as bp, reachability as R, recovery
 from omninav_jax.interact.params import InteractParams
@@ -112,7 +113,7 @@ def _object(state):
 def rollout(method, hook=None, max_steps=400):
     """Run the skill to DONE / FAILED, the target re-perceived each step (its true position). `hook(state,
     ms)` may edit the env state between steps. Returns the final (state, ms) and the events seen."""
-    params = InteractParams.method(method)
+    params = method_params(method).interact
     state, ms = BEGIN(jax.random.PRNGKey(0), jnp.asarray(OBJ), params)
     events, phases = [], []
     key = jax.random.PRNGKey(1)
@@ -136,8 +137,8 @@ def rollout(method, hook=None, max_steps=400):
 def test_constructed_case_endpoints():
     """Host-side numbers of the constructed case: the OmniNav endpoint stands in the lane with the box in
     the arm's reach; OK-Robot's endpoint is the nearest navigable cell at the lane's mouth."""
-    for method in ("omninav", "okrobot"):
-        _, ms = BEGIN(jax.random.PRNGKey(0), jnp.asarray(OBJ), InteractParams.method(method))
+    for method in ("omninav", "okrobot_star"):
+        _, ms = BEGIN(jax.random.PRNGKey(0), jnp.asarray(OBJ), method_params(method).interact)
         pose = np.asarray(ms.endpoint)
         p_base = np.asarray(bp.to_base_frame(jnp.asarray(pose), jnp.asarray(OBJ)))
         d_out = float(R.d_out(SHELL, jnp.asarray(p_base)))
@@ -160,7 +161,7 @@ def test_grasp_from_optimised_pose_succeeds_where_okrobot_fails():
     # the object left the counter with the gripper
     assert _object(state)[2] > OBJ[2] + 0.05
 
-    state, ms, events, _ = rollout("okrobot")
+    state, ms, events, _ = rollout("okrobot_star")
     print("okrobot events", events, "steps", int(ms.steps))
     assert int(ms.phase) == M.FAILED and int(state.obs["held"]) != SLOT
     assert bool(ms.align_reached) and not bool(ms.aligned) and not bool(ms.grasped)
@@ -195,7 +196,7 @@ def test_recovery_retries_after_failed_grasp_and_open_loop_terminates():
     assert float(ms.anomalies) == 1 and float(ms.resolved) == 1
     assert phases.count(M.CLOSE) > 2 * 1 and M.REACH_PRE in phases[phases.index(M.CLOSE):]
 
-    state, ms, events, _ = rollout("no_recovery", _displace_before_first_close(SHIFT))
+    state, ms, events, _ = rollout("without_recovery", _displace_before_first_close(SHIFT))
     print("no_recovery events", events)
     assert events == [(events[0][0], M.MANIP_FAIL, recovery.TERMINATE)]
     assert int(ms.phase) == M.FAILED and int(state.obs["held"]) == -1 and not bool(ms.grasped)
@@ -243,7 +244,7 @@ def _fake(base, q=np.zeros(6), held=-1):
 
 
 def test_phase_transitions_on_fake_observations():
-    params = InteractParams.method("omninav")
+    params = method_params("omninav").interact
     _, ms0 = BEGIN(jax.random.PRNGKey(0), jnp.asarray(OBJ), params)
     at = np.asarray(ms0.endpoint)
     key = jax.random.PRNGKey(3)
@@ -263,7 +264,7 @@ def test_phase_transitions_on_fake_observations():
     ms3, _, ev = SKILL(close, _fake(at, ms.q_goal, SLOT + 1), tgt, key, params)
     assert int(ev) == M.MANIP_FAIL
     # open loop: the same failure terminates
-    nr = InteractParams.method("no_recovery")
+    nr = method_params("without_recovery").interact
     ms4, _, ev = SKILL(close, _fake(at, ms.q_goal, -1), tgt, key, nr)
     assert int(ms4.phase) == M.FAILED and int(ms4.action) == recovery.TERMINATE
     # LIFT end still holding → DONE with OK; the recovery machine advances to PLACE
@@ -312,11 +313,11 @@ def test_phase_transitions_on_fake_observations():
 
 
 def test_bad_target_at_start_fails_with_a_flag():
-    state, ms = BEGIN(jax.random.PRNGKey(0), jnp.array([np.nan, 1.0, 0.5]), InteractParams.method("omninav"))
+    state, ms = BEGIN(jax.random.PRNGKey(0), jnp.array([np.nan, 1.0, 0.5]), method_params("omninav").interact)
     assert int(ms.phase) == M.FAILED and bool(ms.bad_input)
     assert int(ms.action) == recovery.REPLAN_TASK and np.all(np.asarray(ms.endpoint) == 0)
     _, act, ev = SKILL(ms, _obs(state), jnp.array([np.nan, 1.0, 0.5]), jax.random.PRNGKey(0),
-                       InteractParams.method("omninav"))
+                       method_params("omninav").interact)
     assert np.all(np.isfinite(np.asarray(act))) and int(ev) == M.NONE
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from omninav_jax.memory.scene_graph import PREDICATES
+from omninav_jax.agent.methods import get as method_params
+from omninav_jax.types import PREDICATES, LocalGraph
 from omninav_jax.search import colour, confirm, query, taxonomy
 from omninav_jax.search.params import SearchParams
 from omninav_jax.text import lexicon, vocabulary
@@ -127,7 +128,7 @@ def random_graph(rng, available=True):
     valid[0] = rng.random() < 0.95
     edges = (rng.random((M, M, 4)) < 0.25) & valid[:, None, None] & valid[None, :, None]
     edges &= ~np.eye(M, dtype=bool)[..., None]
-    return confirm.LocalGraph(category=jnp.asarray(cat), attributes=jnp.asarray(att), valid=jnp.asarray(valid),
+    return LocalGraph(category=jnp.asarray(cat), attributes=jnp.asarray(att), valid=jnp.asarray(valid),
                               edges=jnp.asarray(edges), n_obs=jnp.float32(rng.integers(0, 20)),
                               available=jnp.bool_(available))
 
@@ -216,7 +217,7 @@ def test_alpha_increasing_in_observations(n1, n2, n0):
     if hi - lo > 1e-2 * n0 and a_hi < 1 - 1e-6:
         assert a_lo < a_hi
     assert float(confirm.alpha(0.0, p)) == 0.0
-    assert float(confirm.alpha(lo, SearchParams.without_vlm())) == 1.0
+    assert float(confirm.alpha(lo, method_params("without_vlm").search)) == 1.0
 
 
 def hand_graph(colour_word=None, material=None, near_table=True, table=True, n_obs=3.0, available=True):
@@ -230,7 +231,7 @@ def hand_graph(colour_word=None, material=None, near_table=True, table=True, n_o
     valid[:2] = True
     edges = np.zeros((M, M, 4), bool)
     edges[0, 1, PREDICATES.index("near")] = edges[1, 0, PREDICATES.index("near")] = near_table
-    return confirm.LocalGraph(category=jnp.asarray(cat), attributes=jnp.asarray(att), valid=jnp.asarray(valid),
+    return LocalGraph(category=jnp.asarray(cat), attributes=jnp.asarray(att), valid=jnp.asarray(valid),
                               edges=jnp.asarray(edges), n_obs=jnp.float32(n_obs), available=jnp.bool_(available))
 
 
@@ -254,7 +255,7 @@ def test_ablations_and_ee_transition():
     good_vlm, bad_mem = hand_graph("white", "plastic"), hand_graph("black", "metal", near_table=False, n_obs=1)
     s, s_mem, s_vlm = CONFIRM(qg, bad_mem, good_vlm, SearchParams())
     assert float(s_mem) < float(s) < float(s_vlm)                                 # few views: VLM weighs more
-    s_only, _, _ = CONFIRM(qg, bad_mem, good_vlm, SearchParams.without_vlm())
+    s_only, _, _ = CONFIRM(qg, bad_mem, good_vlm, method_params("without_vlm").search)
     assert float(s_only) == float(s_mem)
     scores = jnp.array([0.7, 0.3, 0.0, 0.0, 0.0], jnp.float32)          # 5 candidate slots, 2 valid
     valid = jnp.array([True, True, False, False, False])
@@ -262,7 +263,7 @@ def test_ablations_and_ee_transition():
     early, late = DECIDE(scores, valid, jnp.float32(0.0), SearchParams()), DECIDE(scores, valid, jnp.float32(0.9),
                                                                                SearchParams())
     assert not bool(early["exploit"]) and bool(early["explore"]) and bool(late["exploit"])
-    assert not bool(DECIDE(scores, valid, jnp.float32(0.9), SearchParams.without_ee())["exploit"])
+    assert not bool(DECIDE(scores, valid, jnp.float32(0.9), method_params("without_ee").search)["exploit"])
     assert bool(DECIDE(jnp.array([0.9, 0.1, 0, 0, 0], jnp.float32), valid, jnp.float32(0.0), SearchParams())["accept"])
     none = DECIDE(scores, jnp.zeros(5, bool), jnp.float32(1.0), SearchParams())
     assert int(none["best"]) == -1 and not bool(none["accept"]) and not bool(none["exploit"])

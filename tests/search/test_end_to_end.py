@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.memory import progress_map as pm
 from omninav_jax.memory import scene_graph as sg
 from omninav_jax.memory.params import MemoryConfig, MemoryParams
@@ -81,6 +82,6 @@ def test_posterior_redirects_search_to_unexplored_region():
     assert cell_region[cell] == 1                         # the robot is sent to the other region
     # Without exploration progress the likely-but-searched region keeps the robot, and its frontier
     # is the nearer one: the posterior, not distance, made the difference.
-    out2, _, cr2 = DECIDE(s, SearchParams.without_progress())
+    out2, _, cr2 = DECIDE(s, method_params("without_progress").search)
     assert np.asarray(cr2)[tuple(np.asarray(out2.cell))] == 0
     assert float(out2.distance) < float(out.distance)

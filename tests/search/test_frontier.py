@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.search import frontier as fr
 from omninav_jax.search import geodesic as geo
 from omninav_jax.search.params import SearchConfig, SearchParams
@@ -195,7 +196,7 @@ def test_decision_vmaps_over_robots_and_methods():
     rng = np.random.default_rng(11)
     t, front, cell_region, post, region_valid, _ = random_decision_inputs(rng)
     robots = np.array([[1, 1], [20, 15], [-5, 0]], np.int32)            # the last one is off the grid
-    methods = [SearchParams(), SearchParams.nearest_frontier(), SearchParams(lam=jnp.float32(0.9))]
+    methods = [SearchParams(), method_params("nearest_frontier").search, SearchParams(lam=jnp.float32(0.9))]
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *methods)
     out = DECIDE_BATCH(t, front, cell_region, post, region_valid, robots, stacked)
     for i in range(3):
@@ -269,6 +270,6 @@ def test_nearest_frontier_baseline_picks_closest():
     post = np.array([0.9, 0.0, 0.0, 0.0], np.float32)                    # the far frontier is likely
     rv = np.array([True, True, False, False])
     robot = np.array([0, 0], np.int32)
-    near = DECIDE(t, front, cell_region, post, rv, robot, SearchParams.nearest_frontier())
+    near = DECIDE(t, front, cell_region, post, rv, robot, method_params("nearest_frontier").search)
     omni = DECIDE(t, front, cell_region, post, rv, robot, SearchParams(lam=jnp.float32(0.9)))
     assert tuple(np.asarray(near.cell)) == (2, 2) and tuple(np.asarray(omni.cell)) == (20, 18)

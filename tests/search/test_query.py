@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from omninav_jax.memory.scene_graph import PREDICATES
+from omninav_jax.types import PREDICATES
 from omninav_jax.search import query as q
 from omninav_jax.text import lexicon, vocabulary
 

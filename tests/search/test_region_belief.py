@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from hypothesis import given, strategies as st
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.search import region_belief as rb
 from omninav_jax.search.params import SearchParams
 from omninav_jax.text import vocabulary
@@ -62,7 +63,7 @@ def test_noisy_or_bounds_and_dpa_below_plain(seed):
     scene = random_scene(rng)
     valid, cats, belief, region_of, region_valid, target, q = scene
     prior, aux = call(scene, SearchParams(tau_dep=jnp.float32(rng.uniform(0.05, 0.9))))
-    plain, _ = call(scene, SearchParams.without_dpa())
+    plain, _ = call(scene, method_params("without_dpa").search)
     a = np.asarray(aux["evidence"])
     assert np.all((prior >= 0) & (prior <= 1)) and np.all(np.isfinite(prior))
     for r in range(R):
@@ -79,8 +80,8 @@ def test_noisy_or_bounds_and_dpa_below_plain(seed):
 def test_methods_vmap_in_one_program():
     rng = np.random.default_rng(3)
     valid, cats, belief, region_of, region_valid, target, q = random_scene(rng)
-    methods = [SearchParams.omninav(), SearchParams.without_dpa(), SearchParams.without_progress(),
-               SearchParams.semantic_prior_only()]
+    methods = [method_params("omninav").search, method_params("without_dpa").search, method_params("without_progress").search,
+               method_params("semantic_prior_only").search]
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *methods)
     out, _ = PRIOR_METHODS(valid, cats, belief, region_of, region_valid, jnp.int32(target), q, stacked)
     for i, m in enumerate(methods):
@@ -138,7 +139,7 @@ def test_posterior_matches_reference(seed):
     np.testing.assert_allclose(eta, ref.eta(n_e, n_o), atol=1e-6)
     post = np.asarray(POST(prior, eta, SearchParams()))
     np.testing.assert_allclose(post, ref.posterior(prior.astype(np.float64), eta.astype(np.float64)), atol=1e-5)
-    np.testing.assert_array_equal(np.asarray(POST(prior, eta, SearchParams.without_progress())), prior)
+    np.testing.assert_array_equal(np.asarray(POST(prior, eta, method_params("without_progress").search)), prior)
 
 
 @given(st.floats(0.0, 1.0, width=32), st.floats(0.0, 1.0, width=32), st.floats(0.0, 1.0, width=32))

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.search.params import SearchConfig, SearchParams
 
 
@@ -14,15 +15,15 @@ def test_leaves_are_float32_or_bool_arrays():
 
 
 def test_method_presets_share_one_structure():
-    methods = [SearchParams.omninav(), SearchParams.without_progress(), SearchParams.without_dpa(),
-               SearchParams.semantic_prior_only(), SearchParams.nearest_frontier(), SearchParams.without_vlm(),
-               SearchParams.without_ee()]
+    methods = [method_params("omninav").search, method_params("without_progress").search, method_params("without_dpa").search,
+               method_params("semantic_prior_only").search, method_params("nearest_frontier").search, method_params("without_vlm").search,
+               method_params("without_ee").search]
     structs = {jax.tree.structure(m) for m in methods}
     assert len(structs) == 1
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *methods)
     assert stacked.lam.shape == (len(methods),)
-    assert not bool(SearchParams.without_progress().use_progress) and not bool(SearchParams.without_dpa().use_dpa)
-    assert float(SearchParams.nearest_frontier().lam) == 0.0 and float(SearchParams.semantic_prior_only().lam) == 1.0
+    assert not bool(method_params("without_progress").search.use_progress) and not bool(method_params("without_dpa").search.use_dpa)
+    assert float(method_params("nearest_frontier").search.lam) == 0.0 and float(method_params("semantic_prior_only").search.lam) == 1.0
     for m in methods:
         m.check()
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from omninav_jax.search.confirm import LocalGraph
+from omninav_jax.types import LocalGraph
 from omninav_jax.sim import camera, houses, perception as P
 from omninav_jax.text import lexicon, vocabulary
 from omninav_jax.types import Pose
