@@ -24,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, record, table  # noqa: E402
 
+from omninav_jax.agent.io import Instruction, Observation
 from omninav_jax.agent import nav, policy  # noqa: E402
 from omninav_jax.eval import config as cfg_mod  # noqa: E402
 from omninav_jax.eval import run as run_mod  # noqa: E402
@@ -141,7 +142,10 @@ def main(argv=None):
         truth = per.Truth.from_house(ws.house, ws.present)
         img = image_of(es)
         vlm = lambda kk, mask: vlm_model(kk, mask, img, truth, ro.perception)
-        return policy.step(ag, img.frame(), d, vlm, es.obs["base"], ep.query, ep.num_subtasks, False, k, p, cfg, ctx)
+        obs = Observation(frame=img.frame(), detections=d, base=es.obs["base"], arm_qpos=es.obs["arm_qpos"],
+                          holding=es.obs["held"] >= 0)
+        task = Instruction(query=ep.query, num_subtasks=ep.num_subtasks)
+        return policy.step(ag, obs, task, vlm, False, k, p, cfg, ctx)
 
     base = es.obs["base"]
     dist, _, passes = jax.jit(jax.vmap(field))(ag, base, pr)

@@ -89,3 +89,10 @@ def world_to_cell(xy: Float[Array, "... 2"], origin: Float[Array, "2"], cell_siz
 
 def cells_in_bounds(ij: Int[Array, "... 2"], shape: tuple[int, int]) -> Bool[Array, "..."]:
     return (ij[..., 0] >= 0) & (ij[..., 0] < shape[0]) & (ij[..., 1] >= 0) & (ij[..., 1] < shape[1])
+
+
+def box_distance(xy: Float[Array, "... 2"], lo: Float[Array, "... 2"], hi: Float[Array, "... 2"]) -> Float[Array, "..."]:
+    """Distance in the plane from points xy to axis-aligned boxes [lo, hi] (0 inside; broadcasts)."""
+    d = jnp.maximum(jnp.maximum(lo - xy, xy - hi), 0.0)
+    return jnp.sqrt(jnp.sum(d * d, -1))
+

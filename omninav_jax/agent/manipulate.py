@@ -11,7 +11,7 @@ control step (10 Hz) until the phase is DONE or FAILED:
              stands decides), and as REACH_FAIL at once if it stalls farther away.
   REACH_PRE  arm to the pre-grasp / pre-place pose, `pre_dist` back along the approach.
   REACH      arm to the grasp / place point (gripper open for a pick, closed for a place).
-  CLOSE      (pick) close; success iff obs["held"] is the expected slot (or any, slot < 0) → LIFT, else
+  CLOSE      (pick) close; success iff the gripper holds an object (obs["holding"]) → LIFT, else
              MANIP_FAIL.
   LIFT       (pick) lift it `lift_height` straight up; still held → DONE (OK), else MANIP_FAIL (slip).
   OPEN       (place) open → RETRACT.
@@ -164,8 +164,8 @@ class ManipConfig:
 class ManipState:
     """The skill's state (one episode; vmap for a batch).
 
-    phase / t: the phase and the steps spent in it; steps: steps since `start`. kind: PICK / PLACE;
-    slot: the expected object slot (-1 any). endpoint: the base goal (x, y, θ); energy: J at the
+    phase / t: the phase and the steps spent in it; steps: steps since `start`. kind: PICK / PLACE.
+    endpoint: the base goal (x, y, θ); energy: J at the
     OmniNav endpoint (metrics); endpoint_ok: the endpoint search found a pose (OmniNav: reachable by the
     shell; OK-Robot: a navigable cell). q_hold: arm target while driving; q_pre / q_goal / q_lift: the IK
     solutions (pre pose, grasp / place pose, lift / retreat pose); anchor / still: the base pose where the
@@ -181,7 +181,6 @@ class ManipState:
     t: Int[Array, ""]
     steps: Int[Array, ""]
     kind: Int[Array, ""]
-    slot: Int[Array, ""]
     endpoint: Float[Array, "3"]
     energy: Float[Array, ""]
     endpoint_ok: Bool[Array, ""]
@@ -455,9 +454,9 @@ def endpoint(key, target, obstacle_pts, obstacle_mask, occupied, navigable, orig
 
 def start(kind, target_xyz: Float[Array, "3"], obstacle_pts: Float[Array, "p 3"], obstacle_mask: Bool[Array, "p"],
           occupied: Bool[Array, "nx ny"], navigable: Bool[Array, "nx ny"], origin: Float[Array, "2"], cell_size,
-          key, shell: Shell, params: InteractParams, config: ManipConfig = ManipConfig(), slot=-1,
+          key, shell: Shell, params: InteractParams, config: ManipConfig = ManipConfig(),
           rec: recovery.RecoveryState | None = None) -> ManipState:
-    """Begin a pick (kind PICK: target_xyz = the object's centre; slot = its slot or -1 for any) or a
+    """Begin a pick (kind PICK: target_xyz = the object's centre) or a
     place (PLACE: target_xyz = where the held object's centre should be released). Obstacle points
     (world, padded with a mask) feed the OmniNav energy; the grids (occupied, navigable: cells [ix, iy]
     of `cell_size` from `origin`) feed OK-Robot's heuristic. `rec`: the task's recovery state (default
@@ -476,7 +475,7 @@ def start(kind, target_xyz: Float[Array, "3"], obstacle_pts: Float[Array, "p 3"]
     z = jnp.bool_(False)
     return ManipState(
         phase=jnp.where(fail, FAILED, ALIGN).astype(jnp.int32), t=jnp.int32(0), steps=jnp.int32(0),
-        kind=jnp.asarray(kind, jnp.int32), slot=jnp.asarray(slot, jnp.int32), endpoint=pose,
+        kind=jnp.asarray(kind, jnp.int32), endpoint=pose,
         energy=jnp.where(finite, refined.energy, 0.0), endpoint_ok=found,
         anchor=jnp.full(3, jnp.inf), still=jnp.int32(0), q_hold=z6, q_pre=z6, q_goal=z6, q_lift=z6,
         approach=jnp.int32(-1), bias=z6,
@@ -499,13 +498,14 @@ def _pose_and_feasible(key, ms: ManipState, target, shell: Shell, params: Intera
 
 def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: ArmChain, shell: Shell,
          params: InteractParams, config: ManipConfig = ManipConfig()):
-    """One control step. obs: the env's observation ("base", "arm_qpos", "held"); target_xyz: the target
+    """One control step. obs: what the robot senses ("base" [3], "arm_qpos" [6], "holding": the gripper
+    holds an object); target_xyz: the target
     as perceived now (non-finite = lost). Returns (ms, action [10], event): event is the raw event
     detected this step (NONE, OK, MANIP_FAIL, REACH_FAIL, TASK_FAIL); a failure's recovery answer is
     `ms.action`, and the skill ends in DONE (after OK) or FAILED (REPLAN_TASK / TERMINATE)."""
     base = jnp.asarray(obs["base"], jnp.float32)
     q_meas = jnp.asarray(obs["arm_qpos"], jnp.float32)
-    held = jnp.asarray(obs["held"], jnp.int32)
+    holding = jnp.asarray(obs["holding"], bool)
     target = jnp.asarray(target_xyz, jnp.float32)
     finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(base)) & jnp.all(jnp.isfinite(q_meas))
     k_ik, k_pso = jax.random.split(key)
@@ -543,8 +543,8 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     done_arm = moving_arm & (settled | over)
     gp = grasp_point(chain, base, q_meas)
     at_point = jnp.sqrt(jnp.sum((gp - target) ** 2)) <= config.reach_tol
-    got = jnp.where(ms.slot >= 0, held == ms.slot, held >= 0)
-    released = held < 0
+    got = holding
+    released = ~holding
     near_place = jnp.sqrt(jnp.sum((gp[:2] - target[:2]) ** 2)) <= config.place_tol
 
     # --- raw event and the next phase on success paths

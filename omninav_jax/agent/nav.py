@@ -117,12 +117,6 @@ def face(base: Float[Array, "3"], point_xy: Float[Array, "2"], w_max, k_turn):
     return jnp.clip(k_turn * err, -w_max, w_max), jnp.abs(err)
 
 
-def box_distance(xy: Float[Array, "... 2"], lo: Float[Array, "2"], hi: Float[Array, "2"]) -> Float[Array, "..."]:
-    """xy distance from points to an axis-aligned box (0 inside)."""
-    d = jnp.maximum(jnp.maximum(lo - xy, xy - hi), 0.0)
-    return jnp.sqrt(jnp.sum(d * d, -1))
-
-
 def approach_cell(dist: Float[Array, "gx gy"], xs: Float[Array, "gx"], ys: Float[Array, "gy"],
                   lo: Float[Array, "2"], hi: Float[Array, "2"], radius):
     """The reachable cell (finite dist) within `radius` of the box [lo, hi] nearest the robot along the

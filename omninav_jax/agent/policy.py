@@ -42,13 +42,14 @@ from ..memory.instances import Instances
 from ..memory.step import MemoryState
 from ..search import confirm, frontier, geodesic, region_belief
 from ..search.query import QueryGraph
-from ..types import DepthFrame, Detections
+from ..types import Detections
 from ..interact import recovery
 from ..robot import constants
 from ..interact.robot import ArmChain
 from ..interact.shell import Shell
 from ..xla import sparse_cond
 from . import manipulate, nav
+from .io import Command, Instruction, Observation
 from .params import AgentConfig, AgentParams
 
 EXPLORE, APPROACH, VERIFY, DONE, MANIP = 0, 1, 2, 3, 4
@@ -116,7 +117,7 @@ def _idle_skill(config: AgentConfig) -> manipulate.ManipState:
     z, f, z6 = jnp.float32(0.0), jnp.bool_(False), jnp.zeros(6, jnp.float32)
     return manipulate.ManipState(
         phase=jnp.int32(manipulate.DONE), t=jnp.int32(0), steps=jnp.int32(0), kind=jnp.int32(manipulate.PICK),
-        slot=jnp.int32(-1), endpoint=jnp.zeros(3, jnp.float32), energy=z, endpoint_ok=f,
+        endpoint=jnp.zeros(3, jnp.float32), energy=z, endpoint_ok=f,
         anchor=jnp.full(3, jnp.inf, jnp.float32), still=jnp.int32(0), q_hold=z6, q_pre=z6,
         q_goal=z6, q_lift=z6, approach=jnp.int32(-1), bias=z6, ik_ok=f, ik_err=z, action=jnp.int32(recovery.IDLE),
         rec=recovery.RecoveryState.init(), align_reached=f, aligned=f, grasp_reached=f, grasped=f,
@@ -220,12 +221,13 @@ def frontier_mask(pm: progress_map.ProgressMap, trav, dist, blocked, params: Age
 
 
 @jax.named_scope("policy")
-def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Float[Array, "3"], query: QueryGraph,
-         num_subtasks, budget_out, key, params: AgentParams, config: AgentConfig, ctx: Context, arm_obs=None):
-    """One control step. `vlm(key, candidate_mask [h, w]) -> LocalGraph` is the VLM's view of this frame;
-    `query` holds the QueryGraph of every subtask [S]; `budget_out`: the current subtask ran out of steps;
-    `arm_obs` ({"arm_qpos" [6], "held"} of the env's observation): needed by the manipulation agent only.
-    Returns (state, action [10], info)."""
+def step(state: AgentState, obs: Observation, instruction: Instruction, vlm, budget_out, key, params: AgentParams,
+         config: AgentConfig, ctx: Context):
+    """One control step from what the robot senses (`io.Observation`) and is told (`io.Instruction`).
+    `vlm(key, candidate_mask [h, w]) -> LocalGraph` is the VLM's view of this frame; `budget_out`: the
+    current subtask ran out of steps. Returns (state, io.Command, info: what traces and pictures show)."""
+    frame, dets, base = obs.frame, obs.detections, obs.base
+    query, num_subtasks = instruction.query, instruction.num_subtasks
     mc, pn = config.memory, params.nav
     k_mem, k_vlm = jax.random.split(key)
     # Far detection pixels are not fused: beyond fuse_range their points are sparser than the voxels,
@@ -277,7 +279,7 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     cand_uid = jnp.where(cand >= 0, inst.uid[cc], -1)
     mode = jnp.where(keep, state.mode, jnp.where(go, APPROACH, EXPLORE))
     lo, hi = inst.bbox_min[cc, :2], inst.bbox_max[cc, :2]
-    near = (cand >= 0) & (nav.box_distance(base[:2], lo, hi) <= pn.stop_dist)
+    near = (cand >= 0) & (geometry.box_distance(base[:2], lo, hi) <= pn.stop_dist)
     mode = jnp.where((mode == APPROACH) & near, VERIFY, mode)
     mode = jnp.where(state.mode == DONE, DONE, mode)
 
@@ -336,14 +338,14 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
         # from any seen floor (behind walls, unexplored) count as occupied for its footprint check. Unknown
         # cells next to seen floor stay free: the low head camera leaves floor unseen along furniture edges,
         # exactly where a pick's endpoint stands.
-        new, action, info = _step_manipulation(state, mem, base, num_subtasks, budget_out, key, params, config, ctx, arm_obs,
+        new, action, info = _step_manipulation(state, mem, obs, num_subtasks, budget_out, key, params, config, ctx,
                                   occ | ~nav.dilate(trav, SEEN_FLOOR_CELLS), plan, dist, origin, dict(
                                       stop=stop, give_up=give_up, cand=cand, cand_uid=cand_uid, rejected=rejected,
                                       vlm_score=vlm_score, vlm_uid=vlm_uid, blocked=blocked, verify=verify,
                                       turned=turned, backoff=backoff, spin=spin, fcell=fcell, goal_age=goal_age,
                                       anchor=anchor, t_sub=t_sub, mode=mode, vx=vx, wz=wz, goal=goal, wp=wp,
                                       exhausted=exhausted, posterior=rb["posterior"], s_best=dec["s_best"]))
-        return new, action, dict(info, maps=maps)
+        return new, _command(action, info), dict(info, maps=maps)
     ended = active & (stop | give_up | budget_out)
     subtask = state.subtask + ended.astype(jnp.int32)
     finished = subtask >= num_subtasks
@@ -363,7 +365,13 @@ def step(state: AgentState, frame: DepthFrame, dets: Detections, vlm, base: Floa
     info = dict(ended=ended, stopped=ended & stop, gave_up=ended & give_up & ~stop, ended_subtask=state.subtask,
                 mode=mode, goal=goal, waypoint=wp, cand=cand, exhausted=exhausted, posterior=rb["posterior"],
                 s_best=dec["s_best"], maps=maps)
-    return new, action, info
+    return new, _command(action, info), info
+
+
+def _command(action, info) -> Command:
+    """The step's Command from its action and its subtask bookkeeping."""
+    return Command(control=action, end_subtask=info["ended"], stop=info["stopped"],
+                   end_episode=info.get("terminate", jnp.bool_(False)))
 
 
 # ------------------------------------------------------------------------------------ manipulation
@@ -450,7 +458,7 @@ def held_half_height(inst, c) -> Float[Array, ""]:
     right, its footprint is not), and the object stands behind that face (measured: 0.15 m)."""
     n = inst.valid.shape[0]
     p = inst.centroid[c]
-    gap = nav.box_distance(p[:2], inst.bbox_min[:, :2], inst.bbox_max[:, :2])
+    gap = geometry.box_distance(p[:2], inst.bbox_min[:, :2], inst.bbox_max[:, :2])
     under = inst.valid & (jnp.arange(n) != c) & (gap <= SUPPORT_RADIUS) & (inst.bbox_max[:, 2] < p[2])
     top = jnp.max(jnp.where(under, inst.bbox_max[:, 2], -jnp.inf))
     own = 0.5 * (inst.bbox_max[c, 2] - inst.bbox_min[c, 2])
@@ -470,19 +478,18 @@ def _stage_flags(ms: manipulate.ManipState):
 
 
 @jax.named_scope("manipulation")
-def _step_manipulation(state: AgentState, mem: MemoryState, base, num_subtasks, budget_out, key, params: AgentParams,
-                       config: AgentConfig, ctx: Context, arm_obs, occ, plan, dist, origin, nv: dict):
+def _step_manipulation(state: AgentState, mem: MemoryState, sensed: Observation, num_subtasks, budget_out, key,
+                       params: AgentParams, config: AgentConfig, ctx: Context, occ, plan, dist, origin, nv: dict):
     """The subtask bookkeeping of the manipulation agent (module docstring, MANIP), after the navigation
     part of `step` computed `nv` (its would-be outputs). A verified stop on the pick / place subtask
     starts the skill; while the skill runs its action replaces the navigation action and the navigation
     state is frozen."""
-    if arm_obs is None or ctx.chain is None or ctx.shell is None:
-        raise ValueError("AgentConfig.manipulation needs arm_obs (arm_qpos, held) and Context.chain / shell")
+    if ctx.chain is None or ctx.shell is None:
+        raise ValueError("AgentConfig.manipulation needs Context.chain and Context.shell")
     mc = config.manip
     inst = mem.objects.instances
     n = inst.valid.shape[0]
-    held = jnp.asarray(arm_obs["held"], jnp.int32)
-    holding = held >= 0
+    base, holding = sensed.base, sensed.holding
     tr = state.manip
     active = state.mode != DONE
     in_manip = active & (state.mode == MANIP)
@@ -505,7 +512,7 @@ def _step_manipulation(state: AgentState, mem: MemoryState, base, num_subtasks, 
         inst, tgt0, is_pick, cc, occ, navig, origin, key, shell, ip, ms = o
         pts, msk, ow, nw, orig = skill_inputs(inst, tgt0, jnp.where(is_pick, cc, -1), occ, navig, origin, config)
         return manipulate.start(jnp.where(is_pick, manipulate.PICK, manipulate.PLACE), tgt0, pts, msk, ow, nw, orig,
-                                config.memory.cell_size, key, shell, ip, mc, slot=-1, rec=ms.rec)
+                                config.memory.cell_size, key, shell, ip, mc, rec=ms.rec)
 
     ms_started = sparse_cond(begin_ok, _start, lambda o: o[-1],
                              (inst, tgt0, is_pick, cc, occ, navig, origin, k_start, ctx.shell, params.interact, tr.ms))
@@ -516,7 +523,7 @@ def _step_manipulation(state: AgentState, mem: MemoryState, base, num_subtasks, 
     lifted = tr.ms.grasped        # after the grasp the instance moves with the gripper: keep the last target
     pick_now = jnp.where(alive & ~lifted, inst.centroid[c], jnp.where(lifted, tr.target, jnp.nan))
     target_now = jnp.where(tr.ms.kind == manipulate.PICK, pick_now, tr.target)
-    obs = dict(base=base, arm_qpos=arm_obs["arm_qpos"], held=held)
+    obs = dict(base=base, arm_qpos=sensed.arm_qpos, holding=holding)
     ms_run, act_skill, _ = manipulate.step(tr.ms, obs, target_now, k_skill, ctx.chain, ctx.shell, params.interact, mc)
     skill_done = in_manip & (ms_run.phase == manipulate.DONE)
     failed = in_manip & (ms_run.phase == manipulate.FAILED)

@@ -18,19 +18,25 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ..agent import nav, policy
+from ..agent import policy
+from ..agent.io import Observation
 from ..agent.params import AgentConfig, AgentParams
 from ..memory import progress_map
 from ..sim import perception as per
 from ..sim.camera import Image
 from ..sim.env import WorldEnv
 from . import tasks
+from .task_env import TaskEnv
 from .tasks import Episode
 
 
 @struct.dataclass
 class Record:
-    """What one episode leaves, per subtask [S] (padding subtasks stay False / 0)."""
+    """What one episode leaves, per subtask [S] (padding subtasks stay False / 0): the task layer's
+    `TaskRecord` fields (ended, stopped, success, steps, path_length, start_xy, obj_pos) and the agent's
+    own account: overflow (a memory capacity ran out) and, for the manipulation agent, the stage flags of
+    the episode's skills OR-ed (policy.STAGES; `placed` also needs the true outcome) and the recovery
+    counts of the whole task (False / 0 for the navigation agent)."""
 
     ended: jax.Array          # bool [S]
     stopped: jax.Array        # bool [S]: the agent stopped (did not give up or run out of steps)
@@ -40,9 +46,6 @@ class Record:
     start_xy: jax.Array       # float32 [S, 2]: where the subtask started
     obj_pos: jax.Array        # float32 [O, 3]: object positions at the end (d0 of a relocated target)
     overflow: jax.Array       # bool: memory capacity ran out
-    # pick-and-place (the manipulation agent; False / 0 for the navigation tasks): the stage flags of the
-    # episode's skills OR-ed (policy.STAGES; `placed` also needs the true outcome) and the recovery counts
-    # of the whole task
     align_reached: jax.Array = False
     aligned: jax.Array = False
     grasp_reached: jax.Array = False
@@ -55,20 +58,29 @@ class Record:
 
 @struct.dataclass
 class Slot:
-    """One episode in progress: world and agent state, its record so far, its per-step keys, the step."""
+    """One episode in progress: the task env's state (world, task, record), the agent's state and its own
+    account (`agent_record`: overflow and the manipulation fields of Record), the per-step keys."""
 
-    es: object                # brax State of the world
+    es: object                # brax State of the TaskEnv
     ag: policy.AgentState
-    rec: Record
+    agent_record: dict
     keys: jax.Array           # [num_steps, 2]: step t uses keys[t] (common random numbers, however split)
-    t: jax.Array              # int32: steps taken
-    done: jax.Array           # bool: every subtask ended, or num_steps taken
+
+    @property
+    def t(self) -> jax.Array:
+        """int32: steps taken."""
+        return self.es.info["task"].t
+
+    @property
+    def done(self) -> jax.Array:
+        """bool: every subtask ended, or num_steps taken."""
+        return self.es.info["task"].done
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Rollout:
-    """Everything static about a run: the env (with its house bank), agent config, perception models,
-    steps per subtask. `run(episodes, params, keys)` takes rows on the leading axis."""
+    """Everything static about a run: the world env (with its house bank), agent config, perception
+    models, steps per subtask. `run(episodes, params, keys)` takes rows on the leading axis."""
 
     env: WorldEnv
     config: AgentConfig
@@ -79,87 +91,68 @@ class Rollout:
     num_steps: int             # scan length: max_steps x the most subtasks of the batch's task
     trace: bool = False        # also return per-step traces (base, mode, goal, ...) for pictures and debugging
 
+    @functools.cached_property
+    def task_env(self) -> TaskEnv:
+        return TaskEnv(self.env, self.num_steps, manipulation=self.config.manipulation)
+
     def start(self, ep: Episode, params: AgentParams, key) -> Slot:
         """An episode at step 0: the world reset to its start, a fresh agent, an empty record."""
-        env, cfg = self.env, self.config
-        S = ep.goal.shape[0]
         k_reset, k_run = jax.random.split(key)
-        es = env.reset_to(k_reset, ep.house, ep.start, schedule=ep.schedule)
-        base0 = es.obs["base"]
-        ag = policy.init(cfg, base0)
-        z = jnp.zeros(S, bool)
-        rec = Record(ended=z, stopped=z, success=z, steps=jnp.zeros(S, jnp.int32), path_length=jnp.zeros(S),
-                     start_xy=jnp.zeros((S, 2)).at[0].set(base0[:2]), obj_pos=env.object_positions(es.pipeline_state),
-                     overflow=jnp.bool_(False), **_manip_record(ag))
-        return Slot(es=es, ag=ag, rec=rec, keys=jax.random.split(k_run, self.num_steps), t=jnp.int32(0),
-                    done=jnp.bool_(False))
+        es = self.task_env.reset_to(k_reset, ep)
+        ag = policy.init(self.config, es.obs["base"])
+        return Slot(es=es, ag=ag, agent_record=dict(_manip_record(ag), overflow=jnp.bool_(False)),
+                    keys=jax.random.split(k_run, self.num_steps))
 
     def step(self, slot: Slot, ep: Episode, params: AgentParams):
-        """One closed-loop step (perceive -> agent -> world) of an episode: (slot, trace of the step or
-        None). Once every subtask has ended (or the scan length is reached) the slot is `done` and its
+        """One closed-loop step (sense -> agent -> task and world) of an episode: (slot, trace of the step
+        or None). Once every subtask has ended (or the scan length is reached) the slot is `done` and its
         record is frozen, so stepping a finished episode further changes nothing the results read."""
-        env, cfg = self.env, self.config
-        S = ep.goal.shape[0]
+        cfg = self.config
+        es, ag = slot.es, slot.ag
+        k_per, k_ag = jax.random.split(slot.keys[jnp.minimum(slot.t, self.num_steps - 1)])
+        obs, raw, vlm = self.sense(k_per, es)
+        ag, command, info = policy.step(ag, obs, self.task_env.instruction(es), vlm, ag.t_sub >= self.max_steps - 1,
+                                        k_ag, params, cfg, self.ctx)
+        live = ~slot.done
+        es2 = self.task_env.step(es, command)
+        mine = dict(_manip_record(ag), overflow=slot.agent_record["overflow"] | ag.overflow)
+        agent_record = jax.tree.map(lambda new, old: jnp.where(live, new, old), mine, slot.agent_record)
+        out = None
+        if self.trace:
+            wobs = es.obs
+            out = dict(base=obs.base, action=command.control, subtask=es.info["task"].subtask, mode=info["mode"],
+                       goal=info["goal"], waypoint=info["waypoint"], cand=info["cand"], exhausted=info["exhausted"],
+                       s_best=info["s_best"], stopped=info["stopped"], ended=info["ended"],
+                       detections=jnp.sum(obs.detections.valid), instances=jnp.sum(ag.memory.objects.instances.valid),
+                       inst_px=jnp.sum(wobs["instance"] >= 0), manip_phase=info.get("manip_phase", jnp.int32(-1)),
+                       held=wobs["held"], **_trace_goals(ep, wobs, raw),
+                       **_trace_maps(ag, info, params, es2.info["events"]))
+        return Slot(es=es2, ag=ag, agent_record=agent_record, keys=slot.keys), out
+
+    def sense(self, key, es):
+        """The robot's observation of the world state `es` (the agent's only input from the world): the
+        head frame, the simulated perception stack's detections, the base pose, the arm joints and the
+        gripper's hold; with the perception's raw detections (ground truth, for traces) and the VLM as the
+        robot asks it: `vlm(key, candidate_mask [h, w]) -> LocalGraph`."""
+        cfg = self.config
         detector = per.SimDetector(max_detections=cfg.memory.max_new_per_frame)
         captioner = per.SimCaptioner(self.captions)
         vlm_model = per.SimVLM(max_nodes=cfg.search.max_subgraph)
-        es, ag, rec = slot.es, slot.ag, slot.rec
-        k_per, k_ag = jax.random.split(slot.keys[jnp.minimum(slot.t, self.num_steps - 1)])
         obs, ws = es.obs, es.info["world"]
         truth = per.Truth.from_house(ws.house, ws.present)
         image = Image(depth=obs["depth"], geom=obs["instance"], instance=obs["instance"],
                       category=obs["category"], rgb=jnp.zeros(obs["depth"].shape + (3,)), pose=obs["camera"],
-                      camera=env.head_camera)
-        dets, raw = per.perceive(k_per, image, truth, self.perception, detector, captioner)
+                      camera=self.env.head_camera)
+        dets, raw = per.perceive(key, image, truth, self.perception, detector, captioner)
         vlm = lambda kk, mask: vlm_model(kk, mask, image, truth, self.perception)
-        base = obs["base"]
-        s_now = ag.subtask
-        arm_obs = dict(arm_qpos=obs["arm_qpos"], held=obs["held"]) if cfg.manipulation else None
-        ag, action, info = policy.step(ag, image.frame(), dets, vlm, base, ep.query, ep.num_subtasks,
-                                       ag.t_sub >= self.max_steps - 1, k_ag, params, cfg, self.ctx, arm_obs)
-        # Success of the subtask that ended (habitat-lab: stopped within SUCCESS_DIST of a goal).
-        obj = env.object_positions(es.pipeline_state)
-        lo, hi = _footprints(ws.house, obj)
-        s = jnp.clip(info["ended_subtask"], 0, S - 1)
-        d = nav.box_distance(base[:2], lo, hi)
-        hit = jnp.any(ep.goal[s] & (d <= tasks.SUCCESS_DIST) & jnp.concatenate([ws.house.furn_mask, ws.present]))
-        if cfg.manipulation:
-            hit = jnp.where(ep.task == tasks.PICKPLACE, _pickplace_hit(ep, ws, obj, s), hit)
-        live = ~slot.done
-        onehot = (jnp.arange(S) == s) & info["ended"] & live
-        nxt = (jnp.arange(S) == s + 1) & info["ended"] & live
-        active = (s_now < ep.num_subtasks) & live
-        cur = (jnp.arange(S) == s_now) & active
-        rec = rec.replace(ended=rec.ended | onehot, stopped=rec.stopped | (onehot & info["stopped"]),
-                          success=rec.success | (onehot & info["stopped"] & hit),
-                          steps=rec.steps + cur.astype(jnp.int32),
-                          start_xy=jnp.where(nxt[:, None], base[None, :2], rec.start_xy))
-        ws = ws.replace(subtask=ag.subtask)
-        with jax.named_scope("world_step"):
-            es2 = env.step(es.replace(info={**es.info, "world": ws}), action)
-        moved = jnp.linalg.norm(es2.obs["base"][:2] - base[:2])
-        manip = _manip_record(ag)
-        rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0),
-                          overflow=rec.overflow | (ag.overflow & live),
-                          **jax.tree.map(lambda new, old: jnp.where(live, new, old), manip,
-                                         {k: getattr(rec, k) for k in manip}))
-        t = slot.t + 1
-        done = slot.done | (ag.subtask >= ep.num_subtasks) | (t >= self.num_steps)
-        # Object positions when the episode ends (d0 of a relocated target is measured to where it was).
-        rec = rec.replace(obj_pos=jnp.where(live & done, env.object_positions(es2.pipeline_state), rec.obj_pos))
-        out = None
-        if self.trace:
-            out = dict(base=base, action=action, subtask=s_now, mode=info["mode"], goal=info["goal"], waypoint=info["waypoint"],
-                       cand=info["cand"], exhausted=info["exhausted"], s_best=info["s_best"],
-                       stopped=info["stopped"], ended=info["ended"], detections=jnp.sum(dets.valid),
-                       instances=jnp.sum(ag.memory.objects.instances.valid), inst_px=jnp.sum(obs["instance"] >= 0),
-                       manip_phase=info.get("manip_phase", jnp.int32(-1)), held=obs["held"],
-                       **_trace_goals(ep, obs, raw), **_trace_maps(ag, info, params, es2.info["events"]))
-        return Slot(es=es2, ag=ag, rec=rec, keys=slot.keys, t=t, done=done), out
+        robot = Observation(frame=image.frame(), detections=dets, base=obs["base"], arm_qpos=obs["arm_qpos"],
+                            holding=obs["held"] >= 0)
+        return robot, raw, vlm
 
     def finish(self, slot: Slot, ep: Episode) -> Record:
         """The record of a slot (final once `slot.done`)."""
-        rec = slot.rec
+        tr = slot.es.metrics["task"]
+        rec = Record(**{f.name: getattr(tr, f.name) for f in dataclasses.fields(tr)}, **slot.agent_record)
         if self.config.manipulation:
             # `placed` is the ground truth (the object rests on a goal receptacle when the place ended:
             # success of subtask 1); the skill's own flag only sees its gripper near the place point.
@@ -295,29 +288,6 @@ def _manip_record(ag: policy.AgentState) -> dict:
     return dict(out, anomalies=ag.manip.ms.rec.anomalies, resolved=ag.manip.ms.rec.resolved)
 
 
-PLACE_Z_TOL = 0.05   # m: a placed object rests at its support's top + its half height, within this
-
-
-def _pickplace_hit(ep: Episode, ws, obj_pos, s):
-    """Ground truth of a pick-and-place subtask that ends now: subtask 0 (pick): a goal object of
-    subtask 0 is in the gripper; subtask 1 (place): such an object is out of the gripper, present, with
-    its centre over the top of a goal receptacle of subtask 1 (xy inside its footprint) and resting on
-    it (height = top + half height, within PLACE_Z_TOL)."""
-    h = ws.house
-    F = h.furn_mask.shape[0]
-    obj_goal = ep.goal[0, F:]
-    rec_goal = ep.goal[1, :F] & h.furn_mask
-    n_obj = obj_goal.shape[0]
-    held = ws.held
-    picked = (held >= 0) & obj_goal[jnp.clip(held, 0, n_obj - 1)]
-    xy, z = obj_pos[:, None, :2], obj_pos[:, None, 2]
-    over = jnp.all((xy >= h.furn_lo[None, :, :2]) & (xy <= h.furn_hi[None, :, :2]), -1)        # [O, F]
-    rest = jnp.abs(z - h.obj_half[:, None, 2] - h.furn_hi[None, :, 2]) <= PLACE_Z_TOL
-    on = jnp.any(over & rest & rec_goal[None, :], -1)
-    placed = jnp.any(obj_goal & on & ws.present & (jnp.arange(n_obj) != held))
-    return jnp.where(s == 0, picked, placed)
-
-
 def batch_program(fn, sharding: NamedSharding):
     """`fn` (jitted, batch axis sharded by `sharding`) as a function of host arrays of the whole batch.
 
@@ -354,9 +324,3 @@ def _gather(tree):
 
 def _replicate(tree, sharding):
     return jax.tree.map(lambda x: jax.device_put(x, sharding) if isinstance(x, jax.Array) else x, tree)
-
-
-def _footprints(house, obj_pos):
-    lo = jnp.concatenate([house.furn_lo[:, :2], obj_pos[:, :2] - house.obj_half[:, :2]])
-    hi = jnp.concatenate([house.furn_hi[:, :2], obj_pos[:, :2] + house.obj_half[:, :2]])
-    return lo, hi

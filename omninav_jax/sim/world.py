@@ -41,6 +41,7 @@ from flax import struct
 from jaxtyping import Array, Float, Int
 from mujoco import mjx
 
+from .. import geometry
 from ..robot import constants as robot
 from .houses import GEOMS, House, HouseConfig
 
@@ -273,18 +274,12 @@ def episode_fields(tpl: Template, house: House) -> tuple[ModelFields, Float[Arra
 
 # ------------------------------------------------------------------------------------- collision proxies
 
-def box_distance_xy(p: Float[Array, "2"], lo: Float[Array, "n 3"], hi: Float[Array, "n 3"]) -> Float[Array, "n"]:
-    """Distance in the plane from p to each box's footprint (0 inside)."""
-    d = jnp.maximum(jnp.maximum(lo[:, :2] - p, p - hi[:, :2]), 0.0)
-    return jnp.linalg.norm(d, axis=-1)
-
-
 def house_proxies(tpl: Template, fields: ModelFields, house: House, base_xy) -> ModelFields:
     """Mirror the `house_proxies` walls / furniture nearest the base into the proxy geoms."""
     lo = jnp.concatenate([house.wall_lo, house.furn_lo])
     hi = jnp.concatenate([house.wall_hi, house.furn_hi])
     mask = jnp.concatenate([house.wall_mask, house.furn_mask])
-    d = jnp.where(mask, box_distance_xy(base_xy, lo, hi), jnp.inf)
+    d = jnp.where(mask, geometry.box_distance(base_xy, lo[:, :2], hi[:, :2]), jnp.inf)
     _, idx = jax.lax.top_k(-d, tpl.config.house_proxies)
     ok = mask[idx]
     pos = jnp.where(ok[:, None], (lo[idx] + hi[idx]) / 2, jnp.array([0.0, 0.0, FAR]))

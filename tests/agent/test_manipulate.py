@@ -93,8 +93,7 @@ OBS_MASK = np.arange(P) < len(_pts)
 @jax.jit
 def BEGIN(key, target, params):
     state = ENV.reset_to(key, 0, jnp.asarray(START))
-    ms = M.start(M.PICK, target, OBS_PTS, OBS_MASK, OCC, NAV, ORIGIN, HC.cell_size, key, SHELL, params, CFG,
-                 slot=SLOT)
+    ms = M.start(M.PICK, target, OBS_PTS, OBS_MASK, OCC, NAV, ORIGIN, HC.cell_size, key, SHELL, params, CFG)
     return state, ms
 
 
@@ -103,7 +102,7 @@ ENV_STEP = jax.jit(ENV.step)
 
 
 def _obs(state):
-    return {k: state.obs[k] for k in ("base", "arm_qpos", "held")}
+    return {"base": state.obs["base"], "arm_qpos": state.obs["arm_qpos"], "holding": state.obs["held"] >= 0}
 
 
 def _object(state):
@@ -240,7 +239,7 @@ def test_goto_pose_controller():
 
 def _fake(base, q=np.zeros(6), held=-1):
     return {"base": jnp.asarray(base, jnp.float32), "arm_qpos": jnp.asarray(q, jnp.float32),
-            "held": jnp.int32(held)}
+            "holding": jnp.bool_(held >= 0)}
 
 
 def test_phase_transitions_on_fake_observations():
@@ -252,7 +251,7 @@ def test_phase_transitions_on_fake_observations():
     # ALIGN at the endpoint: IK from there succeeds → REACH_PRE with the solved joints
     ms, act, ev = SKILL(ms0, _fake(at), tgt, key, params)
     assert int(ms.phase) == M.REACH_PRE and int(ev) == M.NONE and bool(ms.aligned) and bool(ms.ik_ok)
-    # CLOSE with the expected slot held → LIFT; with nothing held at the end of CLOSE → MANIP_FAIL → retry
+    # CLOSE with an object held → LIFT; with nothing held at the end of CLOSE → MANIP_FAIL → retry
     close = ms.replace(phase=jnp.int32(M.CLOSE), t=jnp.int32(CFG.close_steps - 1))
     ms1, act, ev = SKILL(close, _fake(at, ms.q_goal, SLOT), tgt, key, params)
     assert int(ms1.phase) == M.LIFT and bool(ms1.grasped) and int(ev) == M.NONE
@@ -260,9 +259,6 @@ def test_phase_transitions_on_fake_observations():
     ms2, act, ev = SKILL(close, _fake(at, ms.q_goal, -1), tgt, key, params)
     assert int(ev) == M.MANIP_FAIL and int(ms2.action) == recovery.RETRY_MANIP and int(ms2.phase) == M.ALIGN
     np.testing.assert_allclose(np.asarray(ms2.q_hold), np.asarray(ms.q_lift))
-    # a different object in the gripper is not the target
-    ms3, _, ev = SKILL(close, _fake(at, ms.q_goal, SLOT + 1), tgt, key, params)
-    assert int(ev) == M.MANIP_FAIL
     # open loop: the same failure terminates
     nr = method_params("without_recovery").interact
     ms4, _, ev = SKILL(close, _fake(at, ms.q_goal, -1), tgt, key, nr)

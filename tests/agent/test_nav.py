@@ -9,6 +9,7 @@ import pytest
 from hypothesis import assume, given, settings, strategies as st
 from scipy import ndimage
 
+from omninav_jax import geometry
 from omninav_jax.agent import nav
 from omninav_jax.memory import progress_map
 from omninav_jax.search import geodesic
@@ -97,7 +98,7 @@ def test_approach_cell_is_the_reachable_cell_near_the_box_closest_to_the_robot()
     lo, hi = np.array([1.0, 1.2]), np.array([1.4, 1.6])
     xs = ys = jnp.asarray(centres[:, 0, 0])
     cell, found = nav.approach_cell(jnp.asarray(dist), xs, ys, jnp.asarray(lo), jnp.asarray(hi), 0.3)
-    near = np.asarray(nav.box_distance(jnp.asarray(centres), jnp.asarray(lo), jnp.asarray(hi))) <= 0.3
+    near = np.asarray(geometry.box_distance(jnp.asarray(centres), jnp.asarray(lo), jnp.asarray(hi))) <= 0.3
     d = np.where(near, dist, np.inf)
     assert bool(found) and tuple(np.asarray(cell)) == np.unravel_index(np.argmin(d), d.shape)
     _, found = nav.approach_cell(jnp.asarray(dist), xs, ys, jnp.asarray(lo + 0.9), jnp.asarray(hi + 0.9), 0.1)

@@ -1,0 +1,156 @@
+"""The task layer: a brax `Wrapper` over the `WorldEnv` that owns an episode's task.
+
+`TaskEnv.reset_to(key, episode)` starts the world at the episode's house, start pose and event schedule;
+`TaskEnv.step(state, command)` scores the agent's `Command` against the ground truth, advances the
+subtask, steps the world and keeps the per-episode metrics in `state.metrics["task"]` (a `TaskRecord`)
+and the end of the episode in `state.done`. The world knows nothing of tasks; the agent knows nothing of
+the ground truth; the rollout (`eval.rollout`) only batches, pools and records.
+
+Success (habitat-lab's ObjectNav rule): the subtask ended by the agent's stop with the base within
+SUCCESS_DIST (1 m, xy) of the footprint of one of the subtask's goal instances. Pick-and-place
+(`manipulation`): subtask 0 succeeds when a goal object is in the gripper, subtask 1 when such an
+object rests on a goal receptacle (`pickplace_hit`).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from brax.envs import base as brax_base
+from flax import struct
+from jaxtyping import Array, Bool, Float, Int
+
+from .. import geometry
+from ..agent.io import Command, Instruction
+from ..sim.env import WorldEnv
+from . import tasks
+from .tasks import Episode
+
+PLACE_Z_TOL = 0.05   # m: a placed object rests at its support's top + its half height, within this
+
+
+@struct.dataclass
+class TaskRecord:
+    """What the task layer records of one episode, per subtask [S] (padding subtasks stay False / 0).
+
+    ended, stopped (ended by the agent's stop), success [S] bool; steps [S] int32; path_length [S] (m,
+    base travel in the plane); start_xy [S, 2]: where each subtask started; obj_pos [O, 3]: object
+    positions when the episode ended (a relocated target's d0 is measured to where it was)."""
+
+    ended: Bool[Array, "s"]
+    stopped: Bool[Array, "s"]
+    success: Bool[Array, "s"]
+    steps: Int[Array, "s"]
+    path_length: Float[Array, "s"]
+    start_xy: Float[Array, "s 2"]
+    obj_pos: Float[Array, "o 3"]
+
+
+@struct.dataclass
+class TaskState:
+    """The episode, its current subtask (num_subtasks once all ended), steps taken, and whether it is
+    over (every subtask ended, or `num_steps` taken: the record is then frozen)."""
+
+    episode: Episode
+    subtask: Int[Array, ""]
+    t: Int[Array, ""]
+    done: Bool[Array, ""]
+
+
+class TaskEnv(brax_base.Wrapper):
+    """Episodes of `eval.tasks` over a `WorldEnv`. num_steps: the episode's step limit (max_steps per
+    subtask x the subtasks of the batch's task); manipulation: score pick-and-place subtasks by the
+    objects' state (compiled only for the manipulation agent)."""
+
+    def __init__(self, env: WorldEnv, num_steps: int, manipulation: bool = False):
+        super().__init__(env)
+        self.num_steps = num_steps
+        self.manipulation = manipulation
+
+    def reset(self, rng: jax.Array) -> brax_base.State:
+        raise NotImplementedError("TaskEnv starts given episodes (tasks.sample): use reset_to(key, episode)")
+
+    def reset_to(self, key: jax.Array, ep: Episode) -> brax_base.State:
+        """The episode at step 0: the world at its start, subtask 0 starting where the base stands."""
+        env = self.env
+        state = env.reset_to(key, ep.house, ep.start, schedule=ep.schedule)
+        S = ep.goal.shape[0]
+        z = jnp.zeros(S, bool)
+        rec = TaskRecord(ended=z, stopped=z, success=z, steps=jnp.zeros(S, jnp.int32), path_length=jnp.zeros(S),
+                         start_xy=jnp.zeros((S, 2)).at[0].set(state.obs["base"][:2]),
+                         obj_pos=env.object_positions(state.pipeline_state))
+        ts = TaskState(episode=ep, subtask=jnp.int32(0), t=jnp.int32(0), done=jnp.bool_(False))
+        return state.replace(info={**state.info, "task": ts}, metrics={**state.metrics, "task": rec})
+
+    @staticmethod
+    def instruction(state: brax_base.State) -> Instruction:
+        """What the robot is told: every subtask's query and their number."""
+        ep = state.info["task"].episode
+        return Instruction(query=ep.query, num_subtasks=ep.num_subtasks)
+
+    def step(self, state: brax_base.State, command: Command) -> brax_base.State:
+        """Score the command's subtask ending, advance the subtask, step the world with its control."""
+        env = self.env
+        ts, rec = state.info["task"], state.metrics["task"]
+        ep, ws = ts.episode, state.info["world"]
+        S = ep.goal.shape[0]
+        base = state.obs["base"]
+        s = jnp.clip(ts.subtask, 0, S - 1)
+        hit = self.goal_reached(ep, ws, env.object_positions(state.pipeline_state), base, s)
+        live = ~ts.done
+        ends = command.end_subtask & live
+        onehot = (jnp.arange(S) == s) & ends
+        nxt = (jnp.arange(S) == s + 1) & ends
+        cur = (jnp.arange(S) == ts.subtask) & (ts.subtask < ep.num_subtasks) & live
+        rec = rec.replace(ended=rec.ended | onehot, stopped=rec.stopped | (onehot & command.stop),
+                          success=rec.success | (onehot & command.stop & hit),
+                          steps=rec.steps + cur.astype(jnp.int32),
+                          start_xy=jnp.where(nxt[:, None], base[None, :2], rec.start_xy))
+        subtask = ts.subtask + command.end_subtask.astype(jnp.int32)
+        subtask = jnp.where(command.end_episode, jnp.maximum(subtask, ep.num_subtasks), subtask)
+        with jax.named_scope("world_step"):
+            nstate = env.step(state.replace(info={**state.info, "world": ws.replace(subtask=subtask)}),
+                              command.control)
+        moved = jnp.linalg.norm(nstate.obs["base"][:2] - base[:2])
+        rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0))
+        t = ts.t + 1
+        done = ts.done | (subtask >= ep.num_subtasks) | (t >= self.num_steps)
+        rec = rec.replace(obj_pos=jnp.where(live & done, env.object_positions(nstate.pipeline_state), rec.obj_pos))
+        ts = ts.replace(subtask=subtask, t=t, done=done)
+        return nstate.replace(info={**nstate.info, "task": ts}, metrics={**nstate.metrics, "task": rec},
+                              done=done.astype(jnp.float32))
+
+    def goal_reached(self, ep: Episode, ws, obj_pos, base, s) -> Bool[Array, ""]:
+        """Whether subtask s's goal is reached with the base at `base` (module docstring)."""
+        lo, hi = footprints(ws.house, obj_pos)
+        d = geometry.box_distance(base[:2], lo, hi)
+        hit = jnp.any(ep.goal[s] & (d <= tasks.SUCCESS_DIST) & jnp.concatenate([ws.house.furn_mask, ws.present]))
+        if self.manipulation:
+            hit = jnp.where(ep.task == tasks.PICKPLACE, pickplace_hit(ep, ws, obj_pos, s), hit)
+        return hit
+
+
+def footprints(house, obj_pos):
+    """xy boxes (lo, hi) [F + O, 2] of every instance: furniture as built, objects where they are now."""
+    lo = jnp.concatenate([house.furn_lo[:, :2], obj_pos[:, :2] - house.obj_half[:, :2]])
+    hi = jnp.concatenate([house.furn_hi[:, :2], obj_pos[:, :2] + house.obj_half[:, :2]])
+    return lo, hi
+
+
+def pickplace_hit(ep: Episode, ws, obj_pos, s) -> Bool[Array, ""]:
+    """Ground truth of a pick-and-place subtask that ends now: subtask 0 (pick): a goal object of
+    subtask 0 is in the gripper; subtask 1 (place): such an object is out of the gripper, present, with
+    its centre over the top of a goal receptacle of subtask 1 (xy inside its footprint) and resting on
+    it (height = top + half height, within PLACE_Z_TOL)."""
+    h = ws.house
+    F = h.furn_mask.shape[0]
+    obj_goal = ep.goal[0, F:]
+    rec_goal = ep.goal[1, :F] & h.furn_mask
+    n_obj = obj_goal.shape[0]
+    held = ws.held
+    picked = (held >= 0) & obj_goal[jnp.clip(held, 0, n_obj - 1)]
+    xy, z = obj_pos[:, None, :2], obj_pos[:, None, 2]
+    over = jnp.all((xy >= h.furn_lo[None, :, :2]) & (xy <= h.furn_hi[None, :, :2]), -1)        # [O, F]
+    rest = jnp.abs(z - h.obj_half[:, None, 2] - h.furn_hi[None, :, 2]) <= PLACE_Z_TOL
+    on = jnp.any(over & rest & rec_goal[None, :], -1)
+    placed = jnp.any(obj_goal & on & ws.present & (jnp.arange(n_obj) != held))
+    return jnp.where(s == 0, picked, placed)
