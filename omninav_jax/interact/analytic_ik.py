@@ -29,9 +29,8 @@ from . import unrolled as U
 
 # |x6 × n| below which the wrist counts as singular. Above it the triad's float32 error is ~1e-7 / 1e-3 =
 # 1e-4 rad; below it the fallback is off the pitch plane by < 1e-3 rad (< 0.1 mm at the wrist's 6-8 cm
-# offsets); either way FK checks the result. _Q6_SING: the two members of the singular continuum tried;
-# measured on 4,000 random exactly singular poses of the X5, q6 = ±1.2 leaves a member within the limits
-# for 94% (q6 = 0 alone: 66%; ±0.8: 89%; nine values in [−1.5, 1.5]: 99.4%).
+# offsets); either way FK checks the result. _Q6_SING: the two members of the singular continuum tried,
+# q6 = ±1.2, chosen to leave a member within the joint limits for most singular poses (docs/parameters.md).
 _SINGULAR = 1e-3
 _Q6_SING = 1.2
 

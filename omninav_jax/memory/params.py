@@ -31,8 +31,7 @@ class MemoryConfig:
     embed_dim: int = 384             # MiniLM-L6 sentence embeddings
     num_attributes: int = lexicon.NUM_ATTRIBUTES
     # m. Not 5 cm: at 64 x 48 depth a pixel spans ~7 cm at 3 m, so 5 cm voxels rarely overlap between views
-    # and each view of an object starts an instance (ObjectNav episodes 2 and 9 filled all 64 slots; 16 and 41
-    # instances with 10 cm; results/README.md).
+    # and each view of an object starts an instance (docs/parameters.md).
     voxel_size: float = 0.1
     # The world box covered by the voxel keys and the 2D grid: corner (x, y, z) and extent in metres.
     world_origin: tuple[float, float, float] = (-10.0, -10.0, -0.5)
@@ -43,15 +42,14 @@ class MemoryConfig:
     # budget (progress_map.integrate); a frame needing more takes the every-slot traversal: same map.
     ray_crossings: int = 32
     # How the sorted voxel map takes a frame's new voxels and drops freed ones (instances.py; same results):
-    # "sort" by one argsort of V + H*W keys (fastest measured on CPU), "scatter" by searchsorted merges and
+    # "sort" by one argsort of V + H*W keys (the faster on the CPU), "scatter" by searchsorted merges and
     # cumsum compaction (no sort: for accelerators, where batched sorts dominate), "auto" = "sort" on the
     # CPU backend, "scatter" otherwise (chosen when traced).
     voxel_merge: str = "auto"
     # Pixels a frame's detections may cover, as a fraction of the frame, for fusion over those pixels alone
     # (instances.fuse: every other pixel's voxel is only read and written back unchanged); a frame whose
     # masks cover more is fused over all its pixels. Same map either way (up to float summation order).
-    # Measured on 1,193 ObjectNav frames (10 episodes x 300 steps, 64 x 48, masks within the 3 m fuse
-    # range): median 387 of 3,072 pixels, p90 1,175, p95 1,458; 3.9% of frames over half the frame.
+    # 0.5: few frames' masks cover more than half the frame (docs/parameters.md).
     detection_pixels: float = 0.5
 
     def __post_init__(self):
@@ -89,7 +87,8 @@ class MemoryConfig:
 
 @struct.dataclass
 class MemoryParams:
-    """Every number of the memory factor. Defaults are the paper's where it gives one, else our choice.
+    """Every number of the memory factor. Defaults are the paper's where it gives one, else our choice;
+    why each has its value: docs/parameters.md, MemoryParams.
 
     Persistence filter (Eqs. hmm_trans, obs_model, filter_update, death_rule):
       epsilon      ε, P(valid -> invalid) between two checks. 0.01: an instance survives ~100 checks
@@ -100,15 +99,14 @@ class MemoryParams:
       tau0, kappa  depth tolerance τ_d(d̂) = τ0 + κ d̂² (m, 1/m): 5 cm plus a quadratic term that is
                    ~14 cm at 3 m, the usual growth of a stereo / ToF sensor's error.
       empty_margin δ (m): a point reads EMPTY only if every pixel within δ of it laterally reads a valid
-                   depth beyond d̂ + τ_d, not just the pixel it projects to (persistence.py's docstring:
-                   surface points are voxel centres, and at 64 x 48 the one-pixel test killed objects that
-                   had not moved). 0: the paper's one-pixel test. 5 cm: half a voxel.
+                   depth beyond d̂ + τ_d, not just the pixel it projects to (`persistence`: surface points
+                   are voxel centres, so the one-pixel test reads an edge as free space). 0: the paper's
+                   one-pixel test. 5 cm: half a voxel.
       tau_death    τ_death: remove the instance when b < τ_death.
       min_points   the filter runs only with enough informative (support + empty) points ("sufficient
                    valid projected surface points"): at least min_points, or for an instance that stores
                    fewer than min_points / min_point_fraction points, min_point_fraction of them (at least
-                   1). A 6 cm cup fused into 4 voxels stores 4 points: a fixed 10 could never be met, so
-                   the filter never checked it and a moved cup stayed in memory (results/README.md).
+                   1), so a small object that stores few points is checked at all.
       min_point_fraction  the fraction above, in (0, 1].
       check_period K: structural (non-movable) categories are checked every K frames.
       movable      [num_categories] bool, the category -> schedule-class table.
@@ -118,20 +116,17 @@ class MemoryParams:
                    over its voxels) if that is at least this; otherwise it starts a new instance.
       min_detection_points  detections with fewer valid depth pixels are ignored.
       assoc_same_class  a detection may join only an instance whose category (majority vote) is of the
-                   detection's mobility class (`movable`): a cup's voxels on a table's top are mostly the
-                   table's, and by geometry alone every view of the cup merged into the table (traced in
-                   dynamic episodes, 2026-12-21). OmniMap's backbone (OpenVox, Deng et al. 2025,
-                   arXiv:2502.16528) also weighs semantic similarity in association; the class gate is
-                   its coarse form, and our detector confuses categories only within a class. False:
-                   geometry alone (the paper's sentence taken literally).
+                   detection's mobility class (`movable`), so an object on a support is not merged into
+                   the support's instance: a coarse form of the semantic term of OmniMap's backbone
+                   (OpenVox, Deng et al. 2025, arXiv:2502.16528). False: geometry alone (the paper's
+                   sentence taken literally).
     Scene graph (Section SGSM): tau_region (m), edge tolerances on_tol, near_dist (m).
     Progress map (Section 2D_Exploration_map): central_fov_deg (paper: 50), obstacle band heights (m)
       and r_max, the radius within which a cell is assigned to the nearest region centroid.
       explore_range (m, camera z): a central ray's endpoint becomes EXPLORED only this near (farther
-      rays still make their cells OBSERVED). The paper states no range: default inf, its reading. An
-      EXPLORED cell is negative evidence (Eq. ee_posterior: "searched, target absent"), which only holds
-      where a target would have been detected: the agent drops detections beyond its fuse_range (3 m),
-      so explore_range = fuse_range makes the two agree (the camera sees to 5 m).
+      rays still make their cells OBSERVED). Default inf: the paper states no range. An EXPLORED cell is
+      negative evidence (Eq. ee_posterior), so explore_range = the agent's fuse_range makes it hold only
+      where a target would have been detected.
     """
 
     epsilon: Float[Array, ""] = _f32(0.01)
