@@ -10,8 +10,8 @@ import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
 # On NVIDIA GPUs since Ampere JAX computes a float32 dot product in TF32 unless told otherwise (inputs
-# rounded to a 10-bit mantissa, ~5e-4 relative). Measured on an H100: the base-pose energy of a swarm
-# 2.8e-4 off its float64 NumPy reference (CPU: 1e-7). Every dot product of ours states full float32.
+# rounded to a 10-bit mantissa, ~5e-4 relative), which moves results (docs/implementation.md, docs/store.md).
+# Every dot product of ours states full float32.
 F32 = jax.lax.Precision.HIGHEST
 
 
@@ -45,10 +45,10 @@ def cpu_fusion_barrier(x):
     """`x` materialised on the CPU backend (an optimization barrier), unchanged elsewhere.
 
     XLA's CPU backend fuses an elementwise producer into the index computation of a gather or scatter, or
-    into a later reduction over slots, and such fused loops run unvectorised: measured on 2 cores, the
-    persistence projection before its depth gather 2.6 -> 1.4 ms and the progress map's ray traversal
-    61 -> 47 ms (batch 8) once split there. On accelerators the fusion is cheap and the barrier would only
-    add memory traffic and footprint, so it is left out (decided when traced)."""
+    into a later reduction over slots, and such fused loops run unvectorised (e.g. the persistence
+    projection before its depth gather, the progress map's ray traversal: docs/implementation.md). On
+    accelerators the fusion is cheap and the barrier would only add memory traffic and footprint, so it is
+    left out (decided when traced)."""
     return jax.lax.optimization_barrier(x) if on_cpu() else x
 
 
@@ -142,8 +142,9 @@ def batch_span(lo, hi):
 
 def loop_unroll() -> int:
     """Iterations per trip of a loop with a traced trip count (`while_unrolled`, `fori_unrolled`): 1 on the
-    CPU, 8 on accelerators. There a while loop's host reads its predicate back after every trip (~10 us on
-    a GPU, beside bodies of a few us); eight iterations a trip read it an eighth as often."""
+    CPU, 8 on accelerators. There a while loop's host reads its predicate back after every trip, which
+    costs more than a short body (docs/implementation.md); eight iterations a trip read it an eighth as
+    often."""
     return 1 if on_cpu() else 8
 
 

@@ -128,8 +128,8 @@ def approach_cell(dist: Float[Array, "gx gy"], xs: Float[Array, "gx"], ys: Float
     """The reachable cell (finite dist) within `radius` of the box [lo, hi] nearest the robot along the
     grid; xs, ys: the cells' centre coordinates per row and column (`progress_map.cell_axes`).
     Returns (cell [2], found)."""
-    # box_distance of every centre, from its per-axis parts (the same floats: a [gx, gy, 2] array of
-    # centres cost ~0.7 ms per agent step on the CPU, a trailing axis of 2 being slow there).
+    # box_distance of every centre, from its per-axis parts (the same floats, without a [gx, gy, 2] array
+    # of centres: XLA's CPU backend is slow on a trailing axis of 2; docs/implementation.md).
     dx = jnp.maximum(jnp.maximum(lo[0] - xs, xs - hi[0]), 0.0)
     dy = jnp.maximum(jnp.maximum(lo[1] - ys, ys - hi[1]), 0.0)
     near = jnp.sqrt((dx * dx)[:, None] + (dy * dy)[None, :]) <= radius

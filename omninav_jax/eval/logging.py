@@ -56,10 +56,9 @@ def log_run(config: dict, results, method_names, tables, out_dir) -> Path | None
         run_dir = Path(run.dir).parent  # run.dir is the run's files/ folder
     finally:
         run.finish()
-        # finish() can return before the wandb service has written the run's transaction log (seen with
-        # wandb 0.31 on a process's first run: the .wandb file still held only its header); teardown waits
-        # for the service to exit, so the run folder is complete when we return. Not while the caller has
-        # a run of its own open, which the service still serves.
+        # finish() can return before the wandb service has written the run's transaction log
+        # (docs/implementation.md); teardown waits for the service to exit, so the run folder is complete when
+        # we return. Not while the caller has a run of its own open, which the service still serves.
         if wandb.run is None:
             wandb.teardown()
     return run_dir

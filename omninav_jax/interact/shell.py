@@ -21,7 +21,7 @@ def ellipsoid_distance(p: Float[Array, "... 3"], c: Float[Array, "3"], E: Float[
     """(p − c)ᵀ E (p − c): Eqs. outer_ellipsoid / inner_ellipsoid."""
     v = p - c
     # Written out (not einsum): a [.., 3] x [3, 3] contraction lowers to a tiny dot per point on CPU,
-    # measurably slower (1.6x for the whole PSO energy) than these fused multiply-adds.
+    # slower than these fused multiply-adds (docs/implementation.md).
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     return (E[0, 0] * x * x + E[1, 1] * y * y + E[2, 2] * z * z
             + (E[0, 1] + E[1, 0]) * x * y + (E[0, 2] + E[2, 0]) * x * z + (E[1, 2] + E[2, 1]) * y * z)

@@ -138,11 +138,11 @@ def lookup(voxels: VoxelMap, keys: Int[Array, "m"]):
 
 def id_mass(ids: Int[Array, "m l"], w: Float[Array, "m l"], found: Bool[Array, "m"], n: int) -> Float[Array, "n"]:
     """Σ_v P(γ | v) over voxel rows (ids, weights; rows not found add nothing), per instance γ < n: the
-    numerator of the association likelihood, as a scatter-add of the m·L entries into n bins (a
-    compare-and-sum against every γ did m·L·n work and was a third of a detection's fusion on the CPU)."""
+    numerator of the association likelihood, as a scatter-add of the m·L entries into n bins (m·L work,
+    not the m·L·n of a compare-and-sum against every γ)."""
     w = jnp.where((ids >= 0) & found[:, None], w, 0.0)
     prob = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-12)
-    # Empty entries point past the bins and are dropped (one spare bin for them all was an atomic hot spot).
+    # Empty entries point past the bins and are dropped (a spare bin for them all: an atomic hot spot).
     return jnp.zeros(n, prob.dtype).at[jnp.where(ids >= 0, ids, n).ravel()].add(prob.ravel(), mode="drop")
 
 
@@ -397,7 +397,7 @@ def fuse(omap: ObjectMap, detections: Detections, frame: DepthFrame, t, key, par
                             config, m)
 
     over = jnp.sum(union) > budget
-    # ~4% of rows over half the frame (params.py): one pass of 64 rows takes them on an accelerator
+    # few rows are over budget (docs/parameters.md): one pass of 64 rows takes them on an accelerator
     return xla.sparse_cond(over, full, compact, ops, chunk=None if xla.on_cpu() else 64)
 
 
@@ -420,7 +420,7 @@ def _fuse_pixels(omap: ObjectMap, dets: Detections, pts, fvalid, t, keys, params
     # A detection that cannot be used changes nothing (its masks gate every write), so the loop visits
     # only those that may be, in their order; batched, every row runs to the batch's largest count
     # (`xla.batch_span`: one trip count, the carry updated in place), a row past its own count fusing an
-    # unusable detection, i.e. nothing. Most slots are padding (2.7 of 8 used per ObjectNav frame).
+    # unusable detection, i.e. nothing. Most slots are padding (docs/implementation.md).
     may = (dets.valid & (jnp.sum(dets.mask & fvalid, -1) >= params.min_detection_points)
            & (dets.category >= 0) & (dets.category < config.num_categories))
     order = jnp.argsort(~may, stable=True).astype(jnp.int32)

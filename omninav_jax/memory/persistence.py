@@ -23,10 +23,8 @@ ceil(f δ / d̂) pixels, at most `margin_px`) reads a valid depth beyond d̂ + �
 depth of that window, with invalid pixels and pixels outside the image reading 0. Its pixel reading
 beyond while d_win does not gives no observation. Why: surface points are voxel centres, up to half a
 voxel (5 cm) off the surface, and a 64 x 48 pixel is ~5 cm wide at 2.5 m, so with the one-pixel test the
-points at an object's silhouette edge read the wall behind it. Traced in dynamic episodes (2026-12-22): 23
-of 30 removals were of objects that had not moved, killed by points projected at the image border (the
-object just out of view), on a face seen edge-on, or next to the object's pixels closer than the sensor's
-minimum depth (invalid, so they read as nothing rather than as an obstacle).
+points at an object's silhouette edge read the wall behind it and kill objects that have not moved
+(docs/parameters.md, MemoryParams.empty_margin).
 """
 from __future__ import annotations
 
@@ -79,7 +77,7 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margi
     pix = jnp.where(ok, r * (cam.width * cam.height) + v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
     pix = cpu_fusion_barrier(pix)            # the projection fused into the gather runs unvectorised on CPU
     win = free_window_depth(frame, margin_px)
-    # one gather of (d, d_win) pairs packed as complex64 (two scalar gathers cost ~1.3x on the CPU)
+    # one gather of (d, d_win) pairs packed as complex64 (two scalar gathers are slower on the CPU)
     table = jax.lax.complex(jnp.tile(win[0], margin_px + 1), win.reshape(-1))
     dd = table[pix]
     d, d_win = dd.real, dd.imag

@@ -144,7 +144,7 @@ def segment_cells(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"], num_slot
 
     tx, okx = crossings(0)
     ty, oky = crossings(1)
-    tx, okx, ty, oky = cpu_fusion_barrier((tx, okx, ty, oky))      # see xla.py: 61 -> 47 ms with both
+    tx, okx, ty, oky = cpu_fusion_barrier((tx, okx, ty, oky))      # see xla.cpu_fusion_barrier
     over_x, over_y = okx[..., -1], oky[..., -1]
     # Parameter of the first crossing that has no slot; entries at or after it are dropped.
     t_cut = jnp.minimum(jnp.where(over_x, tx[..., -1], jnp.inf), jnp.where(over_y, ty[..., -1], jnp.inf))
@@ -224,8 +224,7 @@ def _scatter_true(ncell, lin):
     """Flat bool grid [ncell], True at the indices `lin` (any shape; indices >= ncell are dropped, so none
     wraps or clips). Every write to a cell writes the same value, so repeats need no ordering. Written as
     an int32 scatter: XLA's GPU scatter of bytes is a compare-and-swap loop on the enclosing word, slow
-    where many rays repeat a cell (benchmarks/batched_forms.py, H100, 1,024 rows x 101k indices: bool
-    7.98 ms, int32 2.43 ms; the 2-core CPU: 10.5 -> 6.2 ms at 16 rows)."""
+    where many rays repeat a cell (benchmarks/batched_forms.py; docs/implementation.md)."""
     return jnp.zeros(ncell, jnp.int32).at[lin.ravel()].set(1, mode="drop") > 0
 
 
@@ -275,7 +274,8 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
         ends = jnp.stack([st, end], -2)                                                       # [h, w, 2, 2]
         cx, cy, mask = packed_crossing_cells(g0.reshape(-1, 2), g1.reshape(-1, 2), counts.reshape(-1, 2),
                                              budget, slots)
-        # two scatters, not one over a concatenation of their indices: that was ~3x slower on XLA's CPU
+        # two scatters, not one over a concatenation of their indices (slower on XLA's CPU;
+        # docs/implementation.md)
         return _mark(ncell, shape, ends[..., 0], ends[..., 1], valid[..., None]) | _mark(ncell, shape, cx, cy, mask)
 
     seen = sparse_cond(exact, lambda o: every_slot(o[:3]), packed, (g0, g1, valid, counts, end))
@@ -389,10 +389,10 @@ def cell_regions(region_centroid: Float[Array, "r 3"], region_valid: Bool[Array,
     xs, ys = cell_axes(config)
     xs, ys = xs[:, None], ys[None, :]                    # broadcast to [gx, gy] where used
 
-    # Step 2 over the valid regions only, in ascending index order (a loop over all R slots cost ~1 ns per
-    # cell and slot, most of this function; few slots are in use). Batched, the loop runs the batch's
-    # largest count (`batch_span`: one trip count, so the grids are updated in place rather than selected
-    # whole every iteration); past its own count a row meets invalid regions, which change nothing.
+    # Step 2 over the valid regions only, in ascending index order (few of the R slots are in use; a grid
+    # pass per slot would be most of this function: docs/implementation.md). Batched, the loop runs the
+    # batch's largest count (`batch_span`: one trip count, so the grids are updated in place rather than
+    # selected whole every iteration); past its own count a row meets invalid regions, which change nothing.
     order = jnp.argsort(~region_valid, stable=True).astype(jnp.int32)
     _, count = batch_span(jnp.int32(0), jnp.sum(region_valid, dtype=jnp.int32))
 

@@ -32,9 +32,8 @@ from .params import MemoryConfig, MemoryParams
 
 ON, NEAR, ABOVE, BELOW = range(len(PREDICATES))
 
-# Pairs of valid instances per iteration of the loop that tests them (pairwise_free): 64 measured best on
-# the CPU (64 / 128 / 256 / 512: 10.0 / 10.7 / 10.8 / 14.1 ms per batch of 8); on an accelerator each
-# iteration is a device round trip, so it takes bigger steps (512: not measured there).
+# Pairs of valid instances per iteration of the loop that tests them (pairwise_free): 64 on the CPU
+# (docs/implementation.md); on an accelerator each iteration is a device round trip, so it takes bigger steps.
 _PAIR_CHUNK = 64
 _PAIR_CHUNK_ACCELERATOR = 512
 
@@ -221,7 +220,7 @@ def spatial_edges(bbox_min: Float[Array, "inst 3"], bbox_max: Float[Array, "inst
     bmin = jnp.asarray(bbox_min, jnp.float32)
     bmax = jnp.asarray(bbox_max, jnp.float32)
     # One [inst, inst] array per axis (a: rows, b: columns) rather than [inst, inst, 3]: XLA's CPU backend
-    # is slow on a trailing axis of 3 (measured at batch 8 of 64 boxes: 1.7 -> 0.38 ms, the same edges).
+    # is slow on a trailing axis of 3 (docs/implementation.md).
     amin, amax = [bmin[:, None, k] for k in range(3)], [bmax[:, None, k] for k in range(3)]
     omin, omax = [bmin[None, :, k] for k in range(3)], [bmax[None, :, k] for k in range(3)]
     dz = amin[2] - omax[2]                              # a's bottom above b's top

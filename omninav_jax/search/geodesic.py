@@ -12,9 +12,9 @@ left (columns as rows of the transposed grid); every shortest path monotone in o
 that axis' sweep, so a cycle of four follows a path around about four turns. Sweeping stops when the
 three sweeps after the last improvement (by more than 1e-4 cells: float rounding is not progress)
 improved nothing, capped at 4 * `max_passes` sweeps (static); `converged` says whether the cap came
-first. Why sweeps: measured on 256 x 256 on CPU, one sweep costs ~0.15 ms, one pass of segmented
-associative scans along rows, columns and diagonals ~13 ms, and Jacobi relaxation needs one iteration
-per cell of path length.
+first. Why sweeps: a sweep costs a small fraction of a pass of segmented associative scans along rows,
+columns and diagonals, and Jacobi relaxation needs one iteration per cell of path length
+(docs/implementation.md).
 
 Two forms of the row loop, with identical results (the same relaxations in the same order):
   "span"  an in-place `fori_loop` over the rows spanning the traversable cells (`xla.batch_span`): the
@@ -22,13 +22,12 @@ Two forms of the row loop, with identical results (the same relaxations in the s
   "scan"  the same in-place loop over every row, with static bounds (`fori_loop` then lowers to a
           `lax.scan`): a trip count known when compiled. XLA's GPU runtime reads the predicate of a
           loop of unknown trip count back to the host every iteration (here one round trip per grid
-          row); with a known trip count it does not. On the CPU "scan" costs the extra rows only
-          (8 house-like 200 x 200 grids: 19 -> 28 ms).
+          row); with a known trip count it does not. On the CPU "scan" costs the extra rows only.
 A third form, "kernel", runs all sweeps of one grid as one GPU kernel (`geodesic_kernel`; on the CPU
 Pallas' interpreter runs it, for tests), bit for bit equal to "span".
 `loop="auto"` takes "span" on the CPU, "kernel" on GPUs and "scan" on other accelerators (decided when
-traced). Measured on an H200 (BENCHMARKS.md, "Geodesic forms ... gpu"; 1024 house grids of 200 x 200,
-bit-equal): span 241 ms, scan 131 ms, kernel 59 ms a batch.
+traced): "span" is the fastest on the CPU and "kernel" on GPUs (BENCHMARKS.md, "Geodesic forms";
+docs/implementation.md).
 """
 from __future__ import annotations
 
@@ -56,7 +55,7 @@ def _rows(d, c_from, c_diag_lo, c_diag_hi, step: int, lo, hi, unroll: int | None
     row by row), or Python ints: a static trip count; then `unroll` may be given, and `changed` comes
     from one comparison of the sweep's result with `d`, the same answer (only improving writes happen)
     without a reduction kernel per row, i.e. half the launches of a GPU row. On the CPU that comparison
-    (and the copy of `d` it keeps) cost more than the per-row reduction (8 grids: ~11 -> ~23 ms), so
+    (and the copy of `d` it keeps) costs more than the per-row reduction (docs/implementation.md), so
     the span form keeps the latter. Returns (d, changed)."""
     static = isinstance(lo, int) and isinstance(hi, int)
 
@@ -136,9 +135,9 @@ def geodesic_distance(traversable: Bool[Array, "gx gy"], source: Int[Array, "2"]
 
     # (the kernel derives its move costs from `occ` as it goes; the XLA forms read them from arrays)
     m = move_costs(occ)
-    # Column sweeps run as row sweeps of the transposed grid (contiguous rows: strided column access
-    # measured twice as slow). On a square grid the field stays transposed from the end of the up sweep
-    # to the end of the left sweep: two transposes per cycle instead of four.
+    # Column sweeps run as row sweeps of the transposed grid (contiguous rows: strided column access is
+    # slower, docs/implementation.md). On a square grid the field stays transposed from the end of the up
+    # sweep to the end of the left sweep: two transposes per cycle instead of four.
     mt = {k: v.T for k, v in m.items()}
     square = h == w
 

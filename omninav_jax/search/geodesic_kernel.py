@@ -1,7 +1,7 @@
 """The geodesic's sweeps as one GPU kernel per grid (Pallas on Triton): `geodesic` loop form "kernel".
 
-The XLA forms of the sweep (`geodesic._rows`) launch a few kernels per grid row: ~17,000 launches a
-control step at 1,024 batched grids on an H200, most of the step's wall time. Here one program per grid
+The XLA forms of the sweep (`geodesic._rows`) launch a few kernels per grid row, thousands a control
+step, and on a GPU those launches dominate the step (docs/implementation.md). Here one program per grid
 runs the whole computation — every sweep of every pass until converged — with the grid in GPU memory:
 a row (column) is relaxed from its predecessor exactly as in `_rows`, then a block barrier makes it
 visible to the threads relaxing the next one. Each grid stops at its own fixed point (no batch-wide
@@ -13,10 +13,9 @@ but slow, for tests only.
 
 Layout: the grid is embedded in a P+2 square (P the next power of two of its sides, a Triton
 requirement on block shapes) with a border of non-traversable cells, so the three neighbours of row i
-are the slices [0, P), [1, P+1), [2, P+2) of row i-1. Pallas-Triton (seen in jax 0.12.1's lowering) turns
-a scalar select of two constants and a bool -> int conversion into a bool: the start state is computed
-outside and the loop test is kept in int arithmetic. jax 0.12 deprecates the Triton backend (it warns)
-in favour of Mosaic GPU; the device image's jax 0.11.2 has it without the warning.
+are the slices [0, P), [1, P+1), [2, P+2) of row i-1. Pallas-Triton lowers a scalar select of two
+constants and a bool -> int conversion to a bool, so the start state is computed outside and the loop
+test is kept in int arithmetic (docs/implementation.md has the jax versions).
 """
 from __future__ import annotations
 

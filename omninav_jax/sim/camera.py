@@ -157,9 +157,10 @@ def cast_culled(m: mjx.Model, d: mjx.Data, tpl: world.Template, pose: Pose, came
     """`cast` over a culled candidate set: per geom type, the `caps[type]` nearest geoms whose bounding
     sphere meets the view frustum up to max_depth (plus the floor plane), tested with MJX's ray-geom
     formulas (what `mjx.ray` runs per geom): boxes by the equivalent slab test `_ray_boxes`, spheres,
-    capsules and ellipsoids by `_ray_round`, both on one [rays, k] array per axis (2.5-8x faster than
-    MJX's per-(ray, geom) functions on CPU), other types by `mjx._src.ray.ray_geom`. Equal to `cast` /
-    `mujoco.mj_ray` within max_depth whenever no pool overflows (tested). Returns (dist, geom id, overflow)."""
+    capsules and ellipsoids by `_ray_round`, both on one [rays, k] array per axis (faster than MJX's
+    per-(ray, geom) functions on CPU: docs/implementation.md), other types by `mjx._src.ray.ray_geom`.
+    Equal to `cast` / `mujoco.mj_ray` within max_depth whenever no pool overflows (tested). Returns (dist,
+    geom id, overflow)."""
     from mujoco.mjx._src.ray import ray_geom
     rays = geometry.pixel_rays(camera).reshape(-1, 3)
     vec = matmul(rays, pose.rot.T)
