@@ -1,0 +1,99 @@
+"""The agent sees only what a robot has (issue 33): its step is traced from an `io.Observation` (head
+depth frame, the perception stack's detections, base pose, arm joints, whether the gripper holds
+something) and an `io.Instruction`, with a VLM that reads nothing but the candidate mask. No instance or
+category image, no object slot id, no goal mask or relation of the world reaches it. Tracing only (no
+compile): the navigation agent on the tiny runner world, the manipulation agent on a pick-and-place
+episode."""
+import copy
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from omninav_jax import types
+from omninav_jax.agent import io, methods, policy
+from omninav_jax.agent.params import AgentConfig
+from omninav_jax.eval import config as cfg_mod
+from omninav_jax.eval import run as run_mod
+from omninav_jax.eval import tasks
+from omninav_jax.eval.rollout import Rollout
+from omninav_jax.interact import reachability
+from omninav_jax.memory.params import MemoryConfig
+from omninav_jax.search import cooccurrence
+from omninav_jax.sim import env as wenv
+from omninav_jax.sim import houses, perception as per, world
+from omninav_jax.text import lexicon
+from stand_ins import TINY_CONFIG, fake_encode
+
+# Every field the agent's inputs have, down to the shared pytrees: a new field is a decision to review.
+ROBOT_FIELDS = {
+    io.Observation: {"frame", "detections", "base", "arm_qpos", "holding"},
+    types.DepthFrame: {"depth", "valid", "pose", "camera"},
+    types.Detections: {"mask", "category", "embedding", "attributes", "valid"},
+    io.Instruction: {"query", "num_subtasks"},
+}
+
+
+def _names(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+def test_the_agents_inputs_hold_sensor_output_only():
+    for cls, want in ROBOT_FIELDS.items():
+        assert _names(cls) == want, cls.__name__
+
+
+def _one(tree):
+    return jax.tree.map(lambda x: x[0], tree)
+
+
+def _blind_vlm(max_nodes):
+    """A VLM that answers from the candidate mask alone (what a crop shows): no world state closed over."""
+    a = lexicon.NUM_ATTRIBUTES
+
+    def vlm(key, mask):
+        seen = jnp.any(mask)
+        return types.LocalGraph(category=jnp.full(max_nodes, -1, jnp.int32), attributes=jnp.zeros((max_nodes, a)),
+                                valid=jnp.zeros(max_nodes, bool).at[0].set(seen),
+                                edges=jnp.zeros((max_nodes, max_nodes, 4), bool), n_obs=jnp.float32(0.0),
+                                available=seen)
+    return vlm
+
+
+def _trace(ro: Rollout, ep, params, key):
+    """The agent's step traced from abstract robot inputs; returns its Command's shapes."""
+    slot = jax.eval_shape(ro.start, ep, params, key)
+    obs = jax.eval_shape(lambda s, k: ro.sense(k, s.es)[0], slot, key)
+    assert isinstance(obs, io.Observation)
+    task = io.Instruction(query=ep.query, num_subtasks=ep.num_subtasks)
+    vlm = _blind_vlm(ro.config.search.max_subgraph)
+    step = lambda ag, o, k: policy.step(ag, o, task, vlm, jnp.bool_(False), k, params, ro.config, ro.ctx)
+    _, command, _ = jax.eval_shape(step, slot.ag, obs, key)
+    return command
+
+
+def test_the_navigation_agent_steps_from_robot_inputs(tmp_path, monkeypatch):
+    monkeypatch.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
+    cfg = cfg_mod.validate(dict(copy.deepcopy(TINY_CONFIG), out=str(tmp_path / "x")))
+    exp = run_mod.build(cfg)
+    ep, params, keys, _, _ = exp.rows(np.arange(1))
+    command = _trace(exp.rollout, _one(ep), _one(params), keys[0])
+    assert command.control.shape == (10,) and command.end_subtask.dtype == jnp.bool_
+
+
+def test_the_manipulation_agent_steps_from_robot_inputs():
+    hc = houses.HouseConfig(min_rooms=2, max_rooms=2)
+    bank, _ = houses.generate_batch((11,), hc)
+    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=(16, 12), rgb=False,
+                                             starts_per_house=4))
+    cfg = AgentConfig(memory=MemoryConfig(max_instances=16, max_voxels=2048, max_points=64, max_regions=8,
+                                          voxel_size=0.1), manipulation=True)
+    ro = Rollout(env=env, config=cfg,
+                 ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()), arm_home=env.arm_home,
+                                    chain=reachability.chain_for(), shell=reachability.get_shell()),
+                 perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=5,
+                 num_steps=10)
+    eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)
+    command = _trace(ro, _one(eps), methods.get("omninav"), jax.random.PRNGKey(0))
+    assert command.control.shape == (10,) and command.end_episode.dtype == jnp.bool_
