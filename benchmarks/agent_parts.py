@@ -31,6 +31,7 @@ from omninav_jax.eval import run as run_mod  # noqa: E402
 from omninav_jax.memory import instances, persistence, progress_map, scene_graph  # noqa: E402
 from omninav_jax.memory import step as memory_step  # noqa: E402
 from omninav_jax.search import frontier, geodesic  # noqa: E402
+from omninav_jax.search import step as search_step  # noqa: E402
 from omninav_jax.sim import perception as per  # noqa: E402
 from omninav_jax.sim.camera import Image  # noqa: E402
 from omninav_jax.text.embedding import hash_encode  # noqa: E402
@@ -110,7 +111,7 @@ def main(argv=None):
                                   progress_map.occupied(mem.progress, p.memory), p.memory, mc)
 
     def planning(ag, base, p):
-        return policy.planning(ag.memory.progress, base, p, cfg)
+        return search_step.planning(ag.memory.progress, base, p.memory, mc, cfg.search)
 
     def field(ag, base, p):
         _, _, rc, plan = planning(ag, base, p)
@@ -118,21 +119,21 @@ def main(argv=None):
 
     def search(ag, dist, ep, p):
         mem = ag.memory
-        qg = policy._subtask_query(ep.query, ag.subtask)
-        cr, rb = policy.region_beliefs(mem, qg.target, ctx, p, cfg)
-        front = policy.frontier_mask(mem.progress, progress_map.traversable(mem.progress, p.memory), dist,
-                                     ag.blocked, p)
+        qg = search_step.subtask_query(ep.query, ag.subtask)
+        cr, rb = search_step.region_beliefs(mem, qg.target, ctx.cooccurrence, p.memory, p.search, mc, cfg.search)
+        front = search_step.frontier_mask(mem.progress, progress_map.traversable(mem.progress, p.memory), dist,
+                                          ag.search.blocked, p.memory, p.search)
         fs = frontier.scores(front, dist, cr, rb["posterior"], mem.graph.region_valid, p.search)
         return frontier.select(fs, dist)
 
     def confirm_scores(ag, d, k, p, ep, es):
-        qg = policy._subtask_query(ep.query, ag.subtask)
+        qg = search_step.subtask_query(ep.query, ag.subtask)
         ws = es.info["world"]
         truth = per.Truth.from_house(ws.house, ws.present)
         img = image_of(es)
         vlm = lambda kk, mask: vlm_model(kk, mask, img, truth, ro.perception)
         assigned = jnp.arange(d.valid.shape[0]) % mc.max_instances
-        return policy.candidate_scores(ag.memory, qg, ag, assigned, d, vlm, k, p, cfg)[0]
+        return search_step.candidate_scores(ag.memory, qg, ag.search, assigned, d, vlm, k, p.search, cfg.search)[0]
 
     def path(dist, goal):
         return nav.waypoint(dist, goal, cfg.lookahead_cells * mc.cell_size, cfg.max_backtrack)

@@ -1,4 +1,4 @@
-"""Grid navigation for the agent: planning map, path extraction and a path-following controller.
+"""Grid navigation for the agent: path extraction on the geodesic field and a path-following controller.
 
 One geodesic field per step, from the robot (`search.geodesic`), serves both the frontier decision
 (Eq. frontier_score needs d_f from the robot) and the motion: the path to any goal cell is recovered by
@@ -12,38 +12,12 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Float, Int
 
 from .. import xla
-from ..memory import progress_map
 
 # NumPy, not jnp: importing the package must not start a JAX backend (jax.distributed.initialize comes first).
 _NB = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], np.int32)
-
-
-def dilate(mask: Bool[Array, "gx gy"], r: int) -> Bool[Array, "gx gy"]:
-    """Binary dilation by a (2r + 1)² square (separable max filter)."""
-    if r <= 0:
-        return mask
-    m = mask.astype(jnp.int8)
-    win = (2 * r + 1, 1)
-    m = jax.lax.reduce_window(m, jnp.int8(0), jax.lax.max, win, (1, 1), "SAME")
-    m = jax.lax.reduce_window(m, jnp.int8(0), jax.lax.max, win[::-1], (1, 1), "SAME")
-    return m > 0
-
-
-def disk(shape, centre: Int[Array, "2"], r: int) -> Bool[Array, "gx gy"]:
-    ii, jj = jnp.meshgrid(jnp.arange(shape[0]), jnp.arange(shape[1]), indexing="ij")
-    return (ii - centre[0]) ** 2 + (jj - centre[1]) ** 2 <= r * r
-
-
-def planning_map(traversable: Bool[Array, "gx gy"], occupied: Bool[Array, "gx gy"], robot_cell: Int[Array, "2"],
-                 inflate: int) -> Bool[Array, "gx gy"]:
-    """Cells the planner may use: seen traversable and at least `inflate` cells from any obstacle. The
-    robot's own neighbourhood (radius `inflate`) stays usable, so a robot that has come close to an
-    obstacle (or starts on unseen floor) can always move away."""
-    free = traversable & ~dilate(occupied, inflate)
-    return free | (disk(traversable.shape, robot_cell, inflate) & ~occupied)
 
 
 @jax.named_scope("waypoint")
@@ -72,26 +46,6 @@ def waypoint(dist: Float[Array, "gx gy"], goal: Int[Array, "2"], lookahead: floa
     # up to max_steps iterations, the batch's longest walk: unrolled on accelerators (xla.while_unrolled)
     c, _ = xla.while_unrolled(cond, body, (goal, jnp.where(ok, 0, max_steps)), unroll)
     return c, ok
-
-
-def frontier_cells(state: Int[Array, "gx gy"], frontier: Bool[Array, "gx gy"], traversable: Bool[Array, "gx gy"],
-                   unknown_edges) -> Bool[Array, "gx gy"]:
-    """The paper's frontiers (traversable cells on the Explored / Observed boundary,
-    `memory.progress_map.frontier`), plus, when `unknown_edges`, traversable known cells with an Unknown
-    4-neighbour. Why the addition: floor seen head-on through a doorway is Explored up to where the view
-    ends, so the paper's definition alone puts no frontier there and the robot would never leave the first
-    room it maps; the classic known/unknown frontier fills exactly that gap."""
-    unk = jnp.pad(state == progress_map.UNKNOWN, 1, constant_values=True)
-    nb = unk[:-2, 1:-1] | unk[2:, 1:-1] | unk[1:-1, :-2] | unk[1:-1, 2:]
-    return frontier | (unknown_edges & traversable & nb)
-
-
-def box_count(mask: Bool[Array, "gx gy"], r: int) -> Int[Array, "gx gy"]:
-    """Number of True cells in the (2r + 1)² window around every cell (separable box sum)."""
-    m = mask.astype(jnp.int32)
-    win = (2 * r + 1, 1)
-    m = jax.lax.reduce_window(m, 0, jax.lax.add, win, (1, 1), "SAME")
-    return jax.lax.reduce_window(m, 0, jax.lax.add, win[::-1], (1, 1), "SAME")
 
 
 def wrap(a):

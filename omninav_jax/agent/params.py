@@ -23,9 +23,6 @@ from .manipulate import ManipConfig
 class AgentConfig:
     """Static settings (hashable: a jit static argument).
 
-    inflate_cells: obstacles are dilated by this many grid cells for planning. 3 x 0.1 m: the house
-      generator guarantees 1.0 m doorways at 0.35 m clearance, and a dilation of 4 cells (0.4 m) closes
-      them on the grid; the Go2's half width is 0.16 m, its half length 0.36 m.
     lookahead_cells: the path follower aims at the path cell this far (in geodesic cells) from the robot.
     max_backtrack: cap on path-extraction steps from the goal back towards the robot (a grid diameter).
     max_subtasks: sequential targets per episode (the dynamic task has 4).
@@ -40,7 +37,6 @@ class AgentConfig:
     memory: MemoryConfig = MemoryConfig()
     search: SearchConfig = SearchConfig()
     interact: InteractConfig = InteractConfig()
-    inflate_cells: int = 3
     lookahead_cells: int = 5
     max_backtrack: int = 400
     max_subtasks: int = 4
@@ -52,12 +48,10 @@ class AgentConfig:
     def __post_init__(self):
         if not isinstance(self.manipulation, bool):
             raise ValueError(f"AgentConfig.manipulation must be a bool, got {self.manipulation!r}")
-        for f in ("inflate_cells", "lookahead_cells", "max_backtrack", "max_subtasks", "manip_points",
-                  "manip_window"):
+        for f in ("lookahead_cells", "max_backtrack", "max_subtasks", "manip_points", "manip_window"):
             v = getattr(self, f)
-            if not isinstance(v, (int, np.integer)) or v < (0 if f == "inflate_cells" else 1):
-                raise ValueError(f"AgentConfig.{f} must be a {'non-negative' if f == 'inflate_cells' else 'positive'}"
-                                 f" int, got {v!r}")
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"AgentConfig.{f} must be a positive int, got {v!r}")
 
 
 @struct.dataclass
@@ -76,17 +70,9 @@ class NavParams:
       on arrival without verifying that it is still there.
     stuck_steps, stuck_dist: if the base moved less than stuck_dist (m) over stuck_steps control steps while
       driving, the current goal area is blacklisted and the robot backs off for `backoff_steps`.
-    min_frontier_dist: frontier cells nearer than this (m, geodesic) are not chosen: they lie inside the
-      depth camera's 0.5 m minimum range, so standing there cannot explore them.
     fuse_range: detection pixels farther than this (m) are dropped before fusion. At 64 x 48 a pixel
       spans ~10 cm at 3 m: farther points are sparser than the 5 cm voxels, successive views stop
       overlapping and each would start a duplicate instance (mapping systems commonly cap the range).
-    unknown_frontiers: also use known cells next to Unknown space as frontiers (`nav.frontier_cells`; the
-      paper's Explored / Observed frontiers alone never lead through a doorway seen head-on).
-    min_frontier_cells: a frontier cell needs this many frontier cells in its 5 x 5 window (itself
-      included); isolated specks of sensor noise are not worth a trip.
-    commit_steps: a chosen frontier is kept (while it stays a reachable frontier) for up to this many
-      steps before the decision is taken again.
     initial_spin: turn once in place at the start of the episode to map the surroundings.
     give_up_turns: with nothing to explore and no candidate, the robot turns in place (the first turn also
       maps its surroundings at the start) and gives the subtask up after this many full turns.
@@ -104,11 +90,7 @@ class NavParams:
     backoff_steps: Float[Array, ""] = _f32(8.0)
     give_up_turns: Float[Array, ""] = _f32(1.5)
     initial_spin: Bool[Array, ""] = _bool(True)
-    min_frontier_dist: Float[Array, ""] = _f32(0.8)
     fuse_range: Float[Array, ""] = _f32(3.0)
-    unknown_frontiers: Bool[Array, ""] = _bool(True)
-    min_frontier_cells: Float[Array, ""] = _f32(4.0)
-    commit_steps: Float[Array, ""] = _f32(40.0)
 
     def check(self) -> "NavParams":
         v = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}

@@ -30,6 +30,9 @@ class SearchConfig:
                     "span", "scan" or "kernel" (one GPU kernel per grid; `geodesic` module docstring);
                     sweep_unroll: the scan's unroll.
                     Neither changes a result.
+    inflate_cells   obstacles are dilated by this many grid cells for the planning map. 3 x 0.1 m: the
+                    house generator guarantees 1.0 m doorways at 0.35 m clearance, and a dilation of 4
+                    cells (0.4 m) closes them on the grid; the Go2's half width is 0.16 m.
     """
 
     max_passes: int = 64
@@ -37,6 +40,7 @@ class SearchConfig:
     max_subgraph: int = 8
     sweep_loop: str = "auto"
     sweep_unroll: int = 1
+    inflate_cells: int = 3
 
     def __post_init__(self):
         if not isinstance(self.max_passes, int) or self.max_passes <= 0:
@@ -51,6 +55,8 @@ class SearchConfig:
                              f"got {self.sweep_loop!r}")
         if not isinstance(self.sweep_unroll, int) or self.sweep_unroll < 1:
             raise ValueError("SearchConfig.sweep_unroll must be an int >= 1")
+        if not isinstance(self.inflate_cells, int) or self.inflate_cells < 0:
+            raise ValueError(f"SearchConfig.inflate_cells must be a non-negative int, got {self.inflate_cells!r}")
 
 
 @struct.dataclass
@@ -67,6 +73,15 @@ class SearchParams:
       lam              λ = 0.5: target belief and travel weighed equally.
       d_max            d_max = 10 m: about a house's diameter; beyond it distance stops mattering.
       background_prior posterior term of frontiers in no region: 0.05, below any region with evidence.
+    Frontier cells the agent may choose (`search.step.frontier_mask`) and commitment:
+      unknown_frontiers  also known traversable cells next to Unknown space (`grid.frontier_cells`: the
+                       paper's Explored / Observed frontiers alone never lead through a doorway seen head-on).
+      min_frontier_cells a frontier cell needs this many frontier cells in its 5 x 5 window (itself
+                       included): isolated specks of sensor noise are not worth a trip.
+      min_frontier_dist  cells nearer than this (m, geodesic) are not chosen: inside the depth camera's
+                       0.5 m minimum range, standing there cannot explore them.
+      commit_steps     a chosen frontier is kept (while it stays a reachable frontier) for up to this many
+                       steps before the decision is taken again (re-deciding every step dithers).
     Fine-grained confirmation (Section FGTC):
       min_obs          an instance of the target category is a candidate once N_obs >= min_obs detections are
                        fused into it. 1 (the paper: "an observed instance matching the target category is
@@ -90,6 +105,10 @@ class SearchParams:
     lam: Float[Array, ""] = _f32(0.5)
     d_max: Float[Array, ""] = _f32(10.0)
     background_prior: Float[Array, ""] = _f32(0.05)
+    unknown_frontiers: Bool[Array, ""] = _bool(True)
+    min_frontier_cells: Float[Array, ""] = _f32(4.0)
+    min_frontier_dist: Float[Array, ""] = _f32(0.8)
+    commit_steps: Float[Array, ""] = _f32(40.0)
     min_obs: Float[Array, ""] = _f32(1.0)
     n0: Float[Array, ""] = _f32(5.0)
     tau_confirm: Float[Array, ""] = _f32(0.75)

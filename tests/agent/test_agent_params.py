@@ -9,7 +9,7 @@ import pytest
 from omninav_jax.agent import methods
 from omninav_jax.agent.params import AgentConfig, AgentParams, NavParams
 from omninav_jax.interact.params import InteractParams
-from omninav_jax.search.params import SearchParams
+from omninav_jax.search.params import SearchConfig, SearchParams
 
 
 def leaves(p):
@@ -86,5 +86,7 @@ def test_bad_names_and_values_are_clear_errors():
     with pytest.raises(ValueError, match="v_max"):
         NavParams(v_max=jnp.float32(0.0)).check()
     with pytest.raises(ValueError, match="inflate_cells"):
-        AgentConfig(inflate_cells=-1)
+        SearchConfig(inflate_cells=-1)
+    with pytest.raises(ValueError, match="lookahead_cells"):
+        AgentConfig(lookahead_cells=0)
     AgentParams().check()

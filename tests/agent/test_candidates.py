@@ -1,4 +1,4 @@
-"""The candidate set Γ_cand of the confirmation stage (paper Section FGTC, `policy.candidate_scores`): valid
+"""The candidate set Γ_cand of the confirmation stage (paper Section FGTC, `search.step.candidate_scores`): valid
 memory instances of the target category, not rejected for the subtask, with at least `min_obs` fused
 detections (SearchParams.min_obs; 1 is the paper's "an observed instance matching the target category is
 a candidate"), checked against the loop reference (tests/reference/search_confirm.py) on random memories."""
@@ -11,6 +11,7 @@ from omninav_jax.agent import policy
 from omninav_jax.agent.params import AgentConfig, AgentParams
 from omninav_jax.eval import tasks
 from omninav_jax.memory.params import MemoryConfig
+from omninav_jax.search import step as search_step
 from omninav_jax.types import LocalGraph
 from omninav_jax.types import Detections
 from reference import search_confirm as ref
@@ -34,13 +35,13 @@ def _cand_ok(valid, category, n_obs, rejected, min_obs):
     votes = jax.nn.one_hot(category, inst.category_votes.shape[-1])         # cat(γ) = argmax of the votes
     inst = inst.replace(valid=valid, category_votes=votes, n_obs=n_obs, uid=jnp.arange(N, dtype=jnp.int32))
     mem = state.memory.replace(objects=state.memory.objects.replace(instances=inst))
-    state = state.replace(memory=mem, rejected=rejected)
+    ss = state.search.replace(rejected=rejected)
     p = AgentParams()
     p = p.replace(search=p.search.replace(min_obs=min_obs))
     dets = Detections.empty(2, 4, 4, CFG.memory.embed_dim, CFG.memory.num_attributes)
     _, qg = tasks.object_goal_query(TARGET)
-    _, cand_ok, _, _ = policy.candidate_scores(mem, qg, state, jnp.full(2, -1, jnp.int32), dets, _no_vlm,
-                                               jax.random.PRNGKey(0), p, CFG)
+    _, cand_ok, _, _ = search_step.candidate_scores(mem, qg, ss, jnp.full(2, -1, jnp.int32), dets, _no_vlm,
+                                                    jax.random.PRNGKey(0), p.search, CFG.search)
     return cand_ok
 
 

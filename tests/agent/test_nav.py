@@ -11,6 +11,7 @@ from scipy import ndimage
 
 from omninav_jax import geometry
 from omninav_jax.agent import nav
+from omninav_jax.search import grid
 from omninav_jax.memory import progress_map
 from omninav_jax.search import geodesic
 
@@ -21,9 +22,9 @@ def test_dilate_and_box_count_match_scipy():
     for r in (0, 1, 3):
         m = RNG.uniform(size=(23, 17)) < 0.1
         want = ndimage.binary_dilation(m, np.ones((2 * r + 1,) * 2, bool)) if r else m
-        np.testing.assert_array_equal(np.asarray(nav.dilate(jnp.asarray(m), r)), want)
+        np.testing.assert_array_equal(np.asarray(grid.dilate(jnp.asarray(m), r)), want)
         cnt = ndimage.convolve(m.astype(int), np.ones((2 * r + 1,) * 2, int), mode="constant")
-        np.testing.assert_array_equal(np.asarray(nav.box_count(jnp.asarray(m), r)), cnt)
+        np.testing.assert_array_equal(np.asarray(grid.box_count(jnp.asarray(m), r)), cnt)
 
 
 def test_frontier_cells_add_known_cells_next_to_unknown_only_when_asked():
@@ -32,9 +33,9 @@ def test_frontier_cells_add_known_cells_next_to_unknown_only_when_asked():
     trav = np.ones((6, 6), bool)
     trav[:, 4:] = False
     paper = np.zeros((6, 6), bool)
-    got = np.asarray(nav.frontier_cells(jnp.asarray(state), jnp.asarray(paper), jnp.asarray(trav), False))
+    got = np.asarray(grid.frontier_cells(jnp.asarray(state), jnp.asarray(paper), jnp.asarray(trav), False))
     assert not got.any()
-    got = np.asarray(nav.frontier_cells(jnp.asarray(state), jnp.asarray(paper), jnp.asarray(trav), True))
+    got = np.asarray(grid.frontier_cells(jnp.asarray(state), jnp.asarray(paper), jnp.asarray(trav), True))
     want = np.zeros((6, 6), bool)
     want[:, 3] = True                                   # the known column next to Unknown
     want[0, :4] = want[-1, :4] = want[:, 0] = True      # the grid border counts as Unknown

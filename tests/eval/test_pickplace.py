@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from omninav_jax.agent import methods, policy
+from omninav_jax.agent import methods, pick_place, policy
 from omninav_jax.agent import manipulate as M
 from omninav_jax.agent.params import AgentConfig
 from omninav_jax.eval import metrics, tasks
@@ -186,14 +186,14 @@ def test_levels_2_and_3_start_out_of_view_and_level_3_moves_the_object_on_its_su
 def test_place_point_and_skill_inputs_from_memory():
     """Host-side (eager) checks of what the agent hands the skill."""
     lo, hi = jnp.array([0.0, 0.0, 0.0]), jnp.array([1.0, 0.6, 0.5])
-    p = np.asarray(policy.place_point(lo, hi, jnp.array([0.5, -1.0]), 0.05))
-    np.testing.assert_allclose(p, [0.5, policy.PLACE_INSET, 0.5 + 0.05 + policy.PLACE_CLEAR], atol=1e-6)
+    p = np.asarray(pick_place.place_point(lo, hi, jnp.array([0.5, -1.0]), 0.05))
+    np.testing.assert_allclose(p, [0.5, pick_place.PLACE_INSET, 0.5 + 0.05 + pick_place.PLACE_CLEAR], atol=1e-6)
     # a thin slab (only the near face seen): the point goes past it, away from the robot
-    slab = np.asarray(policy.place_point(jnp.array([0.0, 1.0, 0.0]), jnp.array([1.0, 1.02, 0.7]),
+    slab = np.asarray(pick_place.place_point(jnp.array([0.0, 1.0, 0.0]), jnp.array([1.0, 1.02, 0.7]),
                                          jnp.array([0.5, 0.0]), 0.05))
-    np.testing.assert_allclose(slab[:2], [0.5, 1.0 + policy.PLACE_INSET], atol=1e-6)
+    np.testing.assert_allclose(slab[:2], [0.5, 1.0 + pick_place.PLACE_INSET], atol=1e-6)
     # the robot inside the footprint (bad input): toward the centre, finite
-    inside = np.asarray(policy.place_point(lo, hi, jnp.array([0.2, 0.3]), 0.05))
+    inside = np.asarray(pick_place.place_point(lo, hi, jnp.array([0.2, 0.3]), 0.05))
     assert np.all(np.isfinite(inside)) and inside[0] > 0.2
     # memory with two instances: the target's own points are excluded, far points are masked
     from omninav_jax.memory import step as memory_step
@@ -207,7 +207,7 @@ def test_place_point_and_skill_inputs_from_memory():
     g = CFG.memory.grid_shape
     occ = jnp.zeros(g, bool).at[110, 110].set(True)
     origin = jnp.asarray(CFG.memory.world_origin[:2], jnp.float32)
-    sel, msk, ow, nw, o = policy.skill_inputs(mem.objects.instances, jnp.array([1.0, 1.2, 0.5]), 1, occ, ~occ, origin, CFG)
+    sel, msk, ow, nw, o = pick_place.skill_inputs(mem.objects.instances, jnp.array([1.0, 1.2, 0.5]), 1, occ, ~occ, origin, CFG)
     assert sel.shape == (CFG.manip_points, 3) and ow.shape == (CFG.manip_window,) * 2
     got = {tuple(np.round(np.asarray(x, np.float64), 2).tolist()) for x in np.asarray(sel)[np.asarray(msk)]}
     assert got == {(1.0, 1.0, 0.7), (1.1, 1.0, 0.7)}, got
@@ -219,16 +219,16 @@ def test_place_point_and_skill_inputs_from_memory():
                     n_fused=mi.n_fused.at[:2].set(1),
                     bbox_min=mi.bbox_min.at[0].set([0.95, 0.95, 0.57]).at[1].set([0.5, 0.5, 0.0]),
                     bbox_max=mi.bbox_max.at[0].set([1.05, 1.05, 0.63]).at[1].set([1.5, 1.5, 0.52]))
-    assert abs(float(policy.held_half_height(mi, 0)) - 0.08) < 1e-5
-    assert abs(float(policy.held_half_height(mi.replace(valid=mi.valid.at[1].set(False)), 0)) - 0.03) < 1e-5
+    assert abs(float(pick_place.held_half_height(mi, 0)) - 0.08) < 1e-5
+    assert abs(float(pick_place.held_half_height(mi.replace(valid=mi.valid.at[1].set(False)), 0)) - 0.03) < 1e-5
     # a support seen only as a slab along its front face (footprint 0.15 m from the centroid) still counts;
     # one 0.5 m away does not
     slab = mi.replace(bbox_min=mi.bbox_min.at[1].set([0.5, 0.7, 0.0]), bbox_max=mi.bbox_max.at[1].set([1.5, 0.85, 0.52]))
-    assert abs(float(policy.held_half_height(slab, 0)) - 0.08) < 1e-5
+    assert abs(float(pick_place.held_half_height(slab, 0)) - 0.08) < 1e-5
     far = mi.replace(bbox_min=mi.bbox_min.at[1].set([0.5, 0.0, 0.0]), bbox_max=mi.bbox_max.at[1].set([1.5, 0.5, 0.52]))
-    assert abs(float(policy.held_half_height(far, 0)) - 0.03) < 1e-5
+    assert abs(float(pick_place.held_half_height(far, 0)) - 0.03) < 1e-5
     # a non-finite target masks every point
-    _, msk, *_ = policy.skill_inputs(mem.objects.instances, jnp.array([np.nan, 1.0, 0.5]), -1, occ, ~occ, origin, CFG)
+    _, msk, *_ = pick_place.skill_inputs(mem.objects.instances, jnp.array([np.nan, 1.0, 0.5]), -1, occ, ~occ, origin, CFG)
     assert not bool(jnp.any(msk))
 
 
