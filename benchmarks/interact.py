@@ -33,13 +33,14 @@ from omninav_jax.interact.shell import Shell  # noqa: E402
 
 # The shell builder and the robot need MuJoCo; imported where used, so `--batch-only` runs on a machine
 # (the GPU image) that has JAX but not MuJoCo.
-R = robot = None
+R = collision = store = robot = None
 
 
 def _need_mujoco():
-    global R, robot
+    global R, collision, store, robot
     from omninav_jax.interact import reachability as R_, robot as robot_
-    R, robot = R_, robot_
+    from omninav_jax.interact import self_collision as collision_, shell_store as store_
+    R, collision, store, robot = R_, collision_, store_, robot_
 
 
 # --- 1. PSO ---------------------------------------------------------------------------------------
@@ -151,7 +152,7 @@ def bench_pso(shell, params, n_particles=64, iters=60, seeds=10, batch=256):
 def ik_problems(chain, n, seed=0):
     rng = np.random.default_rng(seed)
     q = rng.uniform(np.asarray(chain.lower), np.asarray(chain.upper), (4 * n, 6)).astype(np.float32)
-    clear = np.asarray(jax.jit(jax.vmap(lambda x: R.self_collision_distance(chain, x)))(jnp.asarray(q)))
+    clear = np.asarray(jax.jit(jax.vmap(lambda x: collision.self_collision_distance(chain, x)))(jnp.asarray(q)))
     q = q[clear > 0][:n]
     p, r = jax.vmap(lambda x: robot.ee_pose(chain, x))(jnp.asarray(q))
     return np.asarray(p), np.asarray(r)
@@ -221,7 +222,7 @@ def bench_ik(chain, n=1000, retries=10, our_restarts=80, our_iters=30, chunk=102
     plat = jax.devices()[0].platform
     for method in ("closed_form", "dls"):
         cfg = R.ShellConfig(chunk=chunk, ik_iters=our_iters, symmetric_gripper=False, ik_method=method)
-        run_ik = R._compiled(chain, cfg)[0]
+        run_ik = R.chunk_programs(chain, cfg)[0]
         ours(run_ik, our_restarts)
         t0 = time.perf_counter()
         sol, _, rounds = ours(run_ik, our_restarts)
@@ -263,10 +264,10 @@ def bench_shell():  # noqa: D401
     cfg = R.ShellConfig()
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        _, info, path = R.build_shell(cfg, Path(d) / "a")
+        _, info, path = store.build_shell(cfg, Path(d) / "a")
         cold = time.perf_counter() - t0
         t0 = time.perf_counter()
-        shell, info, path = R.build_shell(cfg, Path(d) / "b")
+        shell, info, path = store.build_shell(cfg, Path(d) / "b")
         warm = time.perf_counter() - t0
     txt = (f"Reachability shell build, N_IK = {cfg.n_ik}, {len(cfg.grid())} grid positions ({cfg.grid_step} m), "
            f"{info['problems']:,} IK hypotheses, "
@@ -324,7 +325,7 @@ def main(argv=None):
     _need_mujoco()
     load = os.getloadavg()[0]
     shell_txt, shell = bench_shell()
-    chain = R.chain_for()
+    chain = robot.chain_for()
     pso_txt = bench_pso(shell, InteractParams())
     ik_txt = bench_ik(chain, torch_devices=tuple(a.torch_devices.split(",")))
     load_txt = f"Load average at the start: {load:.2f} ({os.cpu_count()} cores, shared)."

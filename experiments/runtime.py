@@ -22,7 +22,7 @@ it (block_until_ready inside the timed call). The inputs are built, not measured
 Offline (one run each, cold: nothing cached from before):
 - Co-occurrence prior: parse + `cooccurrence.build` on the shipped annotation set; with --full also a
   synthetic set of Visual Genome's size (108,077 images; VG itself is not available here).
-- Reachability shell: `reachability.build_shell` into a temporary folder, compiles included.
+- Reachability shell: `shell_store.build_shell` into a temporary folder, compiles included.
 """
 from __future__ import annotations
 
@@ -330,11 +330,11 @@ def cooccurrence_rows(full: bool, repeats: int):
 
 
 def shell_rows():
-    from omninav_jax.interact import reachability as R
-    cfg = R.ShellConfig()
+    from omninav_jax.interact import reachability, shell_store
+    cfg = reachability.ShellConfig()
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        shell, info, _ = R.build_shell(cfg, d)
+        shell, info, _ = shell_store.build_shell(cfg, d)
         t = time.perf_counter() - t0
     note = (f"cold, compiles included; N_IK = {cfg.n_ik}, {len(cfg.grid())} grid positions ({cfg.grid_step} m), "
             f"{info['problems']:,} IK hypotheses; one run")
@@ -384,10 +384,10 @@ def main(argv=None):
         s_rows, shell = shell_rows()
         shell_note = "the shell just built"
     if shell is None:
-        from omninav_jax.interact import reachability as R
-        path = R.shell_path(R.ShellConfig())
+        from omninav_jax.interact import reachability, shell_store
+        path = shell_store.shell_path(reachability.ShellConfig())
         if path.is_file() or not a.quick:
-            shell, shell_note = R.get_shell(), f"shell {path.name}"
+            shell, shell_note = shell_store.get_shell(), f"shell {path.name}"
         else:
             shell, shell_note = fallback_shell(), "hand-made shell (none cached)"
 

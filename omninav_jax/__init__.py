@@ -17,7 +17,7 @@ Most used entry points (docs/kernels.md shows each from NumPy, with vmap and gra
   search.frontier.decide                      frontier score and choice on the grid (Eqs. frontier_score, frontier_select)
   search.cooccurrence.default_table           the shipped co-occurrence table q [K, K]
   interact.base_pose.optimize                 base pose x* = argmin J(x) by two-stage PSO (Eq. base_pose_distribution)
-  interact.reachability.get_shell             the arm's dual-ellipsoid reachability shell (cached)
+  interact.shell_store.get_shell              the arm's dual-ellipsoid reachability shell (cached)
   types.Camera.from_fov, types.DepthFrame.create   a posed depth frame from a NumPy depth image
 
 Subpackages and modules load on first attribute access (`omninav_jax.search`), so `import omninav_jax`

@@ -42,9 +42,9 @@ def main(argv=None) -> int:
 
         return int(cooccurrence.main(a.rest) or 0)
     if a.cmd == "shell":
-        from .interact import reachability
+        from .interact import shell_cli
 
-        return int(reachability.main([a.action, *a.rest]) or 0)
+        return int(shell_cli.main([a.action, *a.rest]) or 0)
     return 2
 
 

@@ -49,7 +49,7 @@ def _programs():
     from omninav_jax.agent.params import AgentConfig
     from omninav_jax.eval import tasks
     from omninav_jax.eval.rollout import Rollout
-    from omninav_jax.interact import reachability
+    from omninav_jax.interact import robot, shell_store
     from omninav_jax.memory.params import MemoryConfig
     from omninav_jax.search import cooccurrence
     from omninav_jax.sim import env as wenv
@@ -107,7 +107,7 @@ def _programs():
     hc = houses.HouseConfig(min_rooms=2, max_rooms=2)
     cfg = AgentConfig(memory=MemoryConfig(**mem, max_new_per_frame=16), manipulation=True)
     bank, env, ro = rollout(hc, (11,), (64, 48), cfg, PICK_STEPS, 2,
-                            dict(chain=reachability.chain_for(), shell=reachability.get_shell()))
+                            dict(chain=robot.chain_for(), shell=shell_store.get_shell()))
     pick_eps = [pick_episode(bank, env, hc, lv) for lv, _ in PICK_ROWS]
     pick = (program(ro), pick_eps, [m for _, m in PICK_ROWS])
     return {"nav": nav, "pick": pick}

@@ -20,7 +20,7 @@ from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
 from omninav_jax.eval import tasks
 from omninav_jax.eval.rollout import Rollout
-from omninav_jax.interact import base_pose, reachability, robot
+from omninav_jax.interact import base_pose, ik, robot, self_collision, shell_store
 from omninav_jax.interact.params import InteractConfig, InteractParams
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
@@ -93,7 +93,7 @@ def test_the_manipulation_closed_loop_step():
     ro = Rollout(env=env, config=cfg,
                  ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
                                     arm_home=env.arm_home,
-                                    chain=reachability.chain_for(), shell=reachability.get_shell()),
+                                    chain=robot.chain_for(), shell=shell_store.get_shell()),
                  perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=5,
                  num_steps=10)
     eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)
@@ -103,16 +103,16 @@ def test_the_manipulation_closed_loop_step():
 
 
 def test_the_kernels_a_planner_imports():
-    chain, shell = reachability.chain_for(), reachability.get_shell()
+    chain, shell = robot.chain_for(), shell_store.get_shell()
     obs = jnp.zeros((8, 3))
     opt = lambda t: base_pose.optimize(jax.random.PRNGKey(0), t, obs, jnp.ones(8, bool), shell, InteractParams(),
                                        InteractConfig(particles=8, iters_coarse=2, iters_fine=2, polish_steps=2))
     assert loose_dots(jax.make_jaxpr(opt)(jnp.ones(3))) == []
     q = jnp.zeros(6)
-    assert loose_dots(jax.make_jaxpr(lambda x: reachability.self_collision_distance(chain, x))(q)) == []
+    assert loose_dots(jax.make_jaxpr(lambda x: self_collision.self_collision_distance(chain, x))(q)) == []
     assert loose_dots(jax.make_jaxpr(lambda x: robot.jacobian(chain, x))(q)) == []
     p, r = robot.ee_pose(chain, q)
-    assert loose_dots(jax.make_jaxpr(lambda a, b: reachability.solve_ik(chain, a, b, jnp.zeros((1, 6)), iters=2))(
+    assert loose_dots(jax.make_jaxpr(lambda a, b: ik.solve_ik(chain, a, b, jnp.zeros((1, 6)), iters=2))(
         p[None], r[None])) == []
     m = robot.load_model()
     mx = mjx.put_model(m)

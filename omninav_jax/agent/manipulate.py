@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
-from ..interact import analytic_ik, base_pose, reachability, recovery
+from ..interact import analytic_ik, base_pose, ik, recovery, self_collision
 from ..interact.params import InteractConfig, InteractParams
 from ..interact.robot import ArmChain, ee_pose
 from ..interact.shell import Shell
@@ -303,7 +303,7 @@ def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"
     same orientation, both near the grasp joints. `config.ik_method`: closed form (every branch; the one
     nearest q_now) or DLS (`ik_seeds` restarts, the least error).
     Valid: within ik_pos_tol / ik_rot_tol, inside the joint limits, no self-collision
-    (`reachability.self_collision_distance` ≥ 0). Returns (ok, q_pre [6], q_goal [6], q_lift [6], pos_err,
+    (`self_collision.self_collision_distance` ≥ 0). Returns (ok, q_pre [6], q_goal [6], q_lift [6], pos_err,
     approach index); a pre / lift pose without a valid solution falls back to the grasp joints."""
     p = base_pose.to_base_frame(base, target)
     rots = approach_rotations(p, chain)                                   # [3, 3, 3]
@@ -312,14 +312,14 @@ def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"
     ee_goal = p[None] + EE_TO_GRASP * a                                   # EE site goal per approach
 
     def valid(q, pe, re_):
-        clear = jax.vmap(lambda x: reachability.self_collision_distance(chain, x))(q)
-        return (pe <= config.ik_pos_tol) & (re_ <= config.ik_rot_tol) & reachability.within_limits(chain, q) & \
+        clear = jax.vmap(lambda x: self_collision.self_collision_distance(chain, x))(q)
+        return (pe <= config.ik_pos_tol) & (re_ <= config.ik_rot_tol) & ik.within_limits(chain, q) & \
             (clear >= 0.0)
 
     def branches(pg, rg):
         """Every closed-form branch of each goal, flattened goal-major: (q [m K, 6], pos err, rot err)."""
         qb, _ = analytic_ik.branches(chain, pg, rg, symmetric=True)        # [m, K, 6]
-        pe, re_ = reachability.pose_errors(chain, qb, pg[:, None], rg[:, None], True)
+        pe, re_ = ik.pose_errors(chain, qb, pg[:, None], rg[:, None], True)
         return qb.reshape(-1, 6), pe.reshape(-1), re_.reshape(-1), qb.shape[1]
 
     if config.ik_method == "closed_form":
@@ -335,12 +335,12 @@ def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"
         pg = jnp.repeat(ee_goal, n_s, 0)                                  # [3 S, 3], orientation-major
         rg = jnp.repeat(rots, n_s, 0)
         ks = jnp.tile(jnp.arange(n_s), n_o)
-        q_turn = reachability.seed_configs(chain, key, pg, jnp.int32(0))
-        q_rand = reachability.seed_configs(chain, key, pg, jnp.int32(1))
+        q_turn = ik.seed_configs(chain, key, pg, jnp.int32(0))
+        q_rand = ik.seed_configs(chain, key, pg, jnp.int32(1))
         q0 = jnp.where((ks == 0)[:, None], q_turn, jnp.where((ks == 1)[:, None], q_now[None], q_rand))
         q0 = jnp.clip(q0, chain.lower, chain.upper)
         args = (config.ik_iters, config.ik_damping, config.ik_rot_weight, 1.0, True)
-        q, pe, re_ = reachability.solve_ik(chain, pg, rg, q0, *args)
+        q, pe, re_ = ik.solve_ik(chain, pg, rg, q0, *args)
         ok = valid(q, pe, re_)
         # first valid approach in preference order, least error within it
         rank = jnp.where(ok, (jnp.arange(n_o * n_s) // n_s) + pe, jnp.inf)
@@ -358,7 +358,7 @@ def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"
         j = jnp.argmin(jnp.where(okb, jnp.sum((qb - q[i]) ** 2, -1), jnp.inf), -1)
         qp, ok_p = qb[jnp.arange(2), j], jnp.any(okb, -1)
     else:
-        qp, pep, rep = reachability.solve_ik(chain, goals, goal_rots, jnp.stack([q[i], q[i]]), *args)
+        qp, pep, rep = ik.solve_ik(chain, goals, goal_rots, jnp.stack([q[i], q[i]]), *args)
         ok_p = valid(qp, pep, rep)
     q_pre = jnp.where(ok_p[0], qp[0], q[i])              # no pre pose: approach straight
     q_lift = jnp.where(ok_p[1], qp[1], q[i])

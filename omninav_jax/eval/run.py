@@ -163,10 +163,10 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
     ctx = policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
                          arm_home=env.arm_home)
     if task == "pickplace":      # the manipulation agent: only this task compiles the skill
-        from ..interact import reachability
+        from ..interact import robot, shell_store
 
         acfg = dataclasses.replace(acfg, manipulation=True)
-        ctx = ctx.replace(chain=reachability.chain_for(), shell=reachability.get_shell())
+        ctx = ctx.replace(chain=robot.chain_for(), shell=shell_store.get_shell())
     n_steps = config["max_steps"] * SUBTASKS[task]
     ro = Rollout(env=env, config=acfg, ctx=ctx, perception=per.PerceptionParams(),
                  captions=captions if captions is not None else caption_table(), max_steps=config["max_steps"],

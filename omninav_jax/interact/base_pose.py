@@ -213,7 +213,7 @@ def optimize(key, target: Float[Array, "3"], obs: Float[Array, "p 3"], obs_valid
 
     Args: key, a PRNG key; target [3] float (world, m); obs [P, 3] float (world, m) with obs_valid [P]
     bool (padding, and non-finite points, are ignored); shell, the `Shell` in the base frame
-    (`reachability.get_shell()`, or one written by hand); params `InteractParams`; config
+    (`shell_store.get_shell()`, or one written by hand); params `InteractParams`; config
     `InteractConfig` (static: 64 particles, 40 + 20 iterations, 20 polish steps).
     Stage 1: the box target_xy ± coarse_radius (1.2 m), θ ∈ [−π, π]. Stage 2: best ± (fine_radius
     0.2 m, fine_yaw 0.5 rad), seeded with the stage-1 best. Polish: `config.polish_steps` Adam steps on

@@ -162,6 +162,17 @@ class ArmChain:
                    box_names=tuple(box_names))
 
 
+_CHAINS: dict = {}
+
+
+def chain_for(model_path=None) -> ArmChain:
+    """The arm chain of a model file, cached by the file's hash (so compiled programs are reused)."""
+    h = model_hash(model_path)
+    if h not in _CHAINS:
+        _CHAINS[h] = ArmChain.from_model(load_model(model_path))
+    return _CHAINS[h]
+
+
 def fk_lists(chain: ArmChain, qs):
     """`fk` on per-joint arrays: qs is a list of 6 arrays of one batch shape. Returns (pos, rot, axes,
     ee_p, ee_r) as nested lists (`unrolled`): pos / rot of links 0..6, the 6 joint axes, the EE pose.

@@ -1,6 +1,6 @@
 """The dual-ellipsoid reachability shell (paper Section MR, Eqs. outer_ellipsoid, inner_ellipsoid,
 reachability_shell): the pytree and its distance functions. Pure JAX, no MuJoCo: the online base-pose
-kernel uses it; `reachability` builds it offline."""
+kernel uses it; `shell_fit` fits it and `shell_store` builds, saves and loads it offline."""
 from __future__ import annotations
 
 from flax import struct

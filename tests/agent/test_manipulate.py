@@ -20,7 +20,7 @@ from scipy import ndimage
 
 from omninav_jax.agent.methods import get as method_params
 from omninav_jax.agent import manipulate as M
-from omninav_jax.interact import base_pose as bp, reachability as R, recovery
+from omninav_jax.interact import base_pose as bp, recovery, robot, shell, shell_store
 from omninav_jax.interact.params import InteractParams
 from omninav_jax.sim import env as wenv, houses
 
@@ -63,8 +63,8 @@ def _box_points(lo, hi, step=0.15):
 HOUSE = _scene()
 ENV = wenv.WorldEnv(jax.tree.map(lambda x: x[None], HOUSE),
                     wenv.EnvConfig(head=(16, 12), wrist=None, rgb=False, starts_per_house=4))
-SHELL = R.get_shell()
-CHAIN = R.chain_for()
+SHELL = shell_store.get_shell()
+CHAIN = robot.chain_for()
 CFG = M.ManipConfig()
 
 
@@ -141,7 +141,7 @@ def test_constructed_case_endpoints():
         _, ms = BEGIN(jax.random.PRNGKey(0), jnp.asarray(OBJ), method_params(method).interact)
         pose = np.asarray(ms.endpoint)
         p_base = np.asarray(bp.to_base_frame(jnp.asarray(pose), jnp.asarray(OBJ)))
-        d_out = float(R.d_out(SHELL, jnp.asarray(p_base)))
+        d_out = float(shell.d_out(SHELL, jnp.asarray(p_base)))
         print(f"{method}: endpoint {pose.round(3)} target in base frame {p_base.round(3)} d_out {d_out:.3f} "
               f"J {float(ms.energy):.3f}")
         if method == "omninav":

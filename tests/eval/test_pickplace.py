@@ -22,7 +22,7 @@ from omninav_jax.agent import manipulate as M
 from omninav_jax.agent.params import AgentConfig
 from omninav_jax.eval import metrics, tasks
 from omninav_jax.eval.rollout import Rollout
-from omninav_jax.interact import reachability
+from omninav_jax.interact import robot, shell_store
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
 from omninav_jax.sim import env as wenv
@@ -41,7 +41,7 @@ STEPS = 400
 RO = Rollout(env=ENV, config=CFG,
              ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
                                 arm_home=ENV.arm_home,
-                                chain=reachability.chain_for(), shell=reachability.get_shell()),
+                                chain=robot.chain_for(), shell=shell_store.get_shell()),
              perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=STEPS,
              num_steps=2 * STEPS, trace=True)
 RUN = jax.jit(RO.episode)

@@ -9,7 +9,8 @@ import mujoco
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from omninav_jax.interact import analytic_ik, reachability as R, robot
+from omninav_jax.interact import analytic_ik, ik, robot
+from omninav_jax.interact.reachability import ShellConfig
 
 M = robot.load_model()
 CHAIN = robot.ArmChain.from_model(M)
@@ -18,8 +19,8 @@ SITE = M.site(robot.EE_SITE).id
 QI = robot.arm_qpos_index(M)
 _branches = jax.jit(lambda p, r: analytic_ik.branches(CHAIN, p, r))
 _branches_sym = jax.jit(lambda p, r: analytic_ik.branches(CHAIN, p, r, symmetric=True))
-_pick = jax.jit(lambda p, r, k: R.closed_form_ik(CHAIN, p, r, k))
-POS_TOL, ROT_TOL = R.ShellConfig.pos_tol, R.ShellConfig.rot_tol           # 1 mm, 0.01 rad
+_pick = jax.jit(lambda p, r, k: ik.closed_form_ik(CHAIN, p, r, k))
+POS_TOL, ROT_TOL = ShellConfig.pos_tol, ShellConfig.rot_tol               # 1 mm, 0.01 rad
 
 
 def _mj_pose(q):
@@ -76,7 +77,7 @@ def test_symmetric_twin_and_out_of_reach():
     rng = np.random.default_rng(5)
     q = rng.uniform(LO, HI, (32, 6)).astype(np.float32)
     p, r = robot.ee_pose(CHAIN, jnp.asarray(q))
-    twin = r @ R._FLIP                                                   # the same grasp, the gripper turned
+    twin = r @ ik.HALF_TURN                                                   # the same grasp, the gripper turned
     qb, ok = map(np.asarray, _branches_sym(p, twin))
     assert qb.shape == (32, 16, 6)
     # the original configuration reaches the twin's half turn: it is among the second 8 branches

@@ -8,7 +8,7 @@ from hypothesis import given, strategies as st
 
 from omninav_jax.interact import base_pose as bp
 from omninav_jax.interact.params import InteractConfig, InteractParams
-from omninav_jax.interact.reachability import Shell
+from omninav_jax.interact.shell import Shell
 from reference import interact as ref
 
 PARAMS = InteractParams()

@@ -1,4 +1,4 @@
-"""IK, self-collision, ψ, the dual-ellipsoid fit and the shell file, against references and invariants."""
+"""IK, self-collision, ψ, the dual-ellipsoid fit, the shell file and its CLI, against references and invariants."""
 import dataclasses
 import json
 
@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 from hypothesis import example, given, strategies as st
 
-from omninav_jax.interact import reachability as R
-from omninav_jax.interact import robot
+from omninav_jax.interact import ik, reachability as R, robot, self_collision, shell_cli, shell_fit, shell_store
+from omninav_jax.interact.shell import Shell, d_in, d_out, in_shell
 from reference import interact as ref
 
 M = robot.load_model()
 CHAIN = robot.ArmChain.from_model(M)
 TINY = R.ShellConfig(grid_lo=(-0.6, -0.6, 0.0), grid_hi=(0.8, 0.6, 1.2), grid_step=0.2, n_ik=4, seeds=2,
                      ik_iters=20, chunk=1024, fit_steps=100)
-_seg = jax.jit(R.segment_distance)
-_clear = jax.jit(jax.vmap(lambda q: R.self_collision_distance(CHAIN, q)))
+_seg = jax.jit(self_collision.segment_distance)
+_clear = jax.jit(jax.vmap(lambda q: self_collision.self_collision_distance(CHAIN, q)))
 
 
 def test_orientation_set_is_a_set_of_rotations():
@@ -73,11 +73,11 @@ def test_ik_reaches_random_reachable_poses():
     q = q[np.asarray(_clear(jnp.asarray(q))) > 0][:128]
     assert len(q) == 128
     p, r = jax.vmap(lambda x: robot.ee_pose(CHAIN, x))(jnp.asarray(q))
-    go = jax.jit(lambda p, r, q0: R.solve_ik(CHAIN, p, r, q0, 40, 0.005, 0.3, 1.0))
+    go = jax.jit(lambda p, r, q0: ik.solve_ik(CHAIN, p, r, q0, 40, 0.005, 0.3, 1.0))
     solved = np.zeros(len(q), bool)
     sol = np.zeros_like(q)
     for k in range(12):
-        q0 = R.seed_configs(CHAIN, jax.random.PRNGKey(k), p, jnp.int32(k))
+        q0 = ik.seed_configs(CHAIN, jax.random.PRNGKey(k), p, jnp.int32(k))
         qs, pe, re_ = go(p, r, q0)
         ok = (np.asarray(pe) <= 1e-3) & (np.asarray(re_) <= 0.01) & ~solved
         sol[ok] = np.asarray(qs)[ok]
@@ -98,7 +98,7 @@ def test_ik_reaches_random_reachable_poses():
 def test_unreachable_hypotheses_are_never_valid():
     far = jnp.asarray([[3.0, 0.0, 0.5]] * 4, jnp.float32)
     rots = jnp.asarray(R.orientation_set(4))
-    q0 = R.seed_configs(CHAIN, jax.random.PRNGKey(0), far, jnp.int32(0))
+    q0 = ik.seed_configs(CHAIN, jax.random.PRNGKey(0), far, jnp.int32(0))
     _, valid, pe, _, _ = R.check_hypotheses(CHAIN, far, rots, q0, TINY)
     assert not np.any(np.asarray(valid)) and np.all(np.asarray(pe) > 1.0)
 
@@ -106,14 +106,14 @@ def test_unreachable_hypotheses_are_never_valid():
 @pytest.fixture(scope="module")
 def tiny_shell(tmp_path_factory):
     out = tmp_path_factory.mktemp("shells")
-    shell, info, path = R.build_shell(TINY, out)
+    shell, info, path = shell_store.build_shell(TINY, out)
     return shell, info, path
 
 
 def test_psi_and_w_match_the_reference(tiny_shell):
     """ψ from the build equals N_valid / N_IK recomputed hypothesis by hypothesis, and W = {ψ ≥ ψ_th}."""
     shell, info, path = tiny_shell
-    s2, extra = R.load_shell(path, expect_key=TINY.key())
+    s2, extra = shell_store.load_shell(path, expect_key=shell_store.shell_key(TINY))
     sc = R.reachability_scores(TINY, CHAIN)
     np.testing.assert_array_equal(sc["psi"], extra["psi"])     # deterministic (fixed seeds)
     table = [[i < n for i in range(TINY.n_ik)] for n in sc["n_valid"]]
@@ -133,34 +133,34 @@ def test_may_reach_keeps_every_attainable_pose():
     p, r = jax.vmap(lambda x: robot.ee_pose(CHAIN, x))(jnp.asarray(q))
     p, r = np.asarray(p), np.asarray(r)
     assert np.all(np.diagonal(R.may_reach(CHAIN, p, r)))
-    assert np.all(np.diagonal(R.may_reach(CHAIN, p, r @ R._FLIP, symmetric=True)))
+    assert np.all(np.diagonal(R.may_reach(CHAIN, p, r @ ik.HALF_TURN, symmetric=True)))
     far = p + np.array([0.0, 0.0, 3.0])
     assert not np.any(R.may_reach(CHAIN, far, r, symmetric=True))
 
 
 def test_shell_file_round_trip_and_metrics(tiny_shell):
     shell, info, path = tiny_shell
-    assert path.name == f"shell-{TINY.key()[:16]}.npz"
-    s2, extra = R.load_shell(path, expect_key=TINY.key())
+    assert path.name == f"shell-{shell_store.shell_key(TINY)[:16]}.npz"
+    s2, extra = shell_store.load_shell(path, expect_key=shell_store.shell_key(TINY))
     for f in ("c_out", "E_out", "c_in", "E_in"):
         np.testing.assert_array_equal(np.asarray(getattr(shell, f)), np.asarray(getattr(s2, f)))
     assert extra["meta"]["model_sha256"] == robot.model_hash()
-    m = R.shell_metrics(s2, extra["points"], extra["psi"] >= TINY.psi_th)
+    m = shell_fit.shell_metrics(s2, extra["points"], extra["psi"] >= TINY.psi_th)
     assert m["precision"] == pytest.approx(info["precision"]) and m["recall"] == pytest.approx(info["recall"])
     # The reference membership test agrees with the kernel on every sample.
     sd = {k: np.asarray(getattr(s2, k), np.float64).tolist() for k in ("c_out", "E_out", "c_in", "E_in")}
-    h = np.asarray(R.in_shell(s2, jnp.asarray(extra["points"])))
-    d_o = np.asarray(R.d_out(s2, jnp.asarray(extra["points"])))
-    d_i = np.asarray(R.d_in(s2, jnp.asarray(extra["points"])))
+    h = np.asarray(in_shell(s2, jnp.asarray(extra["points"])))
+    d_o = np.asarray(d_out(s2, jnp.asarray(extra["points"])))
+    d_i = np.asarray(d_in(s2, jnp.asarray(extra["points"])))
     near = (np.abs(d_o - 1) < 1e-4) | (np.abs(d_i - 1) < 1e-4)
     want = np.array([ref.in_shell(p, sd) for p in extra["points"].astype(np.float64)])
     assert np.array_equal(h[~near], want[~near])
     # A different model or setting is a different key; a stale file is refused by name.
-    assert dataclasses.replace(TINY, n_ik=5).key() != TINY.key()
-    with pytest.raises(R.ShellFileError, match=path.name):
-        R.load_shell(path, expect_key="0" * 64)
+    assert shell_store.shell_key(dataclasses.replace(TINY, n_ik=5)) != shell_store.shell_key(TINY)
+    with pytest.raises(shell_store.ShellFileError, match=path.name):
+        shell_store.load_shell(path, expect_key="0" * 64)
     # get_shell reads the cached file instead of rebuilding.
-    s3 = R.get_shell(TINY, path.parent)
+    s3 = shell_store.get_shell(TINY, path.parent)
     np.testing.assert_array_equal(np.asarray(s3.E_out), np.asarray(shell.E_out))
 
 
@@ -169,40 +169,40 @@ def test_bad_shell_files_are_clear_errors(tiny_shell, tmp_path):
     raw = path.read_bytes()
     trunc = tmp_path / "trunc.npz"
     trunc.write_bytes(raw[: len(raw) // 2])
-    with pytest.raises(R.ShellFileError, match="trunc.npz"):
-        R.load_shell(trunc)
-    with pytest.raises(R.ShellFileError, match="no such shell file"):
-        R.load_shell(tmp_path / "missing.npz")
+    with pytest.raises(shell_store.ShellFileError, match="trunc.npz"):
+        shell_store.load_shell(trunc)
+    with pytest.raises(shell_store.ShellFileError, match="no such shell file"):
+        shell_store.load_shell(tmp_path / "missing.npz")
     with np.load(path, allow_pickle=False) as z:
         data = {k: z[k] for k in z.files}
     bad = dict(data, E_out=-np.eye(3, dtype=np.float32))
     np.savez(tmp_path / "neg.npz", **bad)
-    with pytest.raises(R.ShellFileError, match="'E_out' is not symmetric positive definite"):
-        R.load_shell(tmp_path / "neg.npz")
+    with pytest.raises(shell_store.ShellFileError, match="'E_out' is not symmetric positive definite"):
+        shell_store.load_shell(tmp_path / "neg.npz")
     nof = {k: v for k, v in data.items() if k != "c_in"}
     np.savez(tmp_path / "nofield.npz", **nof)
-    with pytest.raises(R.ShellFileError, match="'c_in' missing"):
-        R.load_shell(tmp_path / "nofield.npz")
+    with pytest.raises(shell_store.ShellFileError, match="'c_in' missing"):
+        shell_store.load_shell(tmp_path / "nofield.npz")
     meta = json.loads(str(data["meta"]))
     meta["format_version"] = 99
     np.savez(tmp_path / "ver.npz", **dict(data, meta=np.array(json.dumps(meta))))
-    with pytest.raises(R.ShellFileError, match="format_version"):
-        R.load_shell(tmp_path / "ver.npz")
+    with pytest.raises(shell_store.ShellFileError, match="format_version"):
+        shell_store.load_shell(tmp_path / "ver.npz")
     np.savez(tmp_path / "nan.npz", **dict(data, c_out=np.array([np.nan, 0, 0], np.float32)))
-    with pytest.raises(R.ShellFileError, match="'c_out' has non-finite"):
-        R.load_shell(tmp_path / "nan.npz")
+    with pytest.raises(shell_store.ShellFileError, match="'c_out' has non-finite"):
+        shell_store.load_shell(tmp_path / "nan.npz")
 
 
 def test_fit_recovers_a_known_shell():
     """Samples labelled by a known dual-ellipsoid shell: the fit reproduces it (high precision and recall)."""
     g = np.stack(np.meshgrid(*[np.linspace(-1, 1, 21)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    true = R.Shell(c_out=jnp.array([0.1, 0.0, 0.1]), E_out=jnp.diag(jnp.array([1 / 0.8**2, 1 / 0.7**2, 1 / 0.6**2])),
+    true = Shell(c_out=jnp.array([0.1, 0.0, 0.1]), E_out=jnp.diag(jnp.array([1 / 0.8**2, 1 / 0.7**2, 1 / 0.6**2])),
                    c_in=jnp.array([0.0, 0.0, -0.1]), E_in=jnp.diag(jnp.array([1 / 0.35**2, 1 / 0.3**2, 1 / 0.4**2])))
-    y = np.asarray(R.in_shell(true, jnp.asarray(g, jnp.float32)))
-    shell, met = R.fit_shell(g, y)
+    y = np.asarray(in_shell(true, jnp.asarray(g, jnp.float32)))
+    shell, met = shell_fit.fit_shell(g, y)
     assert met["precision"] > 0.95 and met["recall"] > 0.95, met
     with pytest.raises(ValueError, match="W has 0 samples"):
-        R.fit_shell(g, np.zeros(len(g), bool))
+        shell_fit.fit_shell(g, np.zeros(len(g), bool))
 
 
 def test_config_validation():
@@ -213,8 +213,8 @@ def test_config_validation():
 
 
 def test_cli_builds_a_shell(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(R, "DEFAULT_CONFIG", TINY)
-    assert R.main(["build", "--out", str(tmp_path), "--grid-step", "0.2"]) == 0
+    monkeypatch.setattr(shell_cli, "DEFAULT_CONFIG", TINY)
+    assert shell_cli.main(["build", "--out", str(tmp_path), "--grid-step", "0.2"]) == 0
     out = capsys.readouterr()
     assert "precision" in out.out and "IK restart" in out.err
     assert list(tmp_path.glob("shell-*.npz")) and list(tmp_path.glob("shell-*.png"))

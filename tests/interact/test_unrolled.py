@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from omninav_jax.interact import reachability as R, robot, unrolled as U
+from omninav_jax.interact import ik, robot, unrolled as U
 from reference import interact as ref
 
 M = robot.load_model()
@@ -74,8 +74,8 @@ def test_ik_iterations_match_numpy_dls():
     site = M.site(robot.EE_SITE).id
     qi, di = robot.arm_qpos_index(M), robot.arm_dof_index(M)
     for sym in (False, True):
-        rg = np.asarray(r) @ R._FLIP if sym else np.asarray(r)          # the twin goal: equivalent when symmetric
-        q, pe, re_ = R.solve_ik(CHAIN, p, jnp.asarray(rg), jnp.asarray(q0), 3, 0.005, 0.3, 1.0, symmetric=sym)
+        rg = np.asarray(r) @ ik.HALF_TURN if sym else np.asarray(r)          # the twin goal: equivalent when symmetric
+        q, pe, re_ = ik.solve_ik(CHAIN, p, jnp.asarray(rg), jnp.asarray(q0), 3, 0.005, 0.3, 1.0, symmetric=sym)
         assert q.shape == (2, 4, 6) and pe.shape == re_.shape == (2, 4)
         for i in np.ndindex(2, 4):
             want = ref.dls_ik(M, d, site, qi, di, lo, hi, np.asarray(p[i], float), rg[i].astype(float),
@@ -88,5 +88,5 @@ def test_ik_iterations_match_numpy_dls():
             rr = d.site_xmat[site].reshape(3, 3)
             tr = np.trace(rg[i] @ rr.T)
             if sym:
-                tr = max(tr, np.trace(rg[i] @ R._FLIP @ rr.T))
+                tr = max(tr, np.trace(rg[i] @ ik.HALF_TURN @ rr.T))
             assert abs(float(re_[i]) - np.arccos(np.clip((tr - 1) / 2, -1, 1))) < 2e-3
