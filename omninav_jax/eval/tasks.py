@@ -34,7 +34,7 @@ from ..robot import constants as robot
 from ..types import Camera
 from ..search import geodesic, query as q
 from ..sim import events, houses
-from ..sim.houses import House, HouseConfig, HouseDescription
+from ..sim.houses import House, HouseConfig
 from ..text import lexicon, vocabulary
 
 OBJECTNAV, INSTANCENAV, DYNAMIC, PICKPLACE = range(4)
@@ -97,8 +97,8 @@ def truth_attributes(house: House) -> np.ndarray:
 # ------------------------------------------------------------------------------------ geodesic d0
 
 def free_grid(house: House, config: HouseConfig = HouseConfig()) -> np.ndarray:
-    shape = tuple(int(np.ceil(e / config.cell_size)) for e in config.world_extent)
-    return ~houses.occupancy_grid(house, config.cell_size, config.world_origin, shape, config.robot_radius)
+    """[gx, gy] bool: the cells d0 is measured on (`houses.free_space`: robot_radius clearance)."""
+    return houses.free_space(house, config)
 
 
 @jax.jit
@@ -109,7 +109,7 @@ def _distance_fields(free, src, cell_size):
 def goal_cells(house: House, goal: np.ndarray, config: HouseConfig = HouseConfig(), obj_pos=None) -> np.ndarray:
     """[gx, gy] bool: the grid cells whose centre lies within SUCCESS_DIST of the xy footprint of a goal
     instance (goal [F + O] bool; none: all False)."""
-    shape = tuple(int(np.ceil(e / config.cell_size)) for e in config.world_extent)
+    shape = config.grid_shape
     if not np.any(goal):
         return np.zeros(shape, bool)
     lo, hi = footprints(house, obj_pos)

@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from .. import geometry
 from . import camera as cam
-from . import events, houses, world
+from . import events, house_grid, houses, world
 from .houses import House
 from ..types import f32_field as _f32
 from ..xla import f32_dots, matmul
@@ -83,10 +83,8 @@ class WorldState:
 
 def start_cells(house: House, config: houses.HouseConfig, n: int, seed: int) -> np.ndarray:
     """[n, 2] xy of free-cell centres (robot_radius clearance) connected to the house's start cell."""
-    shape = tuple(int(np.ceil(e / config.cell_size)) for e in config.world_extent)
-    free = ~houses.occupancy_grid(house, config.cell_size, config.world_origin, shape, config.robot_radius)
-    lab, _ = ndimage.label(free, ndimage.generate_binary_structure(2, 1))
-    ij0 = np.floor((np.asarray(house.start[:2]) - config.world_origin) / config.cell_size).astype(int)
+    lab, _ = ndimage.label(houses.free_space(house, config), house_grid.FOUR)
+    ij0 = house_grid.cell(house.start[:2], config.world_origin, config.cell_size)
     comp = lab == lab[tuple(ij0)]
     cells = np.argwhere(comp)
     pick = cells[np.random.default_rng(seed).integers(len(cells), size=n)]
