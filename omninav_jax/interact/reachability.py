@@ -33,8 +33,9 @@ class ShellConfig:
       "dls" (damped least squares from seeds, for arms without the closed form's structure).
     seeds: IK restarts per hypothesis; restart k only runs on hypotheses still unsolved.
     ik_iters: DLS iterations per restart: 12, since on the grid's hypotheses 93% of what 30 iterations
-      solve is solved within 10 (DLS converges quadratically near a solution); restarts buy more. damping: λ of the DLS step (m). rot_weight: metres per radian
-      in the task-space error. max_step: joint step clamp (rad). Tuned on random reachable poses.
+      solve is solved within 10 (DLS converges quadratically near a solution); restarts buy more.
+    damping: λ of the DLS step (m). rot_weight: metres per radian in the task-space error. max_step: joint
+      step clamp (rad). Tuned on random reachable poses.
     symmetric_gripper: an orientation hypothesis also counts as solved by its half turn about the
       approach axis (the parallel gripper grasps the same either way up).
     pos_tol / rot_tol: a hypothesis is solved at ≤ 1 mm and ≤ 0.01 rad (the issue's IK bar).
