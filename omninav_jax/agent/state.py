@@ -26,8 +26,8 @@ PICK_SUBTASK, PLACE_SUBTASK = 0, 1
 @struct.dataclass
 class Context:
     """Constants of a run: the co-occurrence table q [K, K] and the arm's rest pose [6]; for the
-    manipulation agent (AgentConfig.manipulation) also the arm chain (`interact.reachability.chain_for`)
-    and the reachability shell (`interact.reachability.get_shell`), None otherwise."""
+    manipulation agent (AgentConfig.manipulation) also the arm chain (`interact.robot.chain_for`)
+    and the reachability shell (`interact.shell_store.get_shell`), None otherwise."""
 
     cooccurrence: Float[Array, "k k"]
     arm_home: Float[Array, "6"]

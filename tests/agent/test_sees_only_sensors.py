@@ -18,7 +18,7 @@ from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
 from omninav_jax.eval import tasks
 from omninav_jax.eval.rollout import Rollout
-from omninav_jax.interact import reachability
+from omninav_jax.interact import robot, shell_store
 from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
 from omninav_jax.sim import env as wenv
@@ -91,7 +91,7 @@ def test_the_manipulation_agent_steps_from_robot_inputs():
                                           voxel_size=0.1), manipulation=True)
     ro = Rollout(env=env, config=cfg,
                  ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()), arm_home=env.arm_home,
-                                    chain=reachability.chain_for(), shell=reachability.get_shell()),
+                                    chain=robot.chain_for(), shell=shell_store.get_shell()),
                  perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=5,
                  num_steps=10)
     eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)

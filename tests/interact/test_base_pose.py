@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.interact import base_pose as bp
 from omninav_jax.interact.params import InteractConfig, InteractParams
 from omninav_jax.interact.shell import Shell
@@ -250,4 +251,4 @@ def test_select_endpoint_is_a_value_switch():
     r = _opt(jax.random.PRNGKey(0), jnp.array([1.0, 1.0, 0.6]), jnp.ones((4, 3)), jnp.zeros(4, bool), SHELL, PARAMS)
     h = jnp.array([9.0, 9.0, 0.5])
     np.testing.assert_array_equal(np.asarray(bp.select_endpoint(PARAMS, r, h)), np.asarray(r.pose))
-    np.testing.assert_array_equal(np.asarray(bp.select_endpoint(InteractParams.method("okrobot"), r, h)), np.asarray(h))
+    np.testing.assert_array_equal(np.asarray(bp.select_endpoint(method_params("okrobot_star").interact, r, h)), np.asarray(h))

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.interact import base_pose as bp
 from omninav_jax.interact.params import InteractConfig, InteractParams
 
@@ -23,19 +24,19 @@ def test_sweeping_values_does_not_retrace():
     chex.clear_trace_counter()
     for r in (0.3, 0.4, 0.5):
         f(InteractParams().replace(r_b=jnp.float32(r)))
-    f(InteractParams.method("okrobot"))
+    f(method_params("okrobot_star").interact)
 
 
 def test_methods_are_values():
-    om, ok = InteractParams.method("omninav"), InteractParams.method("okrobot")
+    om, ok = method_params("omninav").interact, method_params("okrobot_star").interact
     assert bool(om.base_alignment) and bool(om.recovery)
     assert not bool(ok.base_alignment) and not bool(ok.recovery)
-    assert bool(InteractParams.method("no_recovery").base_alignment)
-    assert not bool(InteractParams.method("no_base_alignment").base_alignment)
+    assert bool(method_params("without_recovery").interact.base_alignment)
+    assert not bool(method_params("without_base_alignment").interact.base_alignment)
     stacked = jax.tree.map(lambda *x: jnp.stack(x), om, ok)
     assert stacked.recovery.shape == (2,)
     with pytest.raises(ValueError, match="unknown method"):
-        InteractParams.method("nope")
+        method_params("nope")
 
 
 def test_check_rejects_bad_values():

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
+from omninav_jax.agent.methods import get as method_params
 from omninav_jax.interact import recovery as rc
 from omninav_jax.interact.params import InteractParams
 from reference import interact as ref
@@ -34,13 +35,13 @@ def test_constants_agree_with_reference():
         (ref.CONTINUE, ref.RETRY_MANIP, ref.REOPT_BASE, ref.REPLAN_TASK, ref.TERMINATE, ref.IDLE)
 
 
-methods = st.sampled_from(["omninav", "no_base_alignment", "no_recovery", "okrobot"])
+methods = st.sampled_from(["omninav", "without_base_alignment", "without_recovery", "okrobot_star"])
 seq = st.lists(st.tuples(st.integers(-1, 4), st.booleans(), st.booleans()), min_size=1, max_size=14)
 
 
 @given(seq, methods, st.integers(0, 3), st.integers(0, 3), st.integers(0, 2))
 def test_machine_matches_reference(events, method, m_r, r_r, t_r):
-    p = InteractParams.method(method).replace(manip_retries=jnp.float32(m_r), reach_retries=jnp.float32(r_r),
+    p = method_params(method).interact.replace(manip_retries=jnp.float32(m_r), reach_retries=jnp.float32(r_r),
                                               task_retries=jnp.float32(t_r))
     ev, fe, ca = zip(*events)
     got, s = _run(ev, fe, ca, p)
@@ -53,8 +54,8 @@ def test_machine_matches_reference(events, method, m_r, r_r, t_r):
 
 def test_open_loop_terminates_on_first_failure():
     """OK-Robot* and w/o hierarchical recovery: one try; any failure terminates, whatever the budgets."""
-    for name in ("okrobot", "no_recovery"):
-        p = InteractParams.method(name)
+    for name in ("okrobot_star", "without_recovery"):
+        p = method_params(name).interact
         for ev in (rc.MANIP_FAIL, rc.REACH_FAIL, rc.TASK_FAIL):
             actions, s = _run([rc.OK, ev, rc.OK], [True] * 3, [True] * 3, p)
             assert actions == [rc.CONTINUE, rc.TERMINATE, rc.IDLE]
