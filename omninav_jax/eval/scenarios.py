@@ -18,14 +18,13 @@ def house(bank: houses.House, i: int) -> houses.House:
 
 def free_cells(h: houses.House, hc: houses.HouseConfig) -> np.ndarray:
     """Centres of the free cells (robot clearance) of house `h`: candidate starts."""
-    cells = np.argwhere(tasks.free_grid(h, hc))
-    return np.asarray(hc.world_origin) + (cells + 0.5) * hc.cell_size
+    return tasks.cell_xy(np.argwhere(tasks.free_grid(h, hc)), hc)
 
 
 def episode(h: houses.House, hi: int, start, queries, goals, schedule=None) -> tasks.Episode:
     """A dynamic-task Episode in house `hi` (= `h`) from per-subtask queries and goal masks."""
     n_truth = len(tasks.truth_categories(h))
-    q, g = tasks._pad_subtasks(queries, goals, n_truth)
+    q, g = tasks.pad_subtasks(queries, goals, n_truth)
     return tasks.Episode(house=jnp.int32(hi), start=jnp.asarray(start, jnp.float32), task=jnp.int32(tasks.DYNAMIC),
                          level=jnp.int32(0), num_subtasks=jnp.int32(len(queries)), query=q, goal=jnp.asarray(g),
                          schedule=schedule if schedule is not None else events.Schedule.empty(4))
@@ -66,8 +65,7 @@ def relocation(bank: houses.House, hc: houses.HouseConfig) -> tasks.Episode:
                 continue
             # A free floor cell inside a room, 2.2-4 m from the support's footprint: the robot ends subtask
             # 1 within 0.9 m of that footprint, so it then stands > 1.1 m from the new place.
-            cells = np.argwhere(free)
-            xy = np.asarray(hc.world_origin) + (cells + 0.5) * hc.cell_size
+            xy = tasks.cell_xy(np.argwhere(free), hc)
             rlo, rhi = h.room_lo[h.room_mask], h.room_hi[h.room_mask]
             inside = np.any(np.all((xy[:, None] > rlo + 0.5) & (xy[:, None] < rhi - 0.5), -1), -1)
             flo, fhi = tasks.footprints(h)

@@ -35,7 +35,7 @@ NON_RESULT_KEYS = ("out", "wandb", "progress", "chunk_size", "pool_steps")
 # keys of the `agent.search` mapping that do not either: how the geodesic compiles (its forms are bit-equal)
 NON_RESULT_SEARCH_KEYS = ("sweep_loop", "sweep_unroll")
 # Bump when a code change moves results (module docstring). 0 left the hash as it was before the
-# version existed; 1 (2026-12-20): the dynamic task's 4th target and 1st subtask changed (eval/tasks.py);
+# version existed; 1 (2026-12-20): the dynamic task's 4th target and 1st subtask changed (eval/tasks/dynamic.py);
 # 2 (2026-12-21): association gated by mobility class (memory.assoc_same_class), every task's results move;
 # 3 (2026-12-21): the persistence gate scales with a small instance's stored points (memory.persistence.
 # sufficient_points), and fusion runs over the detections' pixels (float sums in another order);

@@ -52,7 +52,7 @@ def test_the_4th_target_moves_to_another_room_after_subtask_1(i):
     assert len(used) == 1 and sch.slot[used[0]] == last - F
     e = used[0]
     assert sch.after_subtask[e] == 1 and sch.within[e] <= 0 and not sch.remove[e] and not sch.fired[e]
-    room_new = tasks._room_of(house, sch.new_pos[e][None, :2])[0]
+    room_new = tasks.room_of(house, sch.new_pos[e][None, :2])[0]
     assert room_new >= 0 and room_new != house.obj_room[last - F]
     # it rests on top of a surface piece of furniture, inside its footprint
     half = house.obj_half[last - F]

@@ -168,7 +168,7 @@ def test_levels_2_and_3_start_out_of_view_and_level_3_moves_the_object_on_its_su
         o = info.goals[0][0] - F
         room = int(h.obj_room[o])
         start = np.asarray(eps.start[i, :2])
-        assert tasks._room_of(h, start[None])[0] != room, "level 2 / 3 start in another room"
+        assert tasks.room_of(h, start[None])[0] != room, "level 2 / 3 start in another room"
         sched = jax.tree.map(lambda x: np.asarray(x[i]), eps.schedule)
         if info.level == 2:
             assert not (sched.slot >= 0).any()

@@ -1,0 +1,274 @@
+"""House geometry the task samplers and the metrics share, on the host in NumPy (float64 where the inputs
+are): truth instances' footprints and categories, the free grid and geodesic d0, rooms, start cells, and
+what the head camera sees. Episodes are sampled from these, so they keep NumPy's dtypes and call order:
+the same seed gives the same episodes bit for bit (tests/golden/episodes.npz)."""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ... import xla
+from ...robot import constants as robot
+from ...search import geodesic, query as q
+from ...sim import houses
+from ...sim.houses import House, HouseConfig
+from ...types import Camera
+
+SUCCESS_DIST = 1.0        # m: a navigation subtask succeeds within this of a goal's footprint (habitat-lab)
+# Furniture whose top holds objects (relocation targets, receptacles).
+SURFACES = ("table", "desk", "counter", "shelf", "nightstand", "dresser", "cabinet")
+
+
+# ------------------------------------------------------------------------------------ house facts
+
+def on_host(house: House) -> House:
+    """The house with NumPy leaves."""
+    return jax.tree.map(np.asarray, house)
+
+
+def footprints(house: House, obj_pos=None) -> tuple[np.ndarray, np.ndarray]:
+    """xy boxes (lo [F + O, 2], hi [F + O, 2]) of every truth instance; empty slots get an inverted box."""
+    h = on_host(house)
+    pos = h.obj_pos if obj_pos is None else np.asarray(obj_pos)
+    lo = np.concatenate([h.furn_lo[:, :2], pos[:, :2] - h.obj_half[:, :2]])
+    hi = np.concatenate([h.furn_hi[:, :2], pos[:, :2] + h.obj_half[:, :2]])
+    valid = np.concatenate([h.furn_mask, h.obj_mask])
+    return np.where(valid[:, None], lo, np.inf), np.where(valid[:, None], hi, -np.inf)
+
+
+def box_distance(xy, lo, hi):
+    """xy distance from points [..., 2] to boxes [n, 2] -> [..., n] (0 inside)."""
+    xy = np.asarray(xy)[..., None, :]
+    d = np.maximum(np.maximum(lo - xy, xy - hi), 0.0)
+    return np.sqrt((d ** 2).sum(-1))
+
+
+def truth_categories(house: House) -> np.ndarray:
+    """Category per truth instance [F + O] (-1 for an empty slot)."""
+    h = on_host(house)
+    return np.where(np.concatenate([h.furn_mask, h.obj_mask]),
+                    np.concatenate([h.furn_category, h.obj_category]), -1)
+
+
+def truth_attributes(house: House) -> np.ndarray:
+    """Attribute values per truth instance [F + O, len(query.ATTR_KINDS)] (-1: none)."""
+    h = on_host(house)
+    return np.stack([np.concatenate([getattr(h, f"furn_{k}"), getattr(h, f"obj_{k}")])
+                     for k in q.ATTR_KINDS], -1)
+
+
+def room_of(house, xy) -> np.ndarray:
+    """Room index per point [n, 2] (-1 outside every room)."""
+    h = on_host(house)
+    inside = np.all((np.asarray(xy)[:, None] >= h.room_lo[None]) & (np.asarray(xy)[:, None] <= h.room_hi[None]), -1)
+    inside &= h.room_mask[None]
+    return np.where(inside.any(-1), np.argmax(inside, -1), -1)
+
+
+# ------------------------------------------------------------------------------------ grid and d0
+
+def grid_shape(config: HouseConfig) -> tuple[int, int]:
+    """(gx, gy) cells of the world extent."""
+    return tuple(int(np.ceil(e / config.cell_size)) for e in config.world_extent)
+
+
+def cell_xy(cells, config: HouseConfig) -> np.ndarray:
+    """xy [k, 2] of the centres of grid cells [k, 2] (ix, iy)."""
+    return np.asarray(config.world_origin) + (cells + 0.5) * config.cell_size
+
+
+def free_grid(house: House, config: HouseConfig = HouseConfig()) -> np.ndarray:
+    """[gx, gy] bool: cells whose centre is clear of every wall, furniture and object footprint by the
+    robot radius (the grid d0 is measured on)."""
+    return ~houses.occupancy_grid(house, config.cell_size, config.world_origin, grid_shape(config), config.robot_radius)
+
+
+@jax.jit
+def _distance_fields(free, src, cell_size):
+    return jax.vmap(lambda f, c: geodesic.geodesic_distance(f, c, cell_size, 256)[0])(free, src)
+
+
+def goal_cells(house: House, goal: np.ndarray, config: HouseConfig = HouseConfig(), obj_pos=None) -> np.ndarray:
+    """[gx, gy] bool: the grid cells whose centre lies within SUCCESS_DIST of the xy footprint of a goal
+    instance (goal [F + O] bool; none: all False)."""
+    shape = grid_shape(config)
+    if not np.any(goal):
+        return np.zeros(shape, bool)
+    lo, hi = footprints(house, obj_pos)
+    centres = _cell_centres(shape, tuple(config.world_origin), config.cell_size)
+    return (box_distance(centres, lo[goal], hi[goal]).min(-1) <= SUCCESS_DIST).reshape(shape)
+
+
+@functools.lru_cache(maxsize=4)
+def _cell_centres(shape, origin, cell_size) -> np.ndarray:
+    """[gx * gy, 2] xy of the grid's cell centres (row-major; the origin in float32)."""
+    ii, jj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    return (np.asarray(origin, np.float32) + (np.stack([ii, jj], -1) + 0.5) * cell_size).reshape(-1, 2)
+
+
+def start_distances(free: np.ndarray, house: np.ndarray, start_xy: np.ndarray, near: np.ndarray,
+                    config: HouseConfig = HouseConfig(), batch: int | None = None) -> np.ndarray:
+    """d0 (m) of n subtask starts at once: the geodesic on free[house[k]] ([H, gx, gy], `free_grid` per
+    house) from start_xy[k] to the nearest free cell of near[k] ([n, gx, gy], `goal_cells`); 0 if the
+    start is such a cell; inf if none is reachable. Returns float64 [n].
+    The fields are computed `batch` grids per vmapped call (default: 1 on the CPU; 256 on accelerators,
+    where one grid's sweeps are launch-bound: docs/tasks.md)."""
+    house, near = np.asarray(house, np.int64), np.asarray(near, bool)
+    n = len(house)
+    out = np.full(n, np.inf)
+    if n == 0:
+        return out
+    batch = (1 if xla.on_cpu() else 256) if batch is None else int(batch)
+    origin = np.asarray(config.world_origin, np.float32)
+    src = np.floor((np.asarray(start_xy)[:, :2] - origin) / config.cell_size).astype(np.int32)
+    for a in range(0, n, batch):
+        idx = np.arange(a, min(a + batch, n))
+        pad = np.concatenate([idx, np.repeat(idx[-1:], batch - len(idx))])    # one compiled batch size
+        dist = np.asarray(_distance_fields(jnp.asarray(free[house[pad]]), jnp.asarray(src[pad]),
+                                           config.cell_size))
+        for j, k in enumerate(idx):
+            cand = dist[j][near[k] & free[house[k]]]
+            out[k] = cand.min() if cand.size else np.inf
+    return out
+
+
+def start_distance(house: House, start_xy, goal: np.ndarray, config: HouseConfig = HouseConfig(),
+                   obj_pos=None, free: np.ndarray | None = None) -> float:
+    """d0 (m): geodesic from `start_xy` to the nearest free cell within SUCCESS_DIST of a goal instance
+    (goal [F + O] bool); 0 if the start already is such a cell; inf if none is reachable. One start of
+    `start_distances`."""
+    free = free_grid(house, config) if free is None else free
+    if not np.any(goal):
+        return float("inf")
+    near = goal_cells(house, goal, config, obj_pos)
+    return float(start_distances(free[None], np.zeros(1, int), np.asarray(start_xy)[None], near[None], config)[0])
+
+
+# ------------------------------------------------------------------------------------ the head camera
+
+HEAD_CAMERA = (robot.HEAD_CAMERA_POS[0], robot.HEAD_CAMERA_POS[2])   # m: forward offset and height
+MIN_VIEW_PIXELS = 8        # the memory's min_detection_points: fewer depth pixels and a detection is dropped
+VIEW_CELLS = 32            # view cells examined per support (evenly spaced among the free ones)
+
+
+def _segment_hits_box(p0, p1, lo, hi) -> np.ndarray:
+    """Whether segment p0 -> p1 (3,) passes through boxes [n, 3] (slab test, open at the segment's ends)."""
+    d = p1 - p0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (lo - p0) / d, (hi - p0) / d
+    tmin = np.where(d == 0, np.where((p0 >= lo) & (p0 <= hi), -np.inf, np.inf), np.minimum(t0, t1))
+    tmax = np.where(d == 0, np.where((p0 >= lo) & (p0 <= hi), np.inf, -np.inf), np.maximum(t0, t1))
+    enter, leave = tmin.max(-1), tmax.min(-1)
+    return (enter < leave) & (leave > 1e-3) & (enter < 1 - 1e-3)
+
+
+def in_line_of_sight(house, start, o) -> bool:
+    """Whether the head camera at base pose `start` (x, y, yaw) sees object slot o: a segment from the
+    camera to its centre or to a point 3/4 up its height is clear of every wall, piece of furniture and
+    other object box (the object's own box excluded). The camera sits below most tops: facing an object on
+    a table is not seeing it, the table's edge or its neighbours often hide it."""
+    h = on_host(house)
+    c, s = np.cos(start[2]), np.sin(start[2])
+    cam = np.array([start[0] + HEAD_CAMERA[0] * c, start[1] + HEAD_CAMERA[0] * s, HEAD_CAMERA[1]])
+    others = np.flatnonzero(h.obj_mask & (np.arange(h.obj_mask.shape[0]) != o))
+    lo = np.concatenate([h.wall_lo[h.wall_mask], h.furn_lo[h.furn_mask], h.obj_pos[others] - h.obj_half[others]])
+    hi = np.concatenate([h.wall_hi[h.wall_mask], h.furn_hi[h.furn_mask], h.obj_pos[others] + h.obj_half[others]])
+    for f in (0.0, 0.75):
+        p = h.obj_pos[o] + np.array([0.0, 0.0, f * h.obj_half[o, 2]])
+        if not _segment_hits_box(cam, p, lo, hi).any():
+            return True
+    return False
+
+
+@functools.cache
+def _head_pixel() -> tuple[float, float, float]:
+    """(tan-plane size of one pixel, tan of half the vertical FOV, minimum depth in m) of the configs' head
+    camera (DESIGN.md: 79 deg horizontal, 64 x 48). Built on first use: a JAX value made at import would
+    start the backend before `jax.distributed.initialize` (eval/multihost)."""
+    cam = Camera.from_fov(64, 48)
+    return 1.0 / float(cam.fy), float(cam.cy) / float(cam.fy), float(cam.min_depth)
+
+
+def view_cells(house, f: int, config: HouseConfig = HouseConfig(), free=None) -> np.ndarray:
+    """Up to VIEW_CELLS centres [k, 2] of free cells (`free`: the house's `free_grid`, computed when
+    None) within SUCCESS_DIST of furniture slot f's footprint (`goal_cells`): where a subtask that asks
+    for f ends (evenly spaced in the grid's order)."""
+    free = free_grid(house, config) if free is None else free
+    goal = np.arange(len(truth_categories(house))) == f
+    xy = cell_xy(np.argwhere(goal_cells(house, goal, config) & free), config)
+    return xy[np.linspace(0, len(xy) - 1, min(VIEW_CELLS, len(xy))).astype(int)] if len(xy) else xy
+
+
+def view_pixels(house, xy, o) -> np.ndarray:
+    """Head-camera pixels [k] of object slot o from base positions xy [k, 2] facing it (occlusion not
+    counted: see `in_line_of_sight`): the width of its footprint across the view times its face nearest
+    the camera from its bottom (the support's top: the bottom face lies on it) to its top, each in the
+    pinhole's image plane, the height clipped to the frame (close to a tall support the object is above
+    it), over a pixel's area; 0 where that face is nearer than the camera's minimum depth (no depth there,
+    so the memory gets no points)."""
+    h = on_host(house)
+    v = h.obj_pos[o, :2] - np.asarray(xy, float)
+    dist = np.linalg.norm(v, axis=-1)
+    u = np.abs(v / np.maximum(dist, 1e-9)[:, None])
+    width = 2 * (u[:, 1] * h.obj_half[o, 0] + u[:, 0] * h.obj_half[o, 1])
+    depth = 2 * (u[:, 0] * h.obj_half[o, 0] + u[:, 1] * h.obj_half[o, 1])
+    cam = np.maximum(dist - HEAD_CAMERA[0], 0.05)                   # the camera is on the line towards o
+    near = np.maximum(cam - depth / 2, 0.05)
+    pixel, half, min_depth = _head_pixel()
+    z = h.obj_pos[o, 2] + np.array([-1.0, 1.0])[:, None] * h.obj_half[o, 2] - HEAD_CAMERA[1]
+    lo, hi = (np.clip(z / near, -half, half) for z in z)
+    return np.where(near >= min_depth, (width / cam) * (hi - lo) / pixel ** 2, 0.0)
+
+
+def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None) -> float:
+    """Share of the view cells of object slot o's support (`view_cells`) from which the head camera,
+    facing o, has it in line of sight with >= MIN_VIEW_PIXELS pixels; 0 without a support or cells."""
+    h = on_host(house)
+    f = int(h.obj_support[o])
+    xy = view_cells(house, f, config, free) if f >= 0 else np.zeros((0, 2))
+    if not len(xy):
+        return 0.0
+    v = h.obj_pos[o, :2] - xy
+    yaw = np.arctan2(v[:, 1], v[:, 0])
+    big = view_pixels(house, xy, o) >= MIN_VIEW_PIXELS
+    seen = [b and in_line_of_sight(house, np.array([x, y, a]), o) for (x, y), a, b in zip(xy, yaw, big)]
+    return float(np.mean(seen))
+
+
+# ------------------------------------------------------------------------------------ start cells
+
+def start_far(rng, starts, house, goal, min_dist):
+    """A start among `starts` [n, 2] whose straight-line distance to every goal footprint is >= min_dist
+    (the first such after a random rotation of the list; the farthest if none)."""
+    lo, hi = footprints(house)
+    d = box_distance(starts, lo[goal], hi[goal]).min(-1)
+    order = rng.permutation(len(starts))
+    ok = [i for i in order if d[i] >= min_dist]
+    return starts[ok[0]] if ok else starts[int(np.argmax(d))]
+
+
+def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int | None = None):
+    """A start (x, y, yaw) among `starts` [n, 2] in the room of a goal instance, dmin..dmax (m) from its
+    footprint, facing its centre (the target in the initial view; pick-and-place level 1). With
+    `see_object` (an object slot), only starts with the object in the camera's line of sight
+    (`in_line_of_sight`). None if no start cell qualifies."""
+    lo, hi = footprints(house)
+    d = box_distance(starts, lo[goal], hi[goal])                     # [n, goals]
+    g = np.flatnonzero(goal)
+    centre = (lo[g] + hi[g]) / 2
+    room, goal_room = room_of(house, starts), room_of(house, centre)
+    ok = [(i, j) for i in range(len(starts)) for j in range(len(g))
+          if dmin <= d[i, j] <= dmax and room[i] == goal_room[j] >= 0]
+
+    def pose(i, j):
+        c = centre[j] - starts[i]
+        return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
+
+    if see_object is not None:
+        ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object)]
+    if not ok:
+        return None
+    return pose(*ok[rng.integers(len(ok))])

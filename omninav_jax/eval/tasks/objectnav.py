@@ -1,0 +1,23 @@
+"""ObjectNav (paper; habitat-lab's task): find any instance of a named category, from a start >= 2 m from
+every instance of it."""
+from __future__ import annotations
+
+from ...text import vocabulary
+from .episode import Draft, Draw
+from .geometry import start_far
+from .queries import object_goal_query
+
+# Goal categories (DESIGN.md; HM3D's six, as far as our houses have them).
+OBJECTNAV_GOALS = ("chair", "bed", "plant", "toilet", "tv", "sofa")
+
+
+def draw(rng, d: Draw) -> Draft:
+    """One of OBJECTNAV_GOALS the house has (any category present if none); every instance counts."""
+    cats = d.cats
+    present = [vocabulary.category_id(c) for c in OBJECTNAV_GOALS if vocabulary.category_id(c) in cats]
+    pool = present or sorted(set(cats[cats >= 0].tolist()))
+    k = int(rng.choice(pool))
+    text, graph = object_goal_query(k)
+    goal = cats == k
+    start = start_far(rng, d.starts, d.house, goal, 2.0)
+    return Draft([text], [graph], [goal], (start[0], start[1], d.yaw), d.schedule)
