@@ -1,4 +1,5 @@
-"""The package's layers (docs/architecture.md): who may import whom, and no private names across a seam.
+"""The package's layers: who may import whom (the table of docs/architecture.md), and no private names
+across a seam.
 
 Read from the source with `ast` (nothing is imported): every `import` / `from ... import` of every module
 of `omninav_jax`, resolved to the top-level package it reaches (`memory`, `search`, `interact`, `sim`,
@@ -14,21 +15,20 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "omninav_jax"
 
-# What each package may import (besides itself and the standard / third-party libraries). The shared
-# modules (types, geometry, xla, text, robot) sit under every layer.
-BASE = {"types", "geometry", "xla", "text", "robot"}
-ALLOWED = {
-    "types": {"xla"}, "geometry": {"types", "xla"}, "xla": set(), "text": set(), "robot": set(),
-    "analytic": {"types", "geometry", "xla"},
-    "memory": BASE,
-    "search": BASE | {"memory"},
-    "interact": BASE | {"memory", "search"},
-    "sim": BASE,
-    "agent": BASE | {"memory", "search", "interact"},
-    "eval": BASE | {"memory", "search", "interact", "sim", "agent"},
-    "demo": BASE | {"analytic", "memory", "search", "interact", "sim", "agent"},
-    "cli": BASE | {"memory", "search", "interact", "sim", "agent", "eval", "demo"},
-}
+
+def _allowed() -> dict[str, set[str]]:
+    """The table "Who may import whom" of docs/architecture.md: {package: packages it may import}."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    section = text.split("## Who may import whom", 1)[1].split("\n## ", 1)[0]
+    out = {}
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 2 and cells[0].startswith("`"):
+            out[cells[0].strip("`")] = {c.strip().strip("`") for c in cells[1].split(",") if c.strip()}
+    return out
+
+
+ALLOWED = _allowed()
 
 
 def _unit(path: Path) -> str:
@@ -76,8 +76,10 @@ FILES = sorted(PKG.rglob("*.py"))
 
 
 def test_every_package_is_in_the_table():
+    """docs/architecture.md's table names every package of the code, and only those."""
     units = {_unit(p) for p in FILES} - {"__init__"}
-    assert units <= set(ALLOWED), f"packages without import rules: {sorted(units - set(ALLOWED))}"
+    assert units == set(ALLOWED), (sorted(units - set(ALLOWED)), sorted(set(ALLOWED) - units))
+    assert ALLOWED["sim"] == {"types", "geometry", "xla", "text", "robot"}      # the table was read
 
 
 def _violations(path: Path, src: str | None = None) -> list[str]:
