@@ -17,3 +17,35 @@ def cpu_devices_env(n: int) -> dict:
     keeping the suite's own XLA_FLAGS (tests/conftest.py)."""
     flags = (os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={n}").strip()
     return dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+
+
+def tiny_pickplace(max_steps: int = 5):
+    """A tiny pick-and-place world (one 2-room house, 16 x 12 depth, small memory) and its first level-1
+    episode: (Rollout of the manipulation agent, Episode). For tests that trace, not run, the closed loop."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from omninav_jax.agent import policy
+    from omninav_jax.agent.params import AgentConfig
+    from omninav_jax.eval import tasks
+    from omninav_jax.eval.rollout import Rollout
+    from omninav_jax.interact import robot, shell_store
+    from omninav_jax.memory.params import MemoryConfig
+    from omninav_jax.search import cooccurrence
+    from omninav_jax.sim import env as wenv
+    from omninav_jax.sim import houses, perception as per, world
+
+    hc = houses.HouseConfig(min_rooms=2, max_rooms=2)
+    bank, _ = houses.generate_batch((11,), hc)
+    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=(16, 12), rgb=False,
+                                             starts_per_house=4))
+    cfg = AgentConfig(memory=MemoryConfig(max_instances=16, max_voxels=2048, max_points=64, max_regions=8,
+                                          voxel_size=0.1), manipulation=True)
+    ro = Rollout(env=env, config=cfg,
+                 ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()), arm_home=env.arm_home,
+                                    chain=robot.chain_for(), shell=shell_store.get_shell()),
+                 perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=max_steps,
+                 num_steps=2 * max_steps)
+    eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)
+    return ro, jax.tree.map(lambda x: x[0], eps)

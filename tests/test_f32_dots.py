@@ -14,22 +14,15 @@ from jax.extend import core as jcore
 
 from mujoco import mjx
 
-from omninav_jax.agent import methods, policy
-from omninav_jax.agent.params import AgentConfig
+from omninav_jax.agent import methods
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
-from omninav_jax.eval import tasks
-from omninav_jax.eval.rollout import Rollout
 from omninav_jax.interact import base_pose, ik, robot, self_collision, shell_store
 from omninav_jax.interact.params import InteractConfig, InteractParams
-from omninav_jax.memory.params import MemoryConfig
-from omninav_jax.search import cooccurrence
 from omninav_jax.sim import camera
-from omninav_jax.sim import env as wenv
-from omninav_jax.sim import houses, world
 from omninav_jax.sim import perception as per
 from omninav_jax.xla import einsum, f32_dots, matmul
-from stand_ins import TINY_CONFIG, fake_encode
+from stand_ins import TINY_CONFIG, fake_encode, tiny_pickplace
 
 def _default(precision) -> bool:
     return precision is None or jax.lax.Precision.DEFAULT in tuple(precision)
@@ -84,20 +77,8 @@ def test_the_navigation_closed_loop_step(tmp_path, monkeypatch):
 
 def test_the_manipulation_closed_loop_step():
     """The pick-and-place agent: the skill's endpoint PSO, IK and recovery inside the step."""
-    hc = houses.HouseConfig(min_rooms=2, max_rooms=2)
-    bank, _ = houses.generate_batch((11,), hc)
-    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=(16, 12), rgb=False,
-                                             starts_per_house=4))
-    cfg = AgentConfig(memory=MemoryConfig(max_instances=16, max_voxels=2048, max_points=64, max_regions=8,
-                                          voxel_size=0.1), manipulation=True)
-    ro = Rollout(env=env, config=cfg,
-                 ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
-                                    arm_home=env.arm_home,
-                                    chain=robot.chain_for(), shell=shell_store.get_shell()),
-                 perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=5,
-                 num_steps=10)
-    eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)
-    ep, p, k = _one(eps), methods.get("omninav"), jax.random.PRNGKey(0)
+    ro, ep = tiny_pickplace()
+    p, k = methods.get("omninav"), jax.random.PRNGKey(0)
     slot = jax.eval_shape(ro.start, ep, p, k)
     assert loose_dots(jax.make_jaxpr(ro.step)(slot, ep, p)) == []
 

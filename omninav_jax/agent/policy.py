@@ -57,7 +57,7 @@ from ..robot import constants
 from ..search import grid
 from ..search import step as search_step
 from ..search.step import SearchState, SearchView
-from . import manipulate, nav, pick_place
+from . import nav, pick_place
 from .io import Command, Instruction, Observation
 from .params import AgentConfig, AgentParams
 from .state import (APPROACH, DONE, EXPLORE, MANIP, MODE_NAMES, STAGES, VERIFY, AgentState, Context,  # noqa: F401

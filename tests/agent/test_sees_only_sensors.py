@@ -13,18 +13,12 @@ import numpy as np
 
 from omninav_jax import types
 from omninav_jax.agent import io, methods, policy
-from omninav_jax.agent.params import AgentConfig
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
-from omninav_jax.eval import tasks
 from omninav_jax.eval.rollout import Rollout
-from omninav_jax.interact import robot, shell_store
-from omninav_jax.memory.params import MemoryConfig
-from omninav_jax.search import cooccurrence
-from omninav_jax.sim import env as wenv
-from omninav_jax.sim import houses, perception as per, world
+from omninav_jax.sim import perception as per
 from omninav_jax.text import lexicon
-from stand_ins import TINY_CONFIG, fake_encode
+from stand_ins import TINY_CONFIG, fake_encode, tiny_pickplace
 
 # Every field the agent's inputs have, down to the shared pytrees: a new field is a decision to review.
 ROBOT_FIELDS = {
@@ -83,17 +77,6 @@ def test_the_navigation_agent_steps_from_robot_inputs(tmp_path, monkeypatch):
 
 
 def test_the_manipulation_agent_steps_from_robot_inputs():
-    hc = houses.HouseConfig(min_rooms=2, max_rooms=2)
-    bank, _ = houses.generate_batch((11,), hc)
-    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world.WorldConfig(house=hc), head=(16, 12), rgb=False,
-                                             starts_per_house=4))
-    cfg = AgentConfig(memory=MemoryConfig(max_instances=16, max_voxels=2048, max_points=64, max_regions=8,
-                                          voxel_size=0.1), manipulation=True)
-    ro = Rollout(env=env, config=cfg,
-                 ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()), arm_home=env.arm_home,
-                                    chain=robot.chain_for(), shell=shell_store.get_shell()),
-                 perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=5,
-                 num_steps=10)
-    eps, _ = tasks.sample("pickplace", bank, np.asarray(env.starts), 1, 0, levels=(1,), config=hc)
-    command = _trace(ro, _one(eps), methods.get("omninav"), jax.random.PRNGKey(0))
+    ro, ep = tiny_pickplace()
+    command = _trace(ro, ep, methods.get("omninav"), jax.random.PRNGKey(0))
     assert command.control.shape == (10,) and command.end_episode.dtype == jnp.bool_
