@@ -18,10 +18,12 @@ control step (10 Hz) until the phase is DONE or FAILED:
   RETRACT    (place) `lift_height` straight up; released within `place_tol` of the place point → DONE
              (OK); still held → MANIP_FAIL; released elsewhere → TASK_FAIL (the object must be re-found).
 
-The endpoint is computed both ways — `refine` (OmniNav: the paper's energy `base_pose.energy`, minimised by
-the two-stage `base_pose.pso` over poses whose chassis footprint is free on the occupancy grid, against the
-shell shrunk by `shell_margin`; see there why) and `base_pose.okrobot_endpoint` (w/o base alignment,
-OK-Robot*) — and picked by `base_pose.select_endpoint`: a value switch, so one program runs every method. Every failure goes through `recovery.step`: RETRY_MANIP re-solves IK from the current
+The endpoint is computed both ways (`skill_endpoint.endpoint`) — `skill_endpoint.refine` (OmniNav: the
+paper's energy `base_pose.energy`, minimised by the two-stage `base_pose.pso` over poses whose chassis
+footprint is free on the occupancy grid, against the shell shrunk by `shell_margin`; see there why) and
+`base_pose.okrobot_endpoint` (w/o base alignment, OK-Robot*) — and picked by `base_pose.select_endpoint`: a
+value switch, so one program runs every method. The base drive and the arm's IK are in `skill_motion`.
+Every failure goes through `recovery.step`: RETRY_MANIP re-solves IK from the current
 (re-perceived) target that the caller passes each step and retries from REACH_PRE; REOPT_BASE re-runs the
 endpoint search for the current target and drives there; REPLAN_TASK / TERMINATE end the skill (FAILED) and
 are left in `ManipState.action` for the agent (which invalidates the stale memory instance and re-enters
@@ -39,13 +41,13 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
-from ..interact import analytic_ik, base_pose, ik, recovery, self_collision
+from ..interact import recovery
 from ..interact.params import InteractConfig, InteractParams
-from ..interact.robot import ArmChain, ee_pose
+from ..interact.robot import ArmChain
 from ..interact.shell import Shell
-from ..robot import constants
-from ..robot.constants import BUMPER_HALF, BUMPER_POS
 from ..xla import sparse_cond
+from .skill_endpoint import endpoint
+from .skill_motion import goto_pose, grasp_point, pose_gap, solve_arm
 
 # phases
 ALIGN, REACH_PRE, REACH, CLOSE, OPEN, LIFT, RETRACT, DONE, FAILED = range(9)
@@ -55,8 +57,6 @@ PICK, PLACE = 0, 1
 # events (recovery's, plus "none yet")
 NONE = -1
 OK, MANIP_FAIL, REACH_FAIL, TASK_FAIL = recovery.OK, recovery.MANIP_FAIL, recovery.REACH_FAIL, recovery.TASK_FAIL
-
-EE_TO_GRASP = constants.EE_TO_GRASP     # m: the grasp point behind the "ee" site along the approach axis
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,10 +95,10 @@ class ManipConfig:
     shell_margin: the endpoint search plans against the shell with its outer semi-axes scaled by
       (1 − shell_margin). The energy's squared hinge on d_out is flat at the boundary while the collision
       and shell-clearance terms keep pulling the base away, so the optimum sits where J_target is small but
-      positive (d_out ≈ 1.1 for a target on a table with default weights, measured); the margin moves that
-      optimum inside the fitted shell, where IK succeeds. 0 plans against the shell as fitted.
-    footprint_penalty: energy added per occupied cell under the chassis (`refine`); 10 is 50x the
-      energies of feasible poses (~0.2), so any free pose beats any colliding one.
+      positive, just outside the shell (docs/parameters.md); the margin moves that optimum inside the
+      fitted shell, where IK succeeds. 0 plans against the shell as fitted.
+    footprint_penalty: energy added per occupied cell under the chassis (`skill_endpoint.refine`); 10 is
+      50x the energies of feasible poses (~0.2), so any free pose beats any colliding one.
     interact: the PSO sizes of `base_pose.optimize` (its gradient polish is not used) and the OK-Robot
       window.
     """
@@ -227,227 +227,9 @@ class ManipState:
 
 # ------------------------------------------------------------------------------------------- helpers
 
-def _wrap(a):
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
-
-
-def _pose_gap(a: Float[Array, "3"], b: Float[Array, "3"]):
-    """(planar distance, |heading difference| wrapped to [0, π]) between poses [x, y, θ]."""
-    return jnp.sqrt(jnp.sum((a[:2] - b[:2]) ** 2)), jnp.abs(_wrap(a[2] - b[2]))
-
-
 def _sel(c, a, b):
     """jnp.where over two pytrees of the same structure."""
     return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
-
-
-def planning_shell(shell: Shell, config: ManipConfig) -> Shell:
-    """The shell with its outer semi-axes scaled by (1 − shell_margin) (see ManipConfig.shell_margin)."""
-    return shell.replace(E_out=shell.E_out / (1.0 - config.shell_margin) ** 2)
-
-
-def goto_pose(base: Float[Array, "3"], goal: Float[Array, "3"], config: ManipConfig = ManipConfig()):
-    """Go-to-pose controller for the holonomic base: (vx, vy, wz) in the base frame and `arrived`.
-
-    Far from the goal (> near): turn toward it, and once the heading is within turn_gate drive forward
-    while steering. Near: translate holonomically toward it while turning to the final heading. Speeds
-    are proportional to the error and clipped to v_max / w_max. Arrived within pos_tol and yaw_tol."""
-    d = goal[:2] - base[:2]
-    dist = jnp.sqrt(jnp.sum(d * d) + 1e-12)
-    c, s = jnp.cos(base[2]), jnp.sin(base[2])
-    d_base = jnp.stack([c * d[0] + s * d[1], -s * d[0] + c * d[1]])       # goal offset in the base frame
-    e_path = _wrap(jnp.arctan2(d[1], d[0]) - base[2])
-    e_fin = _wrap(goal[2] - base[2])
-    far = dist > config.near
-    # far: forward speed fades with the heading error (cos, floored at 0), zero beyond the gate
-    fwd = jnp.clip(config.k_lin * dist, 0.0, config.v_max) * jnp.maximum(jnp.cos(e_path), 0.0)
-    fwd = jnp.where(jnp.abs(e_path) > config.turn_gate, 0.0, fwd)
-    v_far = jnp.stack([fwd, 0.0])
-    w_far = config.k_ang * e_path
-    v_near = config.k_lin * d_base
-    n = jnp.sqrt(jnp.sum(v_near * v_near) + 1e-12)
-    v_near = v_near * jnp.minimum(1.0, config.v_max / n)
-    w_near = config.k_ang * e_fin
-    v = jnp.where(far, v_far, v_near)
-    w = jnp.clip(jnp.where(far, w_far, w_near), -config.w_max, config.w_max)
-    arrived = (dist <= config.pos_tol) & (jnp.abs(e_fin) <= config.yaw_tol)
-    v = jnp.where(arrived, 0.0, v)
-    w = jnp.where(arrived, 0.0, w)
-    ok = jnp.all(jnp.isfinite(base)) & jnp.all(jnp.isfinite(goal))
-    return jnp.where(ok, v[0], 0.0), jnp.where(ok, v[1], 0.0), jnp.where(ok, w, 0.0), ok & arrived
-
-
-def approach_rotations(p_base: Float[Array, "3"], chain: ArmChain) -> Float[Array, "3 3 3"]:
-    """EE rotations (columns: x = approach, y = finger axis, z) in the base frame for the three
-    approaches to p: top-down, 45° down toward p, horizontal toward p (directions taken from the arm's
-    mount, in the plane); the finger axis is horizontal and across the approach."""
-    mount = chain.offset_pos[0]
-    u = p_base[:2] - mount[:2]
-    nu = jnp.sqrt(jnp.sum(u * u))
-    u = jnp.where(nu > 1e-6, u / jnp.maximum(nu, 1e-6), jnp.array([1.0, 0.0]))
-    u3 = jnp.array([u[0], u[1], 0.0])
-    side = jnp.array([-u[1], u[0], 0.0])                     # horizontal, across the approach
-    ez = jnp.array([0.0, 0.0, 1.0])
-    rots = []
-    for a in (-ez, (u3 - ez) / jnp.sqrt(2.0), u3):
-        rots.append(jnp.stack([a, side, jnp.cross(a, side)], -1))
-    return jnp.stack(rots)
-
-
-def solve_arm(chain: ArmChain, base: Float[Array, "3"], target: Float[Array, "3"], q_now: Float[Array, "6"], key,
-              config: ManipConfig = ManipConfig()):
-    """IK for the grasp / place point `target` (world) from base pose `base`: the point between the
-    fingers at the target, one of the three approaches (`approach_rotations`, first valid in order); the
-    pre pose `pre_dist` back along the same approach and the lift pose `lift_height` straight up with the
-    same orientation, both near the grasp joints. `config.ik_method`: closed form (every branch; the one
-    nearest q_now) or DLS (`ik_seeds` restarts, the least error).
-    Valid: within ik_pos_tol / ik_rot_tol, inside the joint limits, no self-collision
-    (`self_collision.self_collision_distance` ≥ 0). Returns (ok, q_pre [6], q_goal [6], q_lift [6], pos_err,
-    approach index); a pre / lift pose without a valid solution falls back to the grasp joints."""
-    p = base_pose.to_base_frame(base, target)
-    rots = approach_rotations(p, chain)                                   # [3, 3, 3]
-    n_o = 3
-    a = rots[:, :, 0]                                                     # approach axes [3, 3]
-    ee_goal = p[None] + EE_TO_GRASP * a                                   # EE site goal per approach
-
-    def valid(q, pe, re_):
-        clear = jax.vmap(lambda x: self_collision.self_collision_distance(chain, x))(q)
-        return (pe <= config.ik_pos_tol) & (re_ <= config.ik_rot_tol) & ik.within_limits(chain, q) & \
-            (clear >= 0.0)
-
-    def branches(pg, rg):
-        """Every closed-form branch of each goal, flattened goal-major: (q [m K, 6], pos err, rot err)."""
-        qb, _ = analytic_ik.branches(chain, pg, rg, symmetric=True)        # [m, K, 6]
-        pe, re_ = ik.pose_errors(chain, qb, pg[:, None], rg[:, None], True)
-        return qb.reshape(-1, 6), pe.reshape(-1), re_.reshape(-1), qb.shape[1]
-
-    if config.ik_method == "closed_form":
-        q, pe, re_, k = branches(ee_goal, rots)
-        ok = valid(q, pe, re_)
-        d = jnp.sum((q - q_now) ** 2, -1)
-        # first valid approach in preference order, nearest the measured joints within it
-        rank = jnp.where(ok, (jnp.arange(n_o * k) // k) + d / (1.0 + d), jnp.inf)
-        i = jnp.argmin(rank)
-        o = i // k
-    else:
-        n_s = config.ik_seeds
-        pg = jnp.repeat(ee_goal, n_s, 0)                                  # [3 S, 3], orientation-major
-        rg = jnp.repeat(rots, n_s, 0)
-        ks = jnp.tile(jnp.arange(n_s), n_o)
-        q_turn = ik.seed_configs(chain, key, pg, jnp.int32(0))
-        q_rand = ik.seed_configs(chain, key, pg, jnp.int32(1))
-        q0 = jnp.where((ks == 0)[:, None], q_turn, jnp.where((ks == 1)[:, None], q_now[None], q_rand))
-        q0 = jnp.clip(q0, chain.lower, chain.upper)
-        args = (config.ik_iters, config.ik_damping, config.ik_rot_weight, 1.0, True)
-        q, pe, re_ = ik.solve_ik(chain, pg, rg, q0, *args)
-        ok = valid(q, pe, re_)
-        # first valid approach in preference order, least error within it
-        rank = jnp.where(ok, (jnp.arange(n_o * n_s) // n_s) + pe, jnp.inf)
-        i = jnp.argmin(rank)
-        o = i // n_s
-    ok_g = ok[i]
-    pre_goal = ee_goal[o] - config.pre_dist * a[o]
-    lift_goal = ee_goal[o] + jnp.array([0.0, 0.0, config.lift_height])
-    goals, goal_rots = jnp.stack([pre_goal, lift_goal]), jnp.stack([rots[o], rots[o]])
-    if config.ik_method == "closed_form":
-        qb, peb, reb, k = branches(goals, goal_rots)
-        okb = valid(qb, peb, reb).reshape(2, k)
-        qb = qb.reshape(2, k, 6)
-        # per goal, the valid branch nearest the grasp joints
-        j = jnp.argmin(jnp.where(okb, jnp.sum((qb - q[i]) ** 2, -1), jnp.inf), -1)
-        qp, ok_p = qb[jnp.arange(2), j], jnp.any(okb, -1)
-    else:
-        qp, pep, rep = ik.solve_ik(chain, goals, goal_rots, jnp.stack([q[i], q[i]]), *args)
-        ok_p = valid(qp, pep, rep)
-    q_pre = jnp.where(ok_p[0], qp[0], q[i])              # no pre pose: approach straight
-    q_lift = jnp.where(ok_p[1], qp[1], q[i])
-    ok_all = ok_g & jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(base))
-    q_goal = jnp.where(ok_all, q[i], q_now)
-    q_pre = jnp.where(ok_all, q_pre, q_now)
-    q_lift = jnp.where(ok_all, q_lift, q_now)
-    return ok_all, q_pre, q_goal, q_lift, jnp.where(jnp.isfinite(pe[i]), pe[i], jnp.inf), o.astype(jnp.int32)
-
-
-def grasp_point(chain: ArmChain, base: Float[Array, "3"], q: Float[Array, "6"]) -> Float[Array, "3"]:
-    """World position of the point between the fingers for measured joints q (FK in the base frame)."""
-    p, r = ee_pose(chain, q)
-    g = p - EE_TO_GRASP * r[:, 0]
-    c, s = jnp.cos(base[2]), jnp.sin(base[2])
-    return jnp.stack([base[0] + c * g[0] - s * g[1], base[1] + s * g[0] + c * g[1], g[2]])
-
-
-def footprint_hits(pose: Float[Array, "3"], occupied: Bool[Array, "nx ny"], origin: Float[Array, "2"], cell_size,
-                   margin: float = 0.03) -> Int[Array, ""]:
-    """Occupied cells under the chassis at base pose (x, y, θ): the bumper box
-    (robot/constants.py: x −0.385…0.33, y ±0.162 m) grown by `margin`, sampled on a 8 x 4 lattice; cells
-    outside the grid count as occupied (unknown)."""
-    cx, cy = BUMPER_POS[0], BUMPER_POS[1]
-    hx, hy = BUMPER_HALF[0] + margin, BUMPER_HALF[1] + margin
-    u = jnp.linspace(-1.0, 1.0, 8)
-    v = jnp.linspace(-1.0, 1.0, 4)
-    px = (cx + hx * u)[:, None] + 0.0 * v[None, :]
-    py = (cy + hy * v)[None, :] + 0.0 * u[:, None]
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
-    wx = pose[0] + c * px - s * py
-    wy = pose[1] + s * px + c * py
-    cs = jnp.asarray(cell_size, jnp.float32)
-    i = jnp.floor((wx - origin[0]) / cs).astype(jnp.int32)
-    j = jnp.floor((wy - origin[1]) / cs).astype(jnp.int32)
-    nx, ny = occupied.shape
-    inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-    occ = occupied[jnp.clip(i, 0, nx - 1), jnp.clip(j, 0, ny - 1)]
-    return jnp.sum(~inside | occ)
-
-
-def refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size, shell: Shell,
-           params: InteractParams, config: ManipConfig) -> base_pose.BasePoseResult:
-    """x* = argmin J(x) (Eq. base_pose_distribution, `base_pose.energy` unchanged) over base poses whose
-    chassis footprint is free on the occupancy grid, by the two-stage PSO of `base_pose.optimize`.
-
-    Why the constraint: J_collision (Eq. chassis) is a mean of softplus terms, which stays O(1) even with
-    the base centre inside a table (measured here: the unconstrained optimum stood inside a counter in
-    a cluttered scene), while the paper requires collision safety of the endpoint. A pose with
-    footprint hits costs `footprint_penalty` per hit, so the swarm stays in the free space."""
-    t = jnp.where(jnp.isfinite(target), target, 0.0)
-    obs = jnp.asarray(obstacle_pts, jnp.float32)
-    ok_o = obstacle_mask & jnp.all(jnp.isfinite(obs), axis=-1)
-    obs = jnp.where(ok_o[:, None], obs, 0.0)
-    sh = planning_shell(shell, config)
-    ic = config.interact
-
-    def f(X):                                   # J over the swarm (base_pose.swarm_energy) + the penalty
-        hits = jax.vmap(lambda x: footprint_hits(x, occupied, origin, cell_size))(X)
-        return base_pose.swarm_energy(X, t, obs, ok_o, sh, params) + config.footprint_penalty * hits
-    k1, k2 = jax.random.split(key)
-    r = params.coarse_radius
-    lo1 = jnp.stack([t[0] - r, t[1] - r, -jnp.pi])
-    hi1 = jnp.stack([t[0] + r, t[1] + r, jnp.pi])
-    x1, _ = base_pose.pso(k1, f, lo1, hi1, ic.particles, ic.iters_coarse, params)
-    spread = jnp.stack([params.fine_radius, params.fine_radius, params.fine_yaw])
-    x2, _ = base_pose.pso(k2, f, x1 - spread, x1 + spread, ic.particles, ic.iters_fine, params, init=x1)
-    pose = x2.at[2].set(_wrap(x2[2]))
-    terms = base_pose.energy_terms(pose, t, obs, ok_o, sh, params)
-    finite = jnp.all(jnp.isfinite(target))
-    clear = footprint_hits(pose, occupied, origin, cell_size) == 0
-    return base_pose.BasePoseResult(
-        pose=jnp.where(finite, pose, 0.0), energy=terms["total"], terms=terms,
-        reachable=finite & clear & (terms["target"] <= params.reach_tol), has_obstacles=jnp.any(ok_o),
-        clear=finite & clear, valid_input=finite)
-
-
-def endpoint(key, target, obstacle_pts, obstacle_mask, occupied, navigable, origin, cell_size, shell: Shell,
-             params: InteractParams, config: ManipConfig):
-    """Both endpoint searches (`refine`, OmniNav; `base_pose.okrobot_endpoint`, OK-Robot's heuristic) and
-    the method's choice by `base_pose.select_endpoint`. Returns (pose [3], found, result, feasible):
-    found: a pose exists (finite target; OK-Robot: a navigable cell); feasible: it is expected to reach
-    (OmniNav: reachable on the planning shell with a free footprint; OK-Robot: found)."""
-    t = jnp.where(jnp.isfinite(target), target, 0.0)
-    refined = refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size, shell, params, config)
-    heur, found = base_pose.okrobot_endpoint(occupied, navigable, origin, cell_size, t[:2], params, config.interact)
-    pose = base_pose.select_endpoint(params, refined, heur)
-    ok = jnp.where(params.base_alignment, refined.valid_input, found) & jnp.all(jnp.isfinite(target))
-    feasible = ok & jnp.where(params.base_alignment, refined.reachable, found)
-    return jnp.where(ok, pose, 0.0), ok, refined, feasible
 
 
 # ------------------------------------------------------------------------------------------- start
@@ -517,12 +299,12 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     vx, vy, wz, arrived = goto_pose(base, ms.endpoint, config)
     in_align = ph == ALIGN
     # stall: no progress from the anchor for stall_steps steps (anchor = inf: the count starts now)
-    d_anchor, turn = _pose_gap(base, ms.anchor)
+    d_anchor, turn = pose_gap(base, ms.anchor)
     moved = (d_anchor > config.stall_move) | (turn > config.stall_turn) | ~jnp.all(jnp.isfinite(ms.anchor))
     anchor = jnp.where(moved, base, ms.anchor)
     still = jnp.where(moved, 0, ms.still + 1)
     stalled = in_align & ~arrived & (still >= config.stall_steps)
-    d_end, yaw_end = _pose_gap(base, ms.endpoint)
+    d_end, yaw_end = pose_gap(base, ms.endpoint)
     close = (d_end <= config.stall_pos_tol) & (yaw_end <= config.stall_yaw_tol)
     arrive = in_align & (arrived | (stalled & close)) & finite
     timeout = in_align & ~arrive & ((t + 1 >= config.align_steps) | stalled)

@@ -28,11 +28,11 @@ from .state import (DONE, EXPLORE, MANIP, PICK_SUBTASK, PLACE_SUBTASK, STAGES, A
 SEEN_FLOOR_CELLS = 3    # cells (0.3 m)
 OBSTACLE_RADIUS = 1.5   # m: memory points this close (xy) to the target feed the endpoint search (its PSO box)
 PLACE_INSET = 0.1       # m: the place point lies this far past the receptacle's face nearest the robot
-                        # (0.2 m put a 0.72 m cabinet top out of the arm's reach: IK failed, measured)
+                        # (on the top, yet within the arm's reach of a high top; docs/parameters.md)
 PLACE_CLEAR = 0.0       # m: release height above contact. The grasp point goes to the receptacle's memory top +
                         # the grasp's height above the support (held_half_height): the object's bottom meets the
-                        # top (the memory tops' errors cancel to ~1 cm). A clearance costs reach: the place over a
-                        # 0.72 m cabinet succeeds at 0, fails alignment at +1 cm (the shell's top; measured)
+                        # top (the memory tops' errors largely cancel). A clearance costs reach at the shell's
+                        # top (docs/parameters.md)
 MIN_HALF, MAX_HALF, DEFAULT_HALF = 0.01, 0.2, 0.05   # m: clamp of the held object's half height
 SUPPORT_RADIUS = 0.4    # m: a memory box this close (xy) under a picked object's centroid may be its support
 
@@ -79,7 +79,7 @@ def place_point(lo: Float[Array, "3"], hi: Float[Array, "3"], base_xy: Float[Arr
 
     Why not the box's centre or a point clipped to the box: the head camera (0.35 m) sits below most
     tops and sees only the near faces, so the memory box of a cabinet is a thin slab along its front
-    face (measured: a point clipped into it dropped a mug 2 mm off the true edge); the top extends away
+    face, and a point clipped into it lies at the top's edge (docs/parameters.md); the top extends away
     from the robot, and the arm reaches ~0.64 m forward, so a point just past the near face is both on
     the top and in reach. Its height is the box's top (the faces' highest points)."""
     q = jnp.clip(base_xy, lo[:2], hi[:2])
@@ -101,10 +101,10 @@ def held_half_height(inst, c) -> Float[Array, ""]:
     The pick grasps at the centroid, so this is the grasp point's height above the support: released at
     that height above the receptacle's top (+ PLACE_CLEAR), the object's bottom meets the receptacle's top
     whatever part of it the memory saw. Why not its own box: the low head camera sees a small object's upper
-    part only (measured: a mug's box gave 3.3 cm for a true 6.2 cm, and its centroid lay 3 cm above the true
-    centre), and a release whose bottom is under the receptacle's top drops the object to the floor. Why a
-    radius and not containment: a table's memory box is a slab along the face the camera saw (its top is
-    right, its footprint is not), and the object stands behind that face (measured: 0.15 m)."""
+    part only, so the box is short and its centroid high (docs/parameters.md), and a release whose bottom is
+    under the receptacle's top drops the object to the floor. Why a radius and not containment: a table's
+    memory box is a slab along the face the camera saw (its top is right, its footprint is not), and the
+    object stands behind that face."""
     n = inst.valid.shape[0]
     p = inst.centroid[c]
     gap = geometry.box_distance(p[:2], inst.bbox_min[:, :2], inst.bbox_max[:, :2])

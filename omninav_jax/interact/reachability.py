@@ -41,9 +41,9 @@ class ShellConfig:
     pos_tol / rot_tol: a hypothesis is solved at ≤ 1 mm and ≤ 0.01 rad (the issue's IK bar).
     collision_margin: clearance (m) required between non-adjacent capsules, the base and the floor.
     psi_th: ψ_th of Eq. high_reachability (the paper gives no value). 0.1: at least 2 of 20 approach
-      directions. The X5's wrist (joints 4-6 limited to about ±1.6 rad) admits at most ~5 of the 20
-      directions anywhere (measured max ψ = 0.25 on the 8 cm grid, one point 0.5), so a higher
-      threshold leaves a scattered W that no pair of ellipsoids fits (precision 0.2 at ψ_th = 0.25).
+      directions. The X5's wrist (joints 4-6 limited to about ±1.6 rad) admits few of the 20 directions
+      anywhere, so a higher threshold leaves a scattered W that no pair of ellipsoids fits
+      (docs/parameters.md).
     fit_steps / fit_sharpness: Adam steps and the logistic sharpness of the soft shell in the fit.
     chunk: IK problems per compiled call (a static size; the last chunk is padded).
     """

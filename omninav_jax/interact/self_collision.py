@@ -25,8 +25,8 @@ def segment_distance(a0, a1, b0, b1):
     a_s, e_s = jnp.maximum(a, eps), jnp.maximum(e, eps)
     # Ericson's a e - b^2 and b f - c e through the cross product n = d1 x d2 (the same values:
     # |n|^2 and ((n x d2) . r)): in float32 the dot-product forms cancel for nearly parallel segments
-    # (relative error ~eps / sin^2 of their angle, measured: 18 um off for touching segments 0.6 deg
-    # apart), the cross-product forms lose only ~eps / sin.
+    # (relative error ~eps / sin^2 of their angle), the cross-product forms lose only ~eps / sin
+    # (docs/implementation.md).
     n = jnp.cross(d1, d2)
     denom = matmul(n, n)
     s_gen = jnp.where(denom > eps, jnp.clip(matmul(jnp.cross(n, d2), r) / jnp.maximum(denom, eps), 0.0, 1.0), 0.0)

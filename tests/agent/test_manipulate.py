@@ -20,6 +20,7 @@ from scipy import ndimage
 
 from omninav_jax.agent.methods import get as method_params
 from omninav_jax.agent import manipulate as M
+from omninav_jax.agent.skill_motion import goto_pose
 from omninav_jax.interact import base_pose as bp, recovery, robot, shell, shell_store
 from omninav_jax.interact.params import InteractParams
 from omninav_jax.sim import env as wenv, houses
@@ -207,16 +208,16 @@ def test_recovery_retries_after_failed_grasp_and_open_loop_terminates():
 def test_goto_pose_controller():
     cfg = CFG
     # far, goal straight ahead: drive forward at the speed limit, no turn
-    vx, vy, wz, arr = M.goto_pose(jnp.array([0.0, 0.0, 0.0]), jnp.array([2.0, 0.0, 0.0]), cfg)
+    vx, vy, wz, arr = goto_pose(jnp.array([0.0, 0.0, 0.0]), jnp.array([2.0, 0.0, 0.0]), cfg)
     assert float(vx) == pytest.approx(cfg.v_max) and float(vy) == 0 and abs(float(wz)) < 1e-6 and not bool(arr)
     # far, goal behind: turn in place, clipped
-    vx, vy, wz, arr = M.goto_pose(jnp.array([0.0, 0.0, 0.0]), jnp.array([-2.0, 0.1, 0.0]), cfg)
+    vx, vy, wz, arr = goto_pose(jnp.array([0.0, 0.0, 0.0]), jnp.array([-2.0, 0.1, 0.0]), cfg)
     assert float(vx) == 0 and abs(float(wz)) == pytest.approx(cfg.w_max)
     # near: holonomic translation toward the goal, turning to the final heading
-    vx, vy, wz, arr = M.goto_pose(jnp.array([1.0, 1.0, np.pi / 2]), jnp.array([1.05, 1.0, np.pi / 2 + 0.3]), cfg)
+    vx, vy, wz, arr = goto_pose(jnp.array([1.0, 1.0, np.pi / 2]), jnp.array([1.05, 1.0, np.pi / 2 + 0.3]), cfg)
     assert float(vy) < 0 and abs(float(vx)) < 1e-6 and float(wz) > 0 and not bool(arr)
     # arrived within tolerance: stop
-    vx, vy, wz, arr = M.goto_pose(jnp.array([1.0, 1.0, 0.2]), jnp.array([1.02, 1.0, 0.23]), cfg)
+    vx, vy, wz, arr = goto_pose(jnp.array([1.0, 1.0, 0.2]), jnp.array([1.02, 1.0, 0.23]), cfg)
     assert bool(arr) and float(vx) == float(vy) == float(wz) == 0
     # closed loop on a kinematic model (with the velocity servo's one-step lag): reaches every goal
     rng = np.random.default_rng(0)
@@ -224,7 +225,7 @@ def test_goto_pose_controller():
         goal = jnp.asarray([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi)], jnp.float32)
         x, v_prev, arrived = jnp.zeros(3), jnp.zeros(3), False
         for _ in range(150):
-            vx, vy, wz, arrived = M.goto_pose(x, goal, cfg)
+            vx, vy, wz, arrived = goto_pose(x, goal, cfg)
             c, s = np.cos(float(x[2])), np.sin(float(x[2]))
             vw = jnp.array([c * v_prev[0] - s * v_prev[1], s * v_prev[0] + c * v_prev[1], v_prev[2]])
             x = x + 0.1 * vw
@@ -233,7 +234,7 @@ def test_goto_pose_controller():
                 break
         assert bool(arrived), goal
     # NaN input: defined, zero command
-    out = M.goto_pose(jnp.array([np.nan, 0.0, 0.0]), jnp.array([1.0, 0.0, 0.0]), cfg)
+    out = goto_pose(jnp.array([np.nan, 0.0, 0.0]), jnp.array([1.0, 0.0, 0.0]), cfg)
     assert all(float(o) == 0 for o in out[:3]) and not bool(out[3])
 
 
