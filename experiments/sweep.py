@@ -1,5 +1,5 @@
 """Batched parameter sweeps: `python experiments/sweep.py CONFIG --grid key=v1,v2,... [--grid ...]
-[key=value ...] [--fresh]`.
+[key=value ...] [--fresh] [--allow-outside]`.
 
 Every grid point of a `params.*` key (memory / search / interact / agent numbers and switches) is a value
 of the params pytree, so the points become extra rows of the same batch: methods x points x episodes run in
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from omninav_jax.agent import methods as agent_methods  # noqa: E402
 from omninav_jax.eval import config as cfg_mod  # noqa: E402
 from omninav_jax.eval import logging as wb  # noqa: E402
-from omninav_jax.eval import report, run as run_mod  # noqa: E402
+from omninav_jax.eval import report, run as run_mod, store  # noqa: E402
 
 
 def parse_grid(items) -> dict[str, list]:
@@ -89,10 +89,16 @@ def main(argv=None) -> int:
     ap.add_argument("config")
     ap.add_argument("overrides", nargs="*", help="key=value overrides applied before the grid")
     ap.add_argument("--grid", action="append", default=[], required=True, help="key=v1,v2,... (repeatable)")
-    ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--fresh", action="store_true", help="move each run's old store aside to <out>.old-<timestamp>/")
+    ap.add_argument("--allow-outside", action="store_true", help="allow an `out` outside the working directory")
     a = ap.parse_intermixed_args(argv)     # key=value overrides before or after options
     config = cfg_mod.load(a.config, a.overrides)
-    sweep(config, parse_grid(a.grid), fresh=a.fresh)
+    try:
+        store.resolve_out(config["out"], a.allow_outside)
+        sweep(config, parse_grid(a.grid), fresh=a.fresh)
+    except store.StoreError as e:
+        print(f"sweep: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

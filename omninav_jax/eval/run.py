@@ -216,7 +216,7 @@ def _program(config: dict, chunk: int, variants=None, tag: str = ""):
     """(Experiment, episode pool) for a config, kept for the process: a resumed or repeated run, another
     method list, params or a sweep's variants on the same world (a notebook, a test) compile once. `tag`
     names the variants (part of the experiment's key)."""
-    key = (store.config_hash(config), tag)
+    key = (store.config_hash(config), config["episodes"], tag)   # the store's hash leaves out `episodes`
     if key not in _EXPERIMENTS:
         _EXPERIMENTS[key] = build(config, variants=variants)
     exp = _EXPERIMENTS[key]
@@ -234,8 +234,10 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     Rows run in an episode pool of `chunk_size` slots (`Rollout.pool`): every `pool_steps` steps, the
     slots whose episode ended take the next rows, so a slot never idles while the rest of a batch runs
     out its steps. Every `chunk_size` finished rows are written as one chunk of the store; a resumed run
-    skips the rows already stored (an episode cut short by a stop runs again from its start).
-    `max_chunks`: stop after writing that many chunks (a time-boxed run; the next call resumes) and
+    skips the rows already stored (an episode cut short by a stop runs again from its start), and a run
+    with more `episodes` than its store extends it (fewer: the first ones are read; eval/store.py). The
+    store is opened, and locked against a second writer, before the world is built, so a wrong `out` fails
+    at once; `fresh` moves an old store aside first. `max_chunks`: stop after writing that many chunks (a time-boxed run; the next call resumes) and
     return None. `time_limit` (s): stop once the pool has run that long, after writing the rows finished
     so far (the last chunk short), and return None: a run under a hard wall-clock limit (a device call)
     keeps every finished row, where a kill keeps only full chunks. `stop`: instead of the clock, a
@@ -247,12 +249,23 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     same pool (the done flags come back to all), and process 0 alone writes the store and returns the
     results; the others return None."""
     out = Path(config["out"])
+    names = list(config["methods"]) if variants is None else [n for n, _ in variants]
+    key = config if variant_key is None else {**config, "methods": names, "variants": variant_key}
+    lead = jax.process_index() == 0
+    st = store.ResultStore(out, key, fresh=fresh) if lead else None     # before building: a wrong `out` fails fast
+    try:
+        return _run(config, st, out, log, max_chunks, variants, variant_key, report_out, stop, time_limit)
+    finally:
+        if st is not None:
+            st.close()
+
+
+def _run(config, st, out, log, max_chunks, variants, variant_key, report_out, stop, time_limit):
+    """`run` once its store is open (`st`: None on processes other than 0)."""
     n_dev = len(jax.devices())
     chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
     exp, pool = _program(config, chunk, variants, "" if variants is None else repr(variant_key))
-    key = config if variant_key is None else {**config, "methods": exp.methods, "variants": variant_key}
-    lead = jax.process_index() == 0
-    st = store.ResultStore(out, key, fresh=fresh) if lead else None
+    lead = st is not None
     M = len(exp.methods)
     done = np.zeros(exp.num_rows, bool)
     if lead:
@@ -376,7 +389,11 @@ def main(argv=None) -> int:
     ap.add_argument("config", help="YAML experiment config, e.g. configs/quick.yaml")
     ap.add_argument("overrides", nargs="*", help="key=value overrides on dotted paths (episodes=8, "
                     "params.search.lam=0.3, methods=[omninav,nearest_frontier])")
-    ap.add_argument("--fresh", action="store_true", help="discard finished chunks of this config in `out`")
+    ap.add_argument("--fresh", action="store_true",
+                    help="start over: move the store in `out` aside to <out>.old-<timestamp>/ (nothing is deleted)")
+    ap.add_argument("--allow-outside", action="store_true",
+                    help="allow an `out` outside the working directory (by default an `out`, or outputs/<name>, "
+                         "that resolves outside it is refused)")
     ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                     help="stop after about SECONDS, writing the rows finished by then (a resume runs the rest)")
     ap.add_argument("--distributed", action="store_true",
@@ -387,5 +404,10 @@ def main(argv=None) -> int:
     if a.distributed:
         jax.distributed.initialize()
     config = cfg_mod.load(a.config, a.overrides)
-    run(config, fresh=a.fresh, time_limit=a.time_limit)
+    try:                                   # a store the user pointed at wrongly: one line, no traceback
+        store.resolve_out(config["out"], a.allow_outside)
+        run(config, fresh=a.fresh, time_limit=a.time_limit)
+    except store.StoreError as e:
+        print(f"omninav run: {e}", file=sys.stderr)
+        return 2
     return 0
