@@ -2,7 +2,7 @@
 
 Host-side modules (NumPy only, except where noted):
   config    YAML experiment configs with `key=value` overrides, validated against a schema
-  store     ResultStore: manifest + atomically written result chunks (resume after a crash)
+  store     ResultStore: manifest + atomically written, sha256-checked result chunks (resume after a crash; one writer)
   metrics   results-table SCHEMA, SPL, SR, step-wise SR, recovery rate with 95% intervals
   report    Markdown / CSV tables and matplotlib figures in the paper's form
   logging   wandb logging (offline by default)

@@ -237,10 +237,11 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     skips the rows already stored (an episode cut short by a stop runs again from its start), and a run
     with more `episodes` than its store extends it (fewer: the first ones are read; eval/store.py). The
     store is opened, and locked against a second writer, before the world is built, so a wrong `out` fails
-    at once; `fresh` moves an old store aside first. `max_chunks`: stop after writing that many chunks (a time-boxed run; the next call resumes) and
-    return None. `time_limit` (s): stop once the pool has run that long, after writing the rows finished
-    so far (the last chunk short), and return None: a run under a hard wall-clock limit (a device call)
-    keeps every finished row, where a kill keeps only full chunks. `stop`: instead of the clock, a
+    at once; `fresh` moves an old store aside first. `max_chunks`: stop after writing that many chunks
+    (a time-boxed run; the next call resumes) and return None. `time_limit` (s): stop once the pool has
+    run that long, after writing the rows finished so far (the last chunk short), and return None: a run
+    under a hard wall-clock limit (a device call) keeps every finished row, where a kill keeps only full
+    chunks. `stop`: instead of the clock, a
     callable of the number of rows finished so far, asked after every pool call (True: stop now).
     `variants` [(name, AgentParams)] replace config["methods"]; `variant_key` (JSON-able, e.g. the sweep
     grid) goes into the store's hash so a resumed sweep only trusts chunks of the same

@@ -4,6 +4,10 @@ another row left):
 - a run stopped after one chunk and resumed writes the same table as an uninterrupted run; results,
   tables, plots and the wandb run are written;
 - a row's record does not depend on its slot or on when it starts (the rows again in reverse order);
+- a finished store grown from 2 episodes to 3 keeps its chunks and adds the third episode's rows; shrunk to
+  1 it reads the first episode's;
+- `omninav run`'s user mistakes about `out` (outside the working directory, a garbage manifest, a folder
+  another writer holds) are one line on stderr and exit status 2;
 - experiments/sweep.py: a params grid runs as extra rows of the same program; each grid point's rows
   equal a plain run with that override; a stopped sweep resumes to the same table;
 - with 4 (forced host) devices the pool's slots are split over all of them and the table equals the
@@ -12,13 +16,17 @@ One module, so every run shares the one compiled pool (`run._program` keys it by
 import copy
 import importlib.util
 import json
+import os
+import shutil
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
+import yaml
 
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
@@ -128,6 +136,74 @@ def test_grid_points_are_rows_of_one_program_and_resume(full, tmp_path, stand_in
     # lam = 0.5 (OmniNav's default): the rows equal the omninav rows of the uninterrupted run
     for k in ("success", "steps", "path_length", "d0"):
         np.testing.assert_array_equal(res[k][res["method"] == 1], full[1]["results"][k][::2], err_msg=k)
+
+
+def test_more_episodes_extend_a_finished_store_and_fewer_read_its_first(full, tmp_path, stand_in_captions):
+    """A finished 2-episode store, grown to 3: the stored chunks are kept as they are (bytes, inodes), the
+    third episode's rows come as one new chunk, and the first rows equal the 2-episode run's. Episode i of
+    `tasks.sample` does not depend on how many are drawn (the first two of 3 equal the 2). Shrunk to 1, the
+    store reads the first episode's rows and writes nothing."""
+    cfg, out = full
+    grow = tmp_path / "grow"
+    grow.mkdir()
+    for p in Path(cfg["out"]).glob("chunk_*.npz"):
+        shutil.copy2(p, grow / p.name)
+    shutil.copy2(Path(cfg["out"]) / "manifest.json", grow / "manifest.json")
+    kept = {p.name: (p.read_bytes(), p.stat().st_ino) for p in grow.glob("chunk_*.npz")}
+    three = config(tmp_path, "grow", episodes=3)
+    res = run_mod.run(three, log=quiet, report_out=False)["results"]
+    assert {p.name: (p.read_bytes(), p.stat().st_ino) for p in grow.glob("chunk_*.npz") if p.name in kept} == kept
+    reader = run_mod.store.ResultStore(grow)
+    added = [reader.read(i) for i in reader.done() if f"chunk_{i:05d}.npz" not in kept]
+    assert added and sorted((int(e), int(m)) for a in added for e, m in zip(a["episode"], a["method"])) == \
+        [(2, 0), (2, 1)]
+    np.testing.assert_array_equal(res["episode"], [0, 0, 1, 1, 2, 2])
+    for k, v in out["results"].items():
+        np.testing.assert_array_equal(res[k][:4], v, err_msg=k)
+    exp2 = run_mod._program(cfg, cfg["chunk_size"])[0]
+    exp3 = run_mod._program(three, three["chunk_size"])[0]
+    for a, b in zip(jax.tree.leaves(exp2.host_episodes), jax.tree.leaves(exp3.host_episodes)):
+        np.testing.assert_array_equal(b[:2], a)
+    before = sorted(p.name for p in grow.iterdir())
+    one = run_mod.run(config(tmp_path, "grow", episodes=1), log=quiet, report_out=False)["results"]
+    assert sorted(p.name for p in grow.iterdir()) == before
+    for k, v in out["results"].items():
+        np.testing.assert_array_equal(one[k], v[:2], err_msg=k)
+
+
+def _cli(tmp_path, monkeypatch, capsys, *args):
+    """`omninav run tiny.yaml *args` in tmp_path: (exit status, stderr lines)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(RAW))
+    capsys.readouterr()
+    rc = run_mod.main(["tiny.yaml", *args])
+    return rc, capsys.readouterr().err.splitlines()
+
+
+@pytest.mark.parametrize("args", [["name=../../x"], ["out=/tmp/omninav-outside"], ["out=.."]])
+def test_cli_refuses_an_out_outside_the_working_directory(tmp_path, monkeypatch, capsys, args):
+    rc, err = _cli(tmp_path, monkeypatch, capsys, *args)
+    assert rc == 2 and len(err) == 1 and err[0].startswith("omninav run: out=") and "Traceback" not in err[0]
+    assert "--allow-outside" in err[0] or "folder above it" in err[0]
+    assert not Path("/tmp/omninav-outside").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["tiny.yaml"]
+
+
+def test_cli_store_mistakes_are_one_line(tmp_path, monkeypatch, capsys):
+    bad = tmp_path / "outputs" / "bad"
+    bad.mkdir(parents=True)
+    (bad / "manifest.json").write_text("{not json")
+    rc, err = _cli(tmp_path, monkeypatch, capsys, "out=outputs/bad")
+    assert rc == 2 and len(err) == 1 and "manifest.json: unreadable manifest" in err[0] and "delete" not in err[0]
+    with run_mod.store.ResultStore(tmp_path / "outputs" / "held", {"name": "other"}):
+        rc, err = _cli(tmp_path, monkeypatch, capsys, "out=outputs/held")
+    assert rc == 2 and len(err) == 1 and f"is open by another writer (pid {os.getpid()} on" in err[0]
+    assert "--allow-outside" in run_mod_help(capsys)
+
+
+def run_mod_help(capsys):
+    with pytest.raises(SystemExit):
+        run_mod.main(["--help"])
+    return " ".join(capsys.readouterr().out.split())
 
 
 SHARDED = textwrap.dedent("""

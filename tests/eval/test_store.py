@@ -1,3 +1,4 @@
+import hashlib
 import json
 import os
 import shutil
@@ -56,13 +57,14 @@ def test_write_done_load_roundtrip(tmp_path):
     s.write(1, c1)
     assert s.done() == [0, 1, 2]
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
-    assert manifest["config"] == CFG and manifest["config_hash"] == config_hash(CFG) and manifest["format"] == 2
+    assert manifest["config"] == CFG and manifest["config_hash"] == config_hash(CFG)
+    assert manifest["format"] == 2
     assert manifest["versions"] == store.versions() and set(manifest["versions"]) == {"jax", "mujoco", "mujoco-mjx"}
     for i in range(3):
         e = manifest["chunks"][f"chunk_{i:05d}.npz"]
         data = (tmp_path / "run" / f"chunk_{i:05d}.npz").read_bytes()
         assert e["bytes"] == len(data) and e["rows"] == len((c0, c1, c2)[i]["method"])
-        assert e["sha256"] == __import__("hashlib").sha256(data).hexdigest()
+        assert e["sha256"] == hashlib.sha256(data).hexdigest()
     s.close()
     # reopen (a resume) and load: rows sorted by (episode, method), dtypes kept; episodes=4 keeps 0..3
     s, notes = _writer(tmp_path / "run", {**CFG, "out": "moved", "episodes": 99})
