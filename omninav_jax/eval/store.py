@@ -217,8 +217,12 @@ class ResultStore:
     def _open_writer(self, fresh: bool) -> None:
         if self.dir.exists() and not self.dir.is_dir():
             raise StoreError(f"{self.dir} is a file, not a folder: pick another `out`")
-        self.dir.mkdir(parents=True, exist_ok=True, mode=DIR_MODE)
-        self._fd = _lock(self.dir)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True, mode=DIR_MODE)
+            self._fd = _lock(self.dir)
+        except PermissionError as e:
+            raise StoreError(f"{self.dir}: cannot write there ({e.strerror}): a writer needs a folder it may "
+                             "write; pick another `out`") from None
         try:
             if fresh:
                 self._move_aside()
@@ -274,7 +278,7 @@ class ResultStore:
             elif old.get("versions") and old["versions"] != versions():
                 self.warn(f"{self.dir}: made with {_fmt(old['versions'])}, resumed with {_fmt(versions())}: "
                           "its rows may mix both")
-            for name in sorted(set(self.manifest["chunks"]) - {p.name for p in self._chunk_files()}):
+            for name in self._missing():
                 self.warn(f"{self.dir / name}: listed in {MANIFEST} but missing (a write cut short, or moved "
                           "out): its rows are computed again")
                 del self.manifest["chunks"][name]
@@ -285,7 +289,7 @@ class ResultStore:
         """Format 1 -> 2: record the hashes of the chunks as they are now (they were never verified)."""
         files = self._chunk_files()
         self.manifest["versions"] = None      # unknown: format 1 did not record them
-        self.manifest["chunks"] = {p.name: self._entry(p.read_bytes(), None) for p in files}
+        self.manifest["chunks"] = {p.name: self._entry(p.read_bytes(), None, None) for p in files}
         self.warn(f"{self.dir}: legacy store (format 1): recorded the sha256 of its {len(files)} chunks as they "
                   "are now (unverified before)")
 
@@ -345,9 +349,12 @@ class ResultStore:
         return sorted(p for p in self.dir.iterdir() if _CHUNK.match(p.name))
 
     @staticmethod
-    def _entry(data: bytes, rows) -> dict:
-        return {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data), "rows": rows,
-                "versions": versions()}
+    def _entry(data: bytes, rows, made_with) -> dict:
+        return {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data), "rows": rows, "versions": made_with}
+
+    def _missing(self) -> list[str]:
+        """Chunk names the manifest lists without their file (a write cut short, or a file moved out)."""
+        return sorted(set(self.manifest.get("chunks") or {}) - {p.name for p in self._chunk_files()})
 
     def done(self) -> list[int]:
         """Sorted indices of the chunk files present (complete files only: writes are atomic)."""
@@ -370,7 +377,7 @@ class ResultStore:
         data, path = buf.getvalue(), self._chunk_path(int(i))
         chunks = self.manifest["chunks"]
         before = chunks.get(path.name)
-        chunks[path.name] = self._entry(data, len(arrays["method"]))
+        chunks[path.name] = self._entry(data, len(arrays["method"]), versions())
         self._save_manifest()
         try:
             _atomic_write(path, data)
@@ -428,7 +435,7 @@ class ResultStore:
         by (episode, method): the order does not depend on how rows fell into chunks (the episode pool
         writes rows in the order they finish). Every chunk is read and checked (`read`), and a row held
         twice is a StoreError naming both files (it would count twice in every table)."""
-        for name in sorted(set(self.manifest.get("chunks") or {}) - {p.name for p in self._chunk_files()}):
+        for name in self._missing():
             self.warn(f"{self.dir / name}: listed in {MANIFEST} but missing: its rows are not in what is read")
         idx = self.done()
         if not idx:

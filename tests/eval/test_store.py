@@ -374,6 +374,7 @@ def test_a_legacy_store_reads_unverified_and_a_writer_records_its_hashes(tmp_pat
                      "(unverified before)"]
     m = json.loads((tmp_path / "manifest.json").read_text())
     assert m["format"] == 2 and sorted(m["chunks"]) == ["chunk_00000.npz", "chunk_00001.npz"] and m["versions"] is None
+    assert all(e["versions"] is None and e["rows"] is None for e in m["chunks"].values())   # not known, not guessed
     assert s.load()["method"].size == 12
     s.close()
     path = tmp_path / "chunk_00001.npz"
