@@ -18,7 +18,7 @@ from . import manipulate
 from .io import Observation
 from .params import AgentConfig, AgentParams
 from .state import (DONE, EXPLORE, MANIP, PICK_SUBTASK, PLACE_SUBTASK, STAGES, AgentState, Context, ManipTrack,
-                    NavDecision)
+                    NavDecision, NavState)
 
 
 # The skill's endpoint must stand on or next to floor seen free: cells farther than SEEN_FLOOR_CELLS from
@@ -245,14 +245,14 @@ def step(state: AgentState, mem: MemoryState, sensed: Observation, nd: NavDecisi
                      goal_age=jnp.where(reset | hold_nav, 0.0, nd.search.goal_age),
                      rejected=jnp.where(ended, -1, rejected), vlm_score=nd.search.vlm_score,
                      vlm_uid=nd.search.vlm_uid)
-    new = AgentState(memory=mem, search=ss, mode=mode.astype(jnp.int32), subtask=subtask.astype(jnp.int32),
+    nv = NavState(verify=jnp.where(reset | hold_nav, 0.0, nd.nav.verify),
+                  turned=jnp.where(reset | hold_nav, 0.0, nd.nav.turned),
+                  backoff=jnp.where(reset | hold_nav, 0.0, nd.nav.backoff), spin=frz(state.nav.spin, nd.nav.spin),
+                  anchor=jnp.where(hold_nav | replan, base[:2], nd.nav.anchor), t_sub=jnp.where(ended, 0, nd.nav.t_sub))
+    new = AgentState(memory=mem, search=ss, nav=nv, mode=mode.astype(jnp.int32), subtask=subtask.astype(jnp.int32),
                      cand=jnp.where(reset, -1, cand).astype(jnp.int32),
                      cand_uid=jnp.where(reset, -1, cand_uid).astype(jnp.int32),
-                     verify=jnp.where(reset | hold_nav, 0.0, nd.verify),
-                     turned=jnp.where(reset | hold_nav, 0.0, nd.turned),
-                     backoff=jnp.where(reset | hold_nav, 0.0, nd.backoff), spin=frz(state.spin, nd.spin),
-                     anchor=jnp.where(hold_nav | replan, base[:2], nd.anchor),
-                     t_sub=jnp.where(ended, 0, nd.t_sub), overflow=state.overflow | mem.overflow, manip=track)
+                     overflow=state.overflow | mem.overflow, manip=track)
     info = dict(ended=ended, stopped=ended & stop, gave_up=ended & nd.give_up & ~stop & ~in_manip,
                 ended_subtask=state.subtask, mode=mode, goal=nd.goal, waypoint=nd.waypoint, cand=cand,
                 exhausted=sv.exhausted, posterior=sv.posterior, s_best=sv.s_best,

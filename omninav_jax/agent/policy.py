@@ -61,7 +61,7 @@ from . import nav, pick_place
 from .io import Command, Instruction, Observation
 from .params import AgentConfig, AgentParams
 from .state import (APPROACH, DONE, EXPLORE, MANIP, MODE_NAMES, STAGES, VERIFY, AgentState, Context,  # noqa: F401
-                    ManipTrack, NavDecision)
+                    ManipTrack, NavDecision, NavState)
 
 DT = constants.CONTROL_DT              # control period (s)
 
@@ -74,9 +74,10 @@ def init(config: AgentConfig, base: Float[Array, "3"]) -> AgentState:
                            held_half=jnp.float32(0.05), stages=jnp.zeros(len(STAGES), bool))
     return AgentState(memory=memory_step.init(config.memory),
                       search=SearchState.init(config.memory.max_instances, config.memory.grid_shape),
+                      nav=NavState(verify=jnp.float32(0.0), turned=jnp.float32(0.0), backoff=jnp.float32(0.0),
+                                   spin=jnp.float32(2 * math.pi), anchor=jnp.asarray(base[:2], jnp.float32),
+                                   t_sub=jnp.int32(0)),
                       mode=jnp.int32(EXPLORE), subtask=jnp.int32(0), cand=jnp.int32(-1), cand_uid=jnp.int32(-1),
-                      verify=jnp.float32(0.0), turned=jnp.float32(0.0), backoff=jnp.float32(0.0),
-                      spin=jnp.float32(2 * math.pi), anchor=jnp.asarray(base[:2], jnp.float32), t_sub=jnp.int32(0),
                       overflow=jnp.bool_(False), manip=manip)
 
 
@@ -131,8 +132,8 @@ def navigate(state: AgentState, mem: MemoryState, sv: SearchView, base, params: 
     ss = state.search.replace(blocked=blocked, goal=sv.fcell, goal_age=sv.goal_age, rejected=rejected,
                               vlm_score=sv.vlm_score, vlm_uid=sv.vlm_uid)
     return NavDecision(mode=mode, cand=cand, cand_uid=cand_uid, stop=stop, give_up=give_up, goal=goal, waypoint=wp,
-                       vx=vx, wz=wz, search=ss, verify=verify, turned=turned, backoff=backoff, spin=spin,
-                       anchor=anchor, t_sub=t_sub)
+                       vx=vx, wz=wz, search=ss, nav=NavState(verify=verify, turned=turned, backoff=backoff,
+                                                             spin=spin, anchor=anchor, t_sub=t_sub))
 
 
 def pursuit_mode(prev, keep, go, near):
@@ -170,7 +171,7 @@ def _verify(state: AgentState, mem: MemoryState, sv: SearchView, mode, cc, cand_
     n = inst.valid.shape[0]
     wz_face, err = nav.face(base, inst.centroid[cc, :2], pn.w_max, pn.k_turn)
     facing = err < pn.face_tol
-    verify = jnp.where((mode == VERIFY) & (state.mode == VERIFY), state.verify, 0.0)
+    verify = jnp.where((mode == VERIFY) & (state.mode == VERIFY), state.nav.verify, 0.0)
     verify = verify + ((mode == VERIFY) & facing).astype(jnp.float32)
     watched = (mode == VERIFY) & (verify >= pn.verify_steps)
     arrived_trusting = (mode == VERIFY) & pn.trust_memory
@@ -199,7 +200,7 @@ def _drive(state: AgentState, sv: SearchView, mode, lo, hi, wz_face, base, pn, c
     idle = (mode != VERIFY) & ~(has_goal & wp_ok)
     vx = jnp.where(idle | (mode == VERIFY), 0.0, vx)
     wz = jnp.where(idle, pn.w_max, jnp.where(mode == VERIFY, wz_face, wz))
-    turned = jnp.where(idle, state.turned + pn.w_max * DT, 0.0)
+    turned = jnp.where(idle, state.nav.turned + pn.w_max * DT, 0.0)
     give_up = idle & (turned >= pn.give_up_turns * 2 * math.pi)
     return goal, wp, vx, wz, idle, turned, give_up
 
@@ -208,19 +209,19 @@ def _unstick(state: AgentState, mode, idle, goal, vx, wz, base, pn, grid_shape):
     """Stuck (moved less than stuck_dist over stuck_steps while driving): blacklist the goal area and
     back off; and the initial look-around (a full turn in place, as ObjectNav agents commonly start).
     Returns (blocked, backoff, anchor, t_sub, vx, wz, spin)."""
-    t_sub = state.t_sub + 1
+    t_sub = state.nav.t_sub + 1
     check = (t_sub % jnp.maximum(pn.stuck_steps, 1.0).astype(jnp.int32)) == 0
-    moved = jnp.linalg.norm(base[:2] - state.anchor)
+    moved = jnp.linalg.norm(base[:2] - state.nav.anchor)
     driving = (mode != VERIFY) & ~idle
     stuck = check & driving & (moved < pn.stuck_dist)
     blocked = state.search.blocked | (stuck & grid.disk(grid_shape, goal, 3))
-    backoff = jnp.where(stuck, pn.backoff_steps, jnp.maximum(state.backoff - 1.0, 0.0))
-    anchor = jnp.where(check, base[:2], state.anchor)
+    backoff = jnp.where(stuck, pn.backoff_steps, jnp.maximum(state.nav.backoff - 1.0, 0.0))
+    anchor = jnp.where(check, base[:2], state.nav.anchor)
     vx = jnp.where(backoff > 0, -0.2, vx)
     wz = jnp.where(backoff > 0, 0.0, wz)
-    spinning = pn.initial_spin & (state.spin > 0) & (mode == EXPLORE)
+    spinning = pn.initial_spin & (state.nav.spin > 0) & (mode == EXPLORE)
     vx, wz = jnp.where(spinning, 0.0, vx), jnp.where(spinning, pn.w_max, wz)
-    spin = jnp.where(spinning, state.spin - pn.w_max * DT, jnp.where(mode == EXPLORE, state.spin, 0.0))
+    spin = jnp.where(spinning, state.nav.spin - pn.w_max * DT, jnp.where(mode == EXPLORE, state.nav.spin, 0.0))
     return blocked, backoff, anchor, t_sub, vx, wz, spin
 
 
@@ -242,11 +243,12 @@ def _end_navigation(state: AgentState, mem: MemoryState, nd: NavDecision, sv: Se
     ss = SearchState(blocked=jnp.where(reset, False, ss.blocked), goal=jnp.where(reset | (mode != EXPLORE), -1, ss.goal),
                      goal_age=jnp.where(reset, 0.0, ss.goal_age), rejected=jnp.where(reset, -1, ss.rejected),
                      vlm_score=ss.vlm_score, vlm_uid=ss.vlm_uid)
-    new = AgentState(memory=mem, search=ss, mode=mode.astype(jnp.int32), subtask=subtask,
+    nv = nd.nav
+    nv = nv.replace(verify=jnp.where(reset, 0.0, nv.verify), turned=jnp.where(reset, 0.0, nv.turned),
+                    backoff=jnp.where(reset, 0.0, nv.backoff), t_sub=jnp.where(reset, 0, nv.t_sub))
+    new = AgentState(memory=mem, search=ss, nav=nv, mode=mode.astype(jnp.int32), subtask=subtask,
                      cand=jnp.where(reset, -1, nd.cand), cand_uid=jnp.where(reset, -1, nd.cand_uid),
-                     verify=jnp.where(reset, 0.0, nd.verify), turned=jnp.where(reset, 0.0, nd.turned),
-                     backoff=jnp.where(reset, 0.0, nd.backoff), spin=nd.spin, anchor=nd.anchor,
-                     t_sub=jnp.where(reset, 0, nd.t_sub), overflow=state.overflow | mem.overflow)
+                     overflow=state.overflow | mem.overflow)
     info = dict(ended=ended, stopped=ended & nd.stop, gave_up=ended & nd.give_up & ~nd.stop,
                 ended_subtask=state.subtask, mode=mode, goal=nd.goal, waypoint=nd.waypoint, cand=nd.cand,
                 exhausted=sv.exhausted, posterior=sv.posterior, s_best=sv.s_best)

@@ -52,26 +52,33 @@ class ManipTrack:
 
 
 @struct.dataclass
-class AgentState:
-    """memory: the memory factor's state; search: the search factor's (`search.step.SearchState`); mode,
-    subtask; cand / cand_uid: the memory slot pursued (-1 none) and its uid (a reused slot is another
-    instance); verify: frames the candidate was watched; turned: rad turned in place with nothing to do;
-    backoff: steps left of backing off; spin: rad left of the initial look-around; anchor [2]: base xy at
-    the last stuck check; t_sub: steps in the current subtask; overflow: a capacity ran out at some step;
-    manip: the manipulation agent's `ManipTrack` (None otherwise)."""
+class NavState:
+    """The navigation controller's counters: verify (frames the candidate was watched), turned (rad turned
+    in place with nothing to do), backoff (steps left of backing off), spin (rad left of the initial
+    look-around), anchor [2] (base xy at the last stuck check), t_sub (steps in the current subtask)."""
 
-    memory: MemoryState
-    search: SearchState
-    mode: Int[Array, ""]
-    subtask: Int[Array, ""]
-    cand: Int[Array, ""]
-    cand_uid: Int[Array, ""]
     verify: Float[Array, ""]
     turned: Float[Array, ""]
     backoff: Float[Array, ""]
     spin: Float[Array, ""]
     anchor: Float[Array, "2"]
     t_sub: Int[Array, ""]
+
+
+@struct.dataclass
+class AgentState:
+    """memory: the memory factor's state; search: the search factor's (`search.step.SearchState`); nav:
+    the controller's `NavState`; mode, subtask; cand / cand_uid: the memory slot pursued (-1 none) and its
+    uid (a reused slot is another instance); overflow: a capacity ran out at some step; manip: the
+    manipulation agent's `ManipTrack` (None otherwise)."""
+
+    memory: MemoryState
+    search: SearchState
+    nav: NavState
+    mode: Int[Array, ""]
+    subtask: Int[Array, ""]
+    cand: Int[Array, ""]
+    cand_uid: Int[Array, ""]
     overflow: Bool[Array, ""]
     manip: ManipTrack | None = None
 
@@ -82,9 +89,9 @@ class NavDecision:
 
     mode (EXPLORE / APPROACH / VERIFY; DONE kept), cand / cand_uid (the slot pursued, -1 none), stop (a
     verified stop, or OmniNav*'s arrival), give_up (turned in place give_up_turns times with nothing to
-    do), goal [2] (the cell driven to), waypoint [2], vx, wz (the base command); and the navigation state
-    it leaves: search (`SearchState`: blocked, rejected, the VLM cache, goal = the frontier cell chosen),
-    verify, turned, backoff, spin, anchor [2], t_sub."""
+    do), goal [2] (the cell driven to), waypoint [2], vx, wz (the base command); and the state it leaves:
+    search (`SearchState`: blocked, rejected, the VLM cache, goal = the frontier cell chosen) and nav
+    (`NavState`), before the subtask's bookkeeping resets them."""
 
     mode: Int[Array, ""]
     cand: Int[Array, ""]
@@ -96,9 +103,4 @@ class NavDecision:
     vx: Float[Array, ""]
     wz: Float[Array, ""]
     search: SearchState
-    verify: Float[Array, ""]
-    turned: Float[Array, ""]
-    backoff: Float[Array, ""]
-    spin: Float[Array, ""]
-    anchor: Float[Array, "2"]
-    t_sub: Int[Array, ""]
+    nav: NavState

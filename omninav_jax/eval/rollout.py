@@ -111,7 +111,7 @@ class Rollout:
         es, ag = slot.es, slot.ag
         k_per, k_ag = jax.random.split(slot.keys[jnp.minimum(slot.t, self.num_steps - 1)])
         obs, raw, vlm = self.sense(k_per, es)
-        ag, command, info = policy.step(ag, obs, self.task_env.instruction(es), vlm, ag.t_sub >= self.max_steps - 1,
+        ag, command, info = policy.step(ag, obs, self.task_env.instruction(es), vlm, ag.nav.t_sub >= self.max_steps - 1,
                                         k_ag, params, cfg, self.ctx)
         live = ~slot.done
         es2 = self.task_env.step(es, command)
