@@ -94,7 +94,7 @@ class NavParams:
 
     def check(self) -> "NavParams":
         v = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}
-        for k in ("v_max", "w_max", "k_turn", "stop_dist", "face_tol", "stuck_dist", "give_up_turns"):
+        for k in ("v_max", "w_max", "k_turn", "stop_dist", "face_tol", "stuck_dist", "give_up_turns", "fuse_range"):
             if not np.all(v[k] > 0):
                 raise ValueError(f"NavParams: {k} must be > 0")
         for k in ("verify_steps", "stuck_steps", "backoff_steps"):

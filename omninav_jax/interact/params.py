@@ -100,7 +100,9 @@ class InteractParams:
         for k in ("w_align", "w_reach", "w_collision", "lambda_shell", "r_b", "delta_safe"):
             need(v[k] >= 0, f"{k} must be >= 0")
         need(v["w_align"] + v["w_reach"] + v["w_collision"] > 0, "the weights must not all be 0")
-        for k in ("coarse_radius", "fine_radius", "fine_yaw", "vmax_frac", "reach_tol"):
+        for k in ("inertia", "cognitive", "social", "polish_lr", "okrobot_w_close", "okrobot_w_obs"):
+            need(v[k] >= 0, f"{k} must be >= 0")
+        for k in ("coarse_radius", "fine_radius", "fine_yaw", "vmax_frac", "reach_tol", "okrobot_ideal"):
             need(v[k] > 0, f"{k} must be > 0")
         for k in ("manip_retries", "reach_retries", "task_retries"):
             need((v[k] >= 0) & (v[k] == np.round(v[k])), f"{k} must be a whole number >= 0")

@@ -183,4 +183,8 @@ class MemoryParams:
         need((v["central_fov_deg"] > 0) & (v["central_fov_deg"] <= 180), "central_fov_deg in (0, 180]")
         need(v["obstacle_max_height"] > v["obstacle_min_height"], "obstacle band must have positive height")
         need(v["explore_range"] > 0, "explore_range must be > 0 (inf: no limit)")
+        for k in ("min_points", "min_detection_points", "on_tol", "near_dist"):
+            need(v[k] >= 0, f"{k} must be >= 0")
+        for k in ("tau_region", "r_max"):
+            need(v[k] > 0, f"{k} must be > 0")
         return self

@@ -135,4 +135,9 @@ class SearchParams:
         need(v["min_obs"] >= 0, "min_obs must be >= 0")
         need(v["beta"] >= 0, "beta must be >= 0")
         need(v["de_max"] > 0, "de_max must be > 0")
+        need((v["tau_ee"] >= 0) & (v["tau_ee"] <= 1), "tau_ee must be in [0, 1]")
+        need((v["min_frontier_cells"] >= 0) & (v["min_frontier_cells"] <= 25),
+             "min_frontier_cells must be in [0, 25] (frontier cells of a 5 x 5 window)")
+        for k in ("min_frontier_dist", "commit_steps"):
+            need(v[k] >= 0, f"{k} must be >= 0")
         return self

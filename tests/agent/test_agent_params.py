@@ -85,6 +85,8 @@ def test_bad_names_and_values_are_clear_errors():
         methods.stack([])
     with pytest.raises(ValueError, match="v_max"):
         NavParams(v_max=jnp.float32(0.0)).check()
+    with pytest.raises(ValueError, match="fuse_range"):
+        NavParams(fuse_range=jnp.float32(0.0)).check()
     with pytest.raises(ValueError, match="inflate_cells"):
         SearchConfig(inflate_cells=-1)
     with pytest.raises(ValueError, match="lookahead_cells"):

@@ -47,6 +47,9 @@ def test_check_rejects_bad_values():
         InteractParams(w_align=jnp.float32(0), w_reach=jnp.float32(0), w_collision=jnp.float32(0)).check()
     with pytest.raises(ValueError, match="manip_retries"):
         InteractParams(manip_retries=jnp.float32(1.5)).check()
+    for k, bad in (("inertia", -0.1), ("okrobot_w_obs", -1.0), ("okrobot_ideal", 0.0)):
+        with pytest.raises(ValueError, match=k):
+            InteractParams(**{k: jnp.float32(bad)}).check()
     with pytest.raises(ValueError, match="particles"):
         InteractConfig(particles=0)
     np.testing.assert_allclose(float(InteractParams().inertia), 0.7298, rtol=1e-6)
