@@ -7,17 +7,21 @@ Files are read with yaml.safe_load (no code runs); an override's right-hand side
 so `8` is an int, `0.3` a float, `[a,b]` a list, `null` None. The result is a plain nested dict with every
 default of `DEFAULTS` filled in. Unknown keys and wrong types are errors naming the dotted key and file.
 
-Sections that name a factor's fields are checked against the dataclass itself (`dataclasses.fields`):
+Sections that name a factor's fields are checked against the dataclass's fields, and `methods` against
+the method table `agent.methods.METHODS`, both read from their modules' source with `ast` (importing them
+would import JAX: a config is checked in a fraction of a second, before JAX loads):
   memory           omninav_jax.memory.params.MemoryConfig (static sizes: changing one recompiles)
   params.memory    omninav_jax.memory.params.MemoryParams
   params.search    omninav_jax.search.params.SearchParams
   params.interact  omninav_jax.interact.params.InteractParams
-`agent` and `params.agent` are free-form mappings (the agent validates them).
+  params.agent     omninav_jax.agent.params.NavParams
+`agent` is a free-form mapping (`eval.run.agent_config` validates it). Value ranges of the params are the
+params' own `check()`, run by `eval.run.check` once JAX is loaded.
 """
 from __future__ import annotations
 
+import ast
 import copy
-import dataclasses
 import functools
 import numbers
 from pathlib import Path
@@ -54,7 +58,7 @@ DEFAULTS: dict = {
     "world": {"head": [64, 48]},
     "memory": {},
     "agent": _FREE,
-    "params": {"memory": {}, "search": {}, "interact": {}, "agent": _FREE},
+    "params": {"memory": {}, "search": {}, "interact": {}, "agent": {}},
     "levels": list(LEVELS),
     "out": None,  # outputs/<name>
     "wandb": {"mode": "offline", "project": "omninav-jax", "group": None},
@@ -67,7 +71,9 @@ _DATACLASS_SECTIONS = {
     "params.memory": ("omninav_jax.memory.params", "MemoryParams"),
     "params.search": ("omninav_jax.search.params", "SearchParams"),
     "params.interact": ("omninav_jax.interact.params", "InteractParams"),
+    "params.agent": ("omninav_jax.agent.params", "NavParams"),
 }
+_METHODS = ("omninav_jax.agent.methods", "METHODS")
 
 
 def _is_int(v):
@@ -119,13 +125,32 @@ _LEAVES = {
 }
 
 
+def _source(module: str) -> tuple[str, ast.Module]:
+    """(text, syntax tree) of a module of the package, read from its file (nothing is imported)."""
+    path = Path(__file__).resolve().parents[2].joinpath(*module.split(".")).with_suffix(".py")
+    text = path.read_text()
+    return text, ast.parse(text, str(path))
+
+
 @functools.cache
 def _fields(section: str) -> dict[str, str]:
-    """Field name -> annotation string of a dataclass section (imported on first use: it pulls in jax)."""
-    import importlib
-
+    """Field name -> annotation (its source text, as `dataclasses.fields` gives it under `from __future__
+    import annotations`) of a dataclass section: the class body's annotated names."""
     mod, cls = _DATACLASS_SECTIONS[section]
-    return {f.name: str(f.type) for f in dataclasses.fields(getattr(importlib.import_module(mod), cls))}
+    text, tree = _source(mod)
+    body = next(n.body for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
+    return {n.target.id: ast.get_source_segment(text, n.annotation) for n in body
+            if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+
+
+@functools.cache
+def method_names() -> tuple[str, ...]:
+    """The names of `agent.methods.METHODS` (the keys of its dict literal), in order."""
+    mod, name = _METHODS
+    _, tree = _source(mod)
+    table = next(n.value for n in tree.body if isinstance(n, ast.Assign)
+                 and any(isinstance(t, ast.Name) and t.id == name for t in n.targets))
+    return tuple(k.value for k in table.keys)
 
 
 def _nested_nums(v):
@@ -217,7 +242,7 @@ def apply_overrides(d: dict, overrides=()) -> dict:
         try:
             value = yaml.safe_load(text) if text.strip() else None
         except yaml.YAMLError as e:
-            raise ValueError(f"override {item!r}: value is not valid YAML ({e})") from e
+            raise ValueError(f"override {item!r}: value is not valid YAML ({_one_line(e)})") from e
         node = out
         parts = key.strip().split(".")
         for i, p in enumerate(parts[:-1]):
@@ -237,6 +262,10 @@ def validate(d: dict, where: str = "config") -> dict:
     _validate(d, DEFAULTS, where)
     if "task" not in d:
         _fail(where, "missing required key 'task' (" + "|".join(TASKS) + ")")
+    unknown = [m for m in d.get("methods", ()) if m not in method_names()]
+    if unknown:
+        _fail(where, f"unknown method(s) {', '.join(map(repr, unknown))} in methods; expected some of "
+                     + ", ".join(method_names()))
     if "levels" in d and d["task"] != "pickplace":
         _fail(where, f"levels applies to task pickplace only (task is {d['task']})")
     cfg = _fill(d, DEFAULTS)
@@ -250,6 +279,12 @@ def validate(d: dict, where: str = "config") -> dict:
     return cfg
 
 
+def source(path, overrides=()) -> str:
+    """How errors name a config: its file, and the overrides if any."""
+    overrides = list(overrides)
+    return str(path) + (f" (with overrides {' '.join(overrides)})" if overrides else "")
+
+
 def load(path, overrides=()) -> dict:
     """Read a YAML config, apply `overrides` (["key=value", ...]), validate and fill defaults.
     `name` defaults to the file's stem and `out` to outputs/<name>."""
@@ -261,13 +296,20 @@ def load(path, overrides=()) -> dict:
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ValueError(f"{path}: YAML syntax error: {e}") from e
+        raise ValueError(f"{path}: YAML syntax error: {_one_line(e)}") from e
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: a config must be a YAML mapping (key: value), got {type(raw).__name__}")
-    overrides = list(overrides)
-    where = str(path) + (f" (with overrides {' '.join(overrides)})" if overrides else "")
     raw = apply_overrides(raw, overrides)
     raw.setdefault("name", path.stem)
-    return validate(raw, where)
+    return validate(raw, source(path, overrides))
+
+
+def _one_line(e: yaml.YAMLError) -> str:
+    """A YAML error as one line: its problem and where (PyYAML writes them on several lines)."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+    context = getattr(e, "context", None)
+    at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{at}" + (f" ({context})" if context else "")

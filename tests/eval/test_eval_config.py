@@ -28,18 +28,18 @@ houses: {count: 2}
 memory: {max_instances: 32, world_origin: [-5.0, -5.0, -0.5]}
 params:
   search: {lam: 0.5, use_dpa: false}
-  agent: {anything: [1, 2]}
+  agent: {v_max: 0.4}
 agent: {policy: greedy}
 levels: [2]
 """)
-    cfg = config.load(p, ["episodes=8", "params.search.lam=0.3", "methods=[omninav,okrobot]",
+    cfg = config.load(p, ["episodes=8", "params.search.lam=0.3", "methods=[omninav,okrobot_star]",
                           "houses.seed=7", "wandb.group=null", "params.interact.recovery=false"])
-    assert cfg["episodes"] == 8 and cfg["methods"] == ["omninav", "okrobot"]
+    assert cfg["episodes"] == 8 and cfg["methods"] == ["omninav", "okrobot_star"]
     assert cfg["params"]["search"] == {"lam": 0.3, "use_dpa": False}
     assert cfg["params"]["interact"] == {"recovery": False}
     assert cfg["houses"] == {"count": 2, "seed": 7, "min_rooms": 3, "max_rooms": 8}
     assert cfg["memory"]["max_instances"] == 32 and cfg["agent"] == {"policy": "greedy"}
-    assert cfg["params"]["agent"] == {"anything": [1, 2]} and cfg["levels"] == [2]
+    assert cfg["params"]["agent"] == {"v_max": 0.4} and cfg["levels"] == [2]
     assert cfg["name"] == "sweep" and cfg["out"] == "outputs/sweep"
 
 
@@ -49,6 +49,8 @@ levels: [2]
     ("task: objectnav\nparams: {search: {lamda: 1}}\n", (),
      r"unknown key 'params.search.lamda'.*SearchParams"),
     ("task: objectnav\nmemory: {max_inst: 1}\n", (), r"unknown key 'memory.max_inst'.*MemoryConfig"),
+    ("task: objectnav\nparams: {agent: {vmax: 1}}\n", (), r"unknown key 'params.agent.vmax'.*NavParams"),
+    ("task: objectnav\nmethods: [omninav, cow]\n", (), r"unknown method\(s\) 'cow' in methods; expected"),
     ("task: objectnav\n", ["params.interact.bogus=1"], r"overrides.*params.interact.bogus"),
     ("task: objectnav\nepisodes: '8'\n", (), r"episodes must be an int > 0, got '8'"),
     ("task: objectnav\nepisodes: 0\n", (), r"episodes must be an int > 0, got 0"),
@@ -79,8 +81,26 @@ def test_bad_configs_name_key_and_file(tmp_path, text, overrides, msg):
 def test_missing_file_and_yaml_syntax_error(tmp_path):
     with pytest.raises(ValueError, match=r"nope.yaml: cannot read config"):
         config.load(tmp_path / "nope.yaml")
-    with pytest.raises(ValueError, match=r"exp.yaml: YAML syntax error"):
+    with pytest.raises(ValueError, match=r"exp.yaml: YAML syntax error: expected ',' or '\]'.* at line 2") as e:
         config.load(_write(tmp_path, "task: [objectnav\n"))
+    assert "\n" not in str(e.value)                      # one line (PyYAML's own message has several)
+
+
+def test_sections_and_methods_read_from_source_match_the_imported_ones():
+    """The schema reads the dataclasses' fields and the method table with `ast` (no JAX import): the same
+    names, and the same checks, as the imported classes give."""
+    import dataclasses
+    import importlib
+
+    from omninav_jax.agent import methods
+
+    for section, (mod, cls) in config._DATACLASS_SECTIONS.items():
+        imported = {f.name: str(f.type) for f in dataclasses.fields(getattr(importlib.import_module(mod), cls))}
+        read = config._fields(section)
+        assert list(read) == list(imported), section
+        assert {k: config._field_check(v)[1] for k, v in read.items()} == \
+            {k: config._field_check(v)[1] for k, v in imported.items()}, section
+    assert config.method_names() == tuple(methods.METHODS)
 
 
 def test_apply_overrides_parses_values_and_rejects_malformed():
