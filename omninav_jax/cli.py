@@ -1,38 +1,202 @@
-"""`omninav` command line: one entry point, subcommands delegate to the module that owns the work."""
+"""`omninav` command line: one entry point, subcommands delegate to the module that owns the work.
+
+A command that compiles (run, viz, sweep, demo) starts in this order, so a mistake is reported in a
+fraction of a second: its arguments; its config, read and checked (file, YAML, keys, types, method
+names: `eval.config`, no JAX yet); the quiet start and the compile cache (`eval.startup`); JAX, and
+every params range (`eval.run.check`, before anything is built or compiled); then the work.
+
+A user error (a ValueError that the package raises, e.g. a config's, a params range's or a result store's,
+or a missing file) is one line on stderr, `omninav: error: <message>`, and exit code 2, as argparse's own
+errors; OMNINAV_DEBUG=1 shows its traceback. Any other exception is a bug and shows its traceback.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
+import traceback
+from pathlib import Path
+
+from .eval import startup
+
+PROG = "omninav"
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="omninav", description="OmniNav in JAX: memory, search, interaction.")
+def version() -> str:
+    """The package's version and those of the libraries its results depend on (installed metadata; the
+    checkout's pyproject.toml where the package is not installed)."""
+    from importlib import metadata
+
+    def v(dist):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return None
+
+    own = v("omninav-jax")
+    if own is None:
+        import tomllib
+
+        pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+        own = tomllib.loads(pyproject.read_text())["project"]["version"] if pyproject.is_file() else "unknown"
+    libs = ", ".join(f"{d} {v(d) or 'not installed'}" for d in ("jax", "jaxlib", "mujoco", "mujoco-mjx"))
+    return f"omninav-jax {own} ({libs}; Python {sys.version.split()[0]})"
+
+
+def _config_args(ap):
+    ap.add_argument("config", help="YAML experiment config, e.g. configs/quick.yaml")
+
+
+def _overrides(ap, what="key=value overrides on dotted paths (episodes=8, params.search.lam=0.3, "
+                        "methods=[omninav,nearest_frontier])"):
+    ap.add_argument("overrides", nargs="*", help=what)
+
+
+def _run_parser():
+    ap = argparse.ArgumentParser(prog=f"{PROG} run", description="Run an experiment config (resumable).")
+    _config_args(ap)
+    _overrides(ap)
+    ap.add_argument("--fresh", action="store_true", help="discard finished chunks of this config in `out`")
+    ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                    help="stop after about SECONDS, writing the rows finished by then (a resume runs the rest)")
+    ap.add_argument("--distributed", action="store_true",
+                    help="multi-host: call jax.distributed.initialize() first (coordinator, process count and id "
+                         "from the cluster environment, e.g. SLURM, or JAX_COORDINATOR_ADDRESS / "
+                         "JAX_NUM_PROCESSES / JAX_PROCESS_ID); a single-host run does not need it")
+    startup.add_options(ap)
+    return ap
+
+
+def _viz_parser():
+    ap = argparse.ArgumentParser(prog=f"{PROG} viz", description="Top-down video + summary PNG of one episode.")
+    _config_args(ap)
+    ap.add_argument("episode", type=int, help="episode index in the config's experiment")
+    _overrides(ap, "key=value overrides, as for `omninav run`")
+    ap.add_argument("--method", default="omninav")
+    ap.add_argument("--out", default=None, help="folder (default outputs/<name>/viz)")
+    ap.add_argument("--format", choices=["gif", "mp4"], default="gif")
+    ap.add_argument("--px", type=int, default=320, help="video frame size (pixels)")
+    ap.add_argument("--png-only", action="store_true", help="only the summary PNG (no video)")
+    startup.add_options(ap)
+    return ap
+
+
+def _sweep_parser():
+    from .eval import sweep
+
+    ap = argparse.ArgumentParser(prog=f"{PROG} sweep", description="Run a grid over config keys (resumable).",
+                                 epilog=sweep.__doc__.split("\n\n", 1)[1],       # how points run, the grammar, examples
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    _config_args(ap)
+    _overrides(ap, "key=value overrides applied before the grid")
+    ap.add_argument("--grid", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
+                    help=sweep.GRAMMAR)
+    ap.add_argument("--fresh", action="store_true", help="discard finished chunks of every grid point")
+    startup.add_options(ap)
+    return ap
+
+
+def _load(a, extra=()):
+    from .eval import config as cfg_mod
+
+    overrides = [*a.overrides, *extra]
+    return cfg_mod.load(a.config, overrides), cfg_mod.source(a.config, overrides)
+
+
+def _run(argv) -> int:
+    a = _run_parser().parse_intermixed_args(argv)       # key=value overrides before or after options
+    config, where = _load(a)
+    startup.start(a)
+    import jax
+
+    from .eval import run as run_mod
+
+    if a.distributed:                       # before any computation (the params check makes arrays)
+        jax.distributed.initialize()
+    run_mod.check(config, where=where)
+    run_mod.run(config, fresh=a.fresh, time_limit=a.time_limit, log=startup.say)
+    return 0
+
+
+def _viz(argv) -> int:
+    import numpy as np
+
+    a = _viz_parser().parse_intermixed_args(argv)
+    config, where = _load(a)
+    from .eval.viz import check_row
+
+    try:
+        check_row(config, a.episode, a.method)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from e
+    startup.start(a)
+    from .eval import run as run_mod, viz
+
+    run_mod.check(config, where=where)
+    lg = viz.trace_episode(config, a.episode, a.method, log=startup.say)
+    out = Path(a.out or Path(config["out"]) / "viz")
+    stem = f"episode{a.episode}_{a.method}"
+    if not a.png_only:
+        with startup.stage(startup.say, f"rendering {lg.num_steps} frames to {out / stem}.{a.format}"):
+            viz.write_video(lg, out / f"{stem}.{a.format}", px=a.px)
+    with startup.stage(startup.say, f"drawing the summary {out / stem}.png"):
+        viz.summary_png(lg, out / f"{stem}.png")
+    startup.say(f"success per subtask {np.asarray(lg.record['success']).astype(int).tolist()}")
+    return 0
+
+
+def _sweep(argv) -> int:
+    from .eval import sweep
+
+    a = _sweep_parser().parse_intermixed_args(argv)
+    grid = sweep.parse_grid(a.grid)
+    config, _ = _load(a)
+    # every grid point's config is checked before anything runs (a bad value of the last point would
+    # otherwise stop the sweep after the others ran)
+    checked = [_load(a, sweep.point_overrides(p)) for p in sweep.points(grid)]
+    startup.start(a)
+    from .eval import run as run_mod
+
+    for cfg, where in checked:
+        run_mod.check(cfg, where=where)
+    sweep.sweep(config, grid, fresh=a.fresh, log=startup.say)
+    return 0
+
+
+def _top_parser():
+    ap = argparse.ArgumentParser(prog=PROG, description="OmniNav in JAX: memory, search, interaction.",
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,    # --version on one line
+                                 epilog="Errors in a command's input are one line `omninav: error: ...` (exit "
+                                        "code 2); OMNINAV_DEBUG=1 shows their traceback.")
+    ap.add_argument("--version", action="version", version=version())
     sub = ap.add_subparsers(dest="cmd", required=True)
     demo = sub.add_parser("demo", help="run a demo")
     demo.add_argument("which", choices=["memory"], help="memory: the persistence filter on an analytic scene")
     demo.add_argument("--out", default="outputs/memory_demo", help="folder for the plot")
     demo.add_argument("--frames", type=int, default=16)
+    startup.add_options(demo)
     co = sub.add_parser("cooccur", help="the offline co-occurrence prior q(k_i, k_j)")
     co.add_argument("action", choices=["build"])
     co.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of `cooccur build` (see --help)")
     sh = sub.add_parser("shell", help="the offline reachability shell of the arm")
     sh.add_argument("action", choices=["build"])
     sh.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of `shell build` (see --help)")
-    sub.add_parser("run", help="run an experiment config: tables, plots, wandb (resumable); "
-                   "`omninav run --help` for its arguments")
-    sub.add_parser("viz", help="top-down video + summary PNG of one episode of a config; "
-                   "`omninav viz --help` for its arguments")
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["run"]:                     # its own parser, so `run --help` and overrides pass through
-        from .eval import run as run_mod
+    for name, what in (("run", "run an experiment config: tables, plots, wandb (resumable)"),
+                       ("viz", "top-down video + summary PNG of one episode of a config"),
+                       ("sweep", "a grid over config keys, params points batched into one program")):
+        sub.add_parser(name, help=f"{what}; `omninav {name} --help` for its arguments")
+    return ap
 
-        return int(run_mod.main(argv[1:]) or 0)
-    if argv[:1] == ["viz"]:
-        from .eval import viz
 
-        return int(viz.main(argv[1:]) or 0)
-    a = ap.parse_args(argv)
+# commands with their own parser (so `run --help` and key=value overrides anywhere pass through)
+_OWN = {"run": _run, "viz": _viz, "sweep": _sweep}
+
+
+def _dispatch(argv) -> int:
+    if argv[:1] and argv[0] in _OWN:
+        return int(_OWN[argv[0]](argv[1:]) or 0)
+    a = _top_parser().parse_args(argv)
     if a.cmd == "demo":
+        startup.start(a, mujoco=False)
         from . import demo as demo_mod
 
         demo_mod.run(a.out, frames=a.frames)
@@ -46,6 +210,43 @@ def main(argv=None) -> int:
 
         return int(shell_cli.main([a.action, *a.rest]) or 0)
     return 2
+
+
+_PACKAGE = str(Path(__file__).resolve().parent)
+
+
+def is_user_error(e: BaseException) -> bool:
+    """A missing file, or a ValueError raised by a `raise` statement of this package (a config's, a params
+    range's, a result store's error): the input's fault, said in its message. A ValueError raised inside a
+    library (jax, numpy) is a bug of ours, whatever its type."""
+    if isinstance(e, FileNotFoundError):
+        return True
+    if not isinstance(e, ValueError) or e.__traceback__ is None:
+        return False
+    last = traceback.extract_tb(e.__traceback__)[-1]
+    return last.filename.startswith(_PACKAGE) and (last.line or "").lstrip().startswith("raise")
+
+
+def error_line(e: BaseException) -> str:
+    """`omninav: error: <message>` on one line (a message's own line breaks become "; ")."""
+    text = "; ".join(line.strip() for line in str(e).splitlines() if line.strip()) or type(e).__name__
+    return f"{PROG}: error: {text}"
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        return _dispatch(argv)
+    except KeyboardInterrupt:
+        if startup.debug():
+            raise
+        print(f"{PROG}: interrupted (a run resumes from its last written chunk)", file=sys.stderr)
+        return 130
+    except Exception as e:
+        if startup.debug() or not is_user_error(e):
+            raise
+        print(error_line(e), file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -242,7 +242,7 @@ def apply_overrides(d: dict, overrides=()) -> dict:
         try:
             value = yaml.safe_load(text) if text.strip() else None
         except yaml.YAMLError as e:
-            raise ValueError(f"override {item!r}: value is not valid YAML ({_one_line(e)})") from e
+            raise ValueError(f"override {item!r}: value is not valid YAML ({yaml_error_line(e)})") from e
         node = out
         parts = key.strip().split(".")
         for i, p in enumerate(parts[:-1]):
@@ -296,7 +296,7 @@ def load(path, overrides=()) -> dict:
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ValueError(f"{path}: YAML syntax error: {_one_line(e)}") from e
+        raise ValueError(f"{path}: YAML syntax error: {yaml_error_line(e)}") from e
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -306,7 +306,7 @@ def load(path, overrides=()) -> dict:
     return validate(raw, source(path, overrides))
 
 
-def _one_line(e: yaml.YAMLError) -> str:
+def yaml_error_line(e: yaml.YAMLError) -> str:
     """A YAML error as one line: its problem and where (PyYAML writes them on several lines)."""
     mark = getattr(e, "problem_mark", None)
     problem = getattr(e, "problem", None) or str(e).splitlines()[0]

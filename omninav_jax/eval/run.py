@@ -37,6 +37,7 @@ from . import config as cfg_mod
 from . import logging as wb
 from . import report, store, tasks
 from .rollout import Rollout
+from .startup import cache_root, stage
 
 S = tasks.MAX_SUBTASKS
 SUBTASKS = {"objectnav": 1, "instancenav": 1, "dynamic": 4, "pickplace": 2}
@@ -85,6 +86,25 @@ def agent_config(config: dict) -> AgentConfig:
     return AgentConfig(memory=mem, search=SearchConfig(**search), **extra)
 
 
+def check(config: dict, variants=None, where: str = "config") -> list[tuple[str, AgentParams]]:
+    """(name, params) of every method of a validated config (or of `variants`, [(name, AgentParams)]), each
+    checked against its domain (`AgentParams.check`: the config's `params` section, and what a method
+    changes), and the static settings (`agent_config`): an out-of-range value fails here, before anything is
+    built or compiled. `where` names the config in the error."""
+    try:
+        agent_config(config)
+        base = base_params(config).check()
+        named = [(n, agent_methods.get(n, base)) for n in config["methods"]] if variants is None else variants
+        for name, p in named:
+            try:
+                p.check()
+            except ValueError as e:
+                raise ValueError(f"method {name!r}: {e}") from e
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from e
+    return list(named)
+
+
 def caption_table(cache_dir: Path | None = None) -> per.CaptionTable:
     """Every caption of the vocabulary embedded once by MiniLM and cached on disk (keyed by the caption
     list, so a changed vocabulary or lexicon rebuilds it)."""
@@ -93,7 +113,7 @@ def caption_table(cache_dir: Path | None = None) -> per.CaptionTable:
     captions = [per.caption_text(k, c, m) for k in range(len(per.vocabulary.CATEGORIES))
                 for c in range(-1, len(per.lexicon.COLOURS)) for m in range(-1, len(per.lexicon.MATERIALS))]
     key = hashlib.sha256("\n".join(captions).encode()).hexdigest()[:16]
-    cache = Path(cache_dir or os.environ.get("OMNINAV_CACHE", Path.home() / ".cache" / "omninav_jax"))
+    cache = Path(cache_dir or cache_root())
     path = cache / f"captions-{key}.npz"
     if path.is_file():
         with np.load(path, allow_pickle=False) as f:
@@ -150,7 +170,8 @@ class Experiment:
 
 def build(config: dict, captions: per.CaptionTable | None = None, variants=None) -> Experiment:
     """The experiment of a config. `variants`: [(name, AgentParams)] to run instead of config["methods"]
-    (a sweep's grid points, see experiments/sweep.py)."""
+    (a sweep's grid points, see eval/sweep.py). Every method's params are checked first (`check`)."""
+    named = check(config, variants)
     task = config["task"]
     h = config["houses"]
     hc = houses.HouseConfig(min_rooms=h["min_rooms"], max_rooms=h["max_rooms"])
@@ -171,12 +192,8 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
     ro = Rollout(env=env, config=acfg, ctx=ctx, perception=per.PerceptionParams(),
                  captions=captions if captions is not None else caption_table(), max_steps=config["max_steps"],
                  num_steps=n_steps)
-    if variants is None:
-        names = list(config["methods"])
-        params = agent_methods.stack(names, base_params(config))
-    else:
-        names = [n for n, _ in variants]
-        params = agent_methods.stack_params([p for _, p in variants])
+    names = [n for n, _ in named]
+    params = agent_methods.stack_params([p for _, p in named])
     return Experiment(config=config, rollout=ro, episodes=eps, infos=infos, methods=names, params=params,
                       house_config=hc, bank=bank)
 
@@ -212,13 +229,14 @@ _EXPERIMENTS: dict = {}
 _POOLS: dict = {}
 
 
-def _program(config: dict, chunk: int, variants=None, tag: str = ""):
+def _program(config: dict, chunk: int, variants=None, tag: str = "", log=None):
     """(Experiment, episode pool) for a config, kept for the process: a resumed or repeated run, another
     method list, params or a sweep's variants on the same world (a notebook, a test) compile once. `tag`
-    names the variants (part of the experiment's key)."""
+    names the variants (part of the experiment's key); `log` gets a line before and after the build."""
     key = (store.config_hash(config), tag)
     if key not in _EXPERIMENTS:
-        _EXPERIMENTS[key] = build(config, variants=variants)
+        with stage(log, "building the experiment", "houses, world, episodes, caption embeddings"):
+            _EXPERIMENTS[key] = build(config, variants=variants)
     exp = _EXPERIMENTS[key]
     pkey = (exp.rollout.digest(), chunk, config["pool_steps"])
     if pkey not in _POOLS:
@@ -249,7 +267,7 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     out = Path(config["out"])
     n_dev = len(jax.devices())
     chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
-    exp, pool = _program(config, chunk, variants, "" if variants is None else repr(variant_key))
+    exp, pool = _program(config, chunk, variants, "" if variants is None else repr(variant_key), log=log)
     key = config if variant_key is None else {**config, "methods": exp.methods, "variants": variant_key}
     lead = jax.process_index() == 0
     st = store.ResultStore(out, key, fresh=fresh) if lead else None
@@ -296,7 +314,8 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
 def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_chunks: int | None,
               progress: bool, log=None, stop=None) -> bool:
     """Step the pool until every row of `todo` has finished; `write(records, rows)` gets every `chunk`
-    finished rows (and the rest at the end), and `log` (if given) a line per chunk with the pool's rate.
+    finished rows (and the rest at the end), and `log` (if given) a line before and after the first pool
+    call (it compiles the pool, or loads it from the compile cache) and a line per chunk with the pool's rate.
     Returns True when stopped first: by `max_chunks`, or by `stop(rows finished so far)` (checked after
     every pool call; the rows finished by then are written, fewer than `chunk` as they are)."""
     queue = list(todo[::-1])
@@ -304,7 +323,7 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
     live = np.zeros(pool.rows, bool)          # its episode is still running
     fresh = np.ones(pool.rows, bool)
     finished, rows_done, written = [], [], 0
-    bar = _progress(len(todo), progress)
+    bar = None                                # from the first call's end: a bar at 0% through the compile says nothing
     calls, t_calls, first = 0, 0.0, True      # rate over the calls after the first (which compiles)
     start = time.perf_counter()
 
@@ -323,9 +342,13 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                     fresh[i] = False              # nothing left to start: the slot idles on its ended episode
             t_call = time.perf_counter()
             ep, pr, keys, _, _ = exp.rows(row)
-            rec, done = pool.advance(ep, pr, keys, fresh)
+            with stage(log if first and pool.slots is None else None, "compiling the rollout (first pool call)",
+                       f"{pool.rows} slots x {pool.steps} steps; minutes on a CPU, seconds from the compile cache"):
+                rec, done = pool.advance(ep, pr, keys, fresh)         # NumPy: the call has finished
             if not first:
                 calls, t_calls = calls + 1, t_calls + time.perf_counter() - t_call
+            else:
+                bar = _progress(len(todo), progress)
             first = False
             end = live & np.asarray(done, bool)
             for i in np.flatnonzero(end):
@@ -367,25 +390,3 @@ def _progress(total: int, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, desc="episodes", unit="row", file=sys.stderr)
-
-
-def main(argv=None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="omninav run", description="Run an experiment config (resumable).")
-    ap.add_argument("config", help="YAML experiment config, e.g. configs/quick.yaml")
-    ap.add_argument("overrides", nargs="*", help="key=value overrides on dotted paths (episodes=8, "
-                    "params.search.lam=0.3, methods=[omninav,nearest_frontier])")
-    ap.add_argument("--fresh", action="store_true", help="discard finished chunks of this config in `out`")
-    ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                    help="stop after about SECONDS, writing the rows finished by then (a resume runs the rest)")
-    ap.add_argument("--distributed", action="store_true",
-                    help="multi-host: call jax.distributed.initialize() first (coordinator, process count and id "
-                         "from the cluster environment, e.g. SLURM, or JAX_COORDINATOR_ADDRESS / "
-                         "JAX_NUM_PROCESSES / JAX_PROCESS_ID); a single-host run does not need it")
-    a = ap.parse_intermixed_args(argv)     # key=value overrides before or after options
-    if a.distributed:
-        jax.distributed.initialize()
-    config = cfg_mod.load(a.config, a.overrides)
-    run(config, fresh=a.fresh, time_limit=a.time_limit)
-    return 0

@@ -16,7 +16,6 @@ The episode is re-run from its config and index, so the pictures show exactly th
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -66,18 +65,28 @@ def trace_rows(exp, rows):
     return _host(rec), _host(tr)
 
 
-def trace_episode(config: dict, episode: int, method: str, captions=None) -> Logged:
-    """Re-run episode `episode` of the config's experiment with `method` (one row), traced."""
+def check_row(config: dict, episode: int, method: str):
+    """The row (episode, method) is one of the config's experiment (checked before it is built)."""
+    if method not in config["methods"]:
+        raise ValueError(f"method {method!r} is not in the config's methods {config['methods']}")
+    if not 0 <= episode < config["episodes"]:
+        raise ValueError(f"episode {episode} is not in 0..{config['episodes'] - 1}")
+
+
+def trace_episode(config: dict, episode: int, method: str, captions=None, log=None) -> Logged:
+    """Re-run episode `episode` of the config's experiment with `method` (one row), traced; `log` gets a
+    line before and after each stage (building, compiling and running)."""
     import jax
 
     from . import run as run_mod
+    from .startup import stage
 
-    exp = run_mod.build(config, captions=captions)
-    if method not in exp.methods:
-        raise ValueError(f"method {method!r} is not in the config's methods {exp.methods}")
-    if not 0 <= episode < len(exp.infos):
-        raise ValueError(f"episode {episode} is not in 0..{len(exp.infos) - 1}")
-    rec, tr = trace_rows(exp, [episode * len(exp.methods) + exp.methods.index(method)])
+    check_row(config, episode, method)
+    with stage(log, "building the experiment", "houses, world, episodes, caption embeddings"):
+        exp = run_mod.build(config, captions=captions)
+    with stage(log, f"compiling and running episode {episode} ({method}) traced",
+               "minutes on a CPU, seconds from the compile cache"):
+        rec, tr = trace_rows(exp, [episode * len(exp.methods) + exp.methods.index(method)])
     tr = jax.tree.map(lambda x: x[0], tr)
     rec = {f.name: np.asarray(getattr(rec, f.name))[0] for f in dataclasses.fields(rec)}
     return logged_from(tr, rec, exp.rollout.config.memory, subtask_targets(exp.episodes.query)[episode],
@@ -256,34 +265,3 @@ def summary_png(lg: Logged, path, px: int = 640) -> np.ndarray:
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(img).save(path)
     return img
-
-
-def main(argv=None) -> int:
-    import argparse
-
-    from . import config as cfg_mod
-
-    ap = argparse.ArgumentParser(prog="omninav viz", description="Top-down video + summary PNG of one episode.")
-    ap.add_argument("config", help="the experiment's YAML config, e.g. configs/quick.yaml")
-    ap.add_argument("episode", type=int, help="episode index in the config's experiment")
-    ap.add_argument("overrides", nargs="*", help="key=value overrides, as for `omninav run`")
-    ap.add_argument("--method", default="omninav")
-    ap.add_argument("--out", default=None, help="folder (default outputs/<name>/viz)")
-    ap.add_argument("--format", choices=["gif", "mp4"], default="gif")
-    ap.add_argument("--px", type=int, default=320, help="video frame size (pixels)")
-    ap.add_argument("--png-only", action="store_true", help="only the summary PNG (no video)")
-    a = ap.parse_args(argv)
-    config = cfg_mod.load(a.config, a.overrides)
-    lg = trace_episode(config, a.episode, a.method)
-    out = Path(a.out or Path(config["out"]) / "viz")
-    stem = f"episode{a.episode}_{a.method}"
-    if not a.png_only:
-        n = write_video(lg, out / f"{stem}.{a.format}", px=a.px)
-        print(f"{out / stem}.{a.format}: {n} frames")
-    summary_png(lg, out / f"{stem}.png")
-    print(f"{out / stem}.png; success per subtask {np.asarray(lg.record['success']).astype(int).tolist()}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

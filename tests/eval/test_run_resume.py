@@ -4,13 +4,12 @@ another row left):
 - a run stopped after one chunk and resumed writes the same table as an uninterrupted run; results,
   tables, plots and the wandb run are written;
 - a row's record does not depend on its slot or on when it starts (the rows again in reverse order);
-- experiments/sweep.py: a params grid runs as extra rows of the same program; each grid point's rows
+- eval/sweep.py (`omninav sweep`): a params grid runs as extra rows of the same program; each grid point's rows
   equal a plain run with that override; a stopped sweep resumes to the same table;
 - with 4 (forced host) devices the pool's slots are split over all of them and the table equals the
   single-device one (a subprocess: XLA fixes the device count at start-up).
 One module, so every run shares the one compiled pool (`run._program` keys it by the world's config)."""
 import copy
-import importlib.util
 import json
 import subprocess
 import sys
@@ -22,14 +21,12 @@ import pytest
 
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
+from omninav_jax.eval import sweep
 from omninav_jax.sim import perception as per
 from stand_ins import TINY_CONFIG, cpu_devices_env, fake_encode
 
 RAW = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("sweep", ROOT / "experiments" / "sweep.py")
-sweep = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(sweep)
 quiet = lambda *_: None
 
 

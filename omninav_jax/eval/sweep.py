@@ -1,0 +1,101 @@
+"""Batched parameter sweeps: `omninav sweep CONFIG --grid KEY=V1,V2,... [--grid ...] [key=value ...]`.
+
+Every grid point of a `params.*` key (memory / search / interact / agent numbers and switches) is a value
+of the params pytree, so the points become extra rows of the same batch: methods x points x episodes run in
+one compiled, vmapped program. A grid over any other key (a static size or setting: memory.*, agent.*,
+max_steps, world.head, ...) changes shapes, so each of its values is its own run (its own program), in its
+own folder under `out`. Every run is resumable like `omninav run`. One table for the whole grid
+(`out`/results.md, .csv, plots), one wandb group.
+
+Grid grammar: `KEY=V1,V2,...` is read as the YAML flow sequence `[V1,V2,...]`, so each value is YAML as
+in an override and a value may itself be a list: `world.head=[64,48],[32,24]` has two values, [64, 48] and
+[32, 24]; `world.head=[64,48]` one. A string with a comma is quoted: `name='a,b',c`.
+
+    omninav sweep configs/quick.yaml --grid params.search.lam=0.25,0.5,0.75 methods=[omninav]
+    omninav sweep configs/quick.yaml --grid 'world.head=[32,24],[16,12]' --grid params.search.lam=0,0.5
+"""
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import yaml
+
+from .config import yaml_error_line
+
+GRAMMAR = ("the values of KEY are the items of the YAML flow sequence [V1,V2,...], so a value may be a list "
+           "(world.head=[64,48],[32,24] is two values); repeat --grid for more keys")
+
+
+def parse_grid(items) -> dict[str, list]:
+    """["params.search.lam=0.25,0.5", "world.head=[64,48],[32,24]"] ->
+    {"params.search.lam": [0.25, 0.5], "world.head": [[64, 48], [32, 24]]} (the grammar of the docstring)."""
+    grid = {}
+    for it in items:
+        key, sep, text = str(it).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--grid {it!r}: expected KEY=V1,V2,...: {GRAMMAR}")
+        try:
+            vals = yaml.safe_load(f"[{text}]")
+        except yaml.YAMLError as e:
+            raise ValueError(f"--grid {it!r}: not a list of YAML values ({yaml_error_line(e)}); "
+                             f"expected KEY=V1,V2,...: {GRAMMAR}") from e
+        if not vals:
+            raise ValueError(f"--grid {key}: no values")
+        if key in grid:
+            raise ValueError(f"--grid {key} given twice (give all its values in one --grid)")
+        grid[key] = vals
+    return grid
+
+
+def point_overrides(point: dict) -> list[str]:
+    """A grid point {key: value} as `key=value` overrides (JSON values, which YAML reads back as given)."""
+    return [f"{k}={json.dumps(v)}" for k, v in point.items()]
+
+
+def points(grid: dict) -> list[dict]:
+    """Every grid point ({key: value}), the first key varying slowest."""
+    keys = list(grid)
+    return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
+
+
+def _label(point: dict) -> str:
+    return ",".join(f"{k.split('.')[-1]}={v}" for k, v in point.items())
+
+
+def sweep(config: dict, grid: dict, fresh: bool = False, log=print, max_chunks=None) -> dict | None:
+    """Run every grid point; returns the merged results / tables, or None if `max_chunks` stopped a run."""
+    import numpy as np
+
+    from ..agent import methods as agent_methods
+    from . import config as cfg_mod, logging as wb, report, run as run_mod
+
+    batched = {k: v for k, v in grid.items() if k.startswith("params.")}
+    static = {k: v for k, v in grid.items() if k not in batched}
+    merged, names = [], []
+    for spoint in points(static):
+        cfg = cfg_mod.apply_overrides(config, point_overrides(spoint))
+        if spoint:
+            cfg["out"] = str(Path(config["out"]) / _label(spoint).replace("=", "-").replace(",", "_"))
+        variants = []
+        for m in cfg["methods"]:
+            for bpoint in points(batched):
+                c = cfg_mod.apply_overrides(cfg, point_overrides(bpoint))
+                label = _label({**spoint, **bpoint})
+                variants.append((f"{m}[{label}]" if label else m, agent_methods.get(m, run_mod.base_params(c))))
+        out = run_mod.run(cfg, fresh=fresh, log=log, max_chunks=max_chunks, variants=variants,
+                          variant_key={"grid": grid, "static": spoint}, report_out=False)
+        if out is None:
+            return None
+        res = dict(out["results"])
+        res["method"] = res["method"] + len(names)
+        names += out["methods"]
+        merged.append(res)
+    results = {k: np.concatenate([r[k] for r in merged]) for k in merged[0]}
+    paths = report.write(config["out"], results, names, config)
+    tables = report.tables(results, names, config)
+    wb.log_run(config, results, names, tables, config["out"])
+    log(report.markdown(tables, title=f"{config['name']} sweep"))
+    return dict(results=results, methods=names, tables=tables, paths=paths)
