@@ -1,6 +1,6 @@
 """`omninav` command line: one entry point, subcommands delegate to the module that owns the work.
 
-A command that compiles (run, viz, sweep, demo) starts in this order, so a mistake is reported in a
+A command that compiles (run, viz, sweep, demo; shell with the defaults) starts in this order, so a mistake is reported in a
 fraction of a second: its arguments; its config, read and checked (file, YAML, keys, types, method
 names: `eval.config`, no JAX yet); the quiet start and the compile cache (`eval.startup`); JAX, and
 every params range (`eval.run.check`, before anything is built or compiled); then the work.
@@ -205,7 +205,8 @@ def _dispatch(argv) -> int:
         from .search import cooccurrence
 
         return int(cooccurrence.main(a.rest) or 0)
-    if a.cmd == "shell":
+    if a.cmd == "shell":                    # compiles the IK: quiet, with the default compile cache
+        startup.start(argparse.Namespace())
         from .interact import shell_cli
 
         return int(shell_cli.main([a.action, *a.rest]) or 0)

@@ -33,7 +33,6 @@ from ..search import cooccurrence
 from ..search.params import SearchConfig
 from ..sim import env as wenv
 from ..sim import houses, perception as per, world
-from . import config as cfg_mod
 from . import logging as wb
 from . import report, store, tasks
 from .rollout import Rollout
