@@ -85,7 +85,7 @@ def trace_episode(config: dict, episode: int, method: str, captions=None, log=No
     with stage(log, "building the experiment", "houses, world, episodes, caption embeddings"):
         exp = run_mod.build(config, captions=captions)
     with stage(log, f"compiling and running episode {episode} ({method}) traced",
-               "minutes on a CPU, seconds from the compile cache"):
+               "traced, then compiled (minutes on a CPU) or loaded from the compile cache"):
         rec, tr = trace_rows(exp, [episode * len(exp.methods) + exp.methods.index(method)])
     tr = jax.tree.map(lambda x: x[0], tr)
     rec = {f.name: np.asarray(getattr(rec, f.name))[0] for f in dataclasses.fields(rec)}
