@@ -8,13 +8,12 @@ another row left):
   1 it reads the first episode's;
 - `omninav run`'s user mistakes about `out` (outside the working directory, a garbage manifest, a folder
   another writer holds) are one line on stderr and exit status 2;
-- experiments/sweep.py: a params grid runs as extra rows of the same program; each grid point's rows
+- eval/sweep.py (`omninav sweep`): a params grid runs as extra rows of the same program; each grid point's rows
   equal a plain run with that override; a stopped sweep resumes to the same table;
 - with 4 (forced host) devices the pool's slots are split over all of them and the table equals the
   single-device one (a subprocess: XLA fixes the device count at start-up).
 One module, so every run shares the one compiled pool (`run._program` keys it by the world's config)."""
 import copy
-import importlib.util
 import json
 import os
 import shutil
@@ -28,16 +27,15 @@ import numpy as np
 import pytest
 import yaml
 
+from omninav_jax import cli
 from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
+from omninav_jax.eval import sweep
 from omninav_jax.sim import perception as per
 from stand_ins import TINY_CONFIG, cpu_devices_env, fake_encode
 
 RAW = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("sweep", ROOT / "experiments" / "sweep.py")
-sweep = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(sweep)
 quiet = lambda *_: None
 
 
@@ -176,14 +174,14 @@ def _cli(tmp_path, monkeypatch, capsys, *args):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(RAW))
     capsys.readouterr()
-    rc = run_mod.main(["tiny.yaml", *args])
+    rc = cli.main(["run", "tiny.yaml", *args])
     return rc, capsys.readouterr().err.splitlines()
 
 
 @pytest.mark.parametrize("args", [["name=../../x"], ["out=/tmp/omninav-outside"], ["out=.."]])
 def test_cli_refuses_an_out_outside_the_working_directory(tmp_path, monkeypatch, capsys, args):
     rc, err = _cli(tmp_path, monkeypatch, capsys, *args)
-    assert rc == 2 and len(err) == 1 and err[0].startswith("omninav run: out=") and "Traceback" not in err[0]
+    assert rc == 2 and len(err) == 1 and err[0].startswith("omninav: error: out=") and "Traceback" not in err[0]
     assert "--allow-outside" in err[0] or "folder above it" in err[0]
     assert not Path("/tmp/omninav-outside").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["tiny.yaml"]
 
@@ -202,7 +200,7 @@ def test_cli_store_mistakes_are_one_line(tmp_path, monkeypatch, capsys):
 
 def run_mod_help(capsys):
     with pytest.raises(SystemExit):
-        run_mod.main(["--help"])
+        cli.main(["run", "--help"])
     return " ".join(capsys.readouterr().out.split())
 
 
