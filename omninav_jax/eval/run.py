@@ -355,7 +355,7 @@ def _run_pool(exp: Experiment, pool, todo: np.ndarray, write, chunk: int, max_ch
                     fresh[i] = False              # nothing left to start: the slot idles on its ended episode
             t_call = time.perf_counter()
             ep, pr, keys, _, _ = exp.rows(row)
-            with stage(log if first and pool.slots is None else None, "compiling the rollout",
+            with stage(log if first and getattr(pool, "slots", None) is None else None, "compiling the rollout",
                        f"the first pool call, {pool.rows} slots x {pool.steps} steps: traced, then compiled "
                        "(minutes on a CPU) or loaded from the compile cache"):
                 rec, done = pool.advance(ep, pr, keys, fresh)         # NumPy: the call has finished

@@ -46,8 +46,9 @@ def run(n_rows, slots, steps, length, chunk, max_chunks=None):
     written, lines = [], []
     stopped = run_mod._run_pool(Rows(), pool, np.arange(n_rows), lambda rec, rows: written.append((rec, rows)),
                                 chunk, max_chunks, progress=False, log=lines.append)
-    # one log line per written chunk, with its row count
-    assert [ln.split(",")[0] for ln in lines] == [f"chunk {i + 1}: {len(r)} rows" for i, (_, r) in enumerate(written)]
+    # a line before and after the first (compiling) call, then one line per written chunk, with its row count
+    assert lines[0].startswith("compiling the rollout (") and lines[1].startswith("compiling the rollout: ")
+    assert [ln.split(",")[0] for ln in lines[2:]] == [f"chunk {i + 1}: {len(r)} rows" for i, (_, r) in enumerate(written)]
     return stopped, written, pool
 
 
