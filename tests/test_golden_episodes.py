@@ -13,8 +13,15 @@ SAME_CPU = str(STORED["_cpu"]) == golden.cpu_model()
 NOW = golden.run_all()
 
 
+# arrays the current code records that the stored file predates (new record fields that move nothing):
+# every stored array must still be recorded and equal; only these may be extra
+ADDED_SINCE = {f"{prog}/record/end_xy" for prog in ("nav", "pick")}   # TaskRecord.end_xy (issue 35)
+
+
 def test_the_same_arrays_are_recorded():
-    assert set(NOW) == set(STORED.files) - {"_cpu"}
+    stored = set(STORED.files) - {"_cpu"}
+    assert stored <= set(NOW), sorted(stored - set(NOW))
+    assert set(NOW) - stored == ADDED_SINCE - stored
 
 
 def test_the_episodes_exercise_every_task_and_ending():

@@ -1,4 +1,5 @@
-"""Episode metrics of the paper's experiments, computed on the host from a results table (NumPy only).
+"""Episode metrics of the paper's experiments, computed on the host from a results table (NumPy; scipy
+for the Wilson interval).
 
 Results table: a dict of NumPy arrays, one row per (method, episode) pair, S = `MAX_SUBTASKS` subtask
 slots per row (`SCHEMA` lists the fields; entries s >= num_subtasks are padding).
@@ -8,15 +9,21 @@ Formulas (d0, path length in metres):
             d0_s = 0 with success gives 1.0 whatever p_s: the start already satisfies the goal, so the
             subtask counts as solved optimally. (habitat-lab's code evaluates the formula as written
             there: 0 / 0 = NaN for p_s = 0 and 0 for p_s > 0.)
-  SR, SPL = mean over all real subtasks of all episodes of the method (and per subtask index s).
+  SoftSPL_s = max(0, 1 − d_end_s / d0_s) · d0_s / max(d0_s, p_s)  (habitat-lab `SoftSPL`)
+            d_end_s: the geodesic distance to the goal where the subtask ended. Progress instead of success:
+            a failure that stopped halfway scores 0.5 · d0 / max(d0, p). d0_s = 0 gives 1.0 with success and
+            0.0 without (the progress ratio is 0 / 0 there; we fall back on the outcome, as SPL does).
+  SR, SPL, SoftSPL = mean over all real subtasks of all episodes of the method (and per subtask index s).
   SSR     = aligned / align_reached, grasped / grasp_reached, placed / place_reached: each stage's success
             among the trials that reached it.
   PP SR   = placed / pick-and-place trials (per level 1..3 and overall).
   RR      = Σ resolved / Σ anomalies, pooled over the method's episodes.
 
 Intervals (95%):
-  proportions (SR, SSR, PP SR, RR): Wilson score interval, z = 1.959964;
-  SPL (a mean of values in [0, 1], not a proportion): mean ± z · s / √n with the sample standard deviation
+  proportions (SR, SSR, PP SR, RR): Wilson score interval, z = 1.959964: scipy's
+  `binomtest(k, n).proportion_ci(method="wilson")` at the confidence level of z for integer counts (the
+  hand formula in `wilson` for pooled non-integer counts, where scipy has no test; both agree to 1e-15);
+  SPL, SoftSPL (a mean of values in [0, 1], not a proportion): mean ± z · s / √n with the sample standard deviation
   s (ddof = 1), clipped to [0, 1].
   No data (n = 0) gives point 0 and interval [0, 1]; SPL with n = 1 has no spread estimate: [0, 1].
 
@@ -25,13 +32,19 @@ episodes, so the per-episode difference removes the variation between episodes, 
   per-episode value v_e = mean over its real subtasks of S_s (SR) or SPL_s (SPL); placed (PP SR);
   Δ = mean_e (v_e^method − v_e^reference) with mean ± z · s / √n (s of the differences, ddof = 1), in
   [−1, 1]; n = 0 gives 0 and [−1, 1], n = 1 the difference and [−1, 1]. An interval that excludes 0 says
-  the two methods differ at the 5% level on these episodes.
+  the two methods differ at the 5% level on these episodes. Kept as this normal interval of the mean
+  difference (not a scipy test): the per-episode values are means in [0, 1], not paired binary outcomes,
+  so neither McNemar's test nor a binomial interval applies.
+
+Fields added after format 2's first stores (d_end, soft_spl, stopped: `NEW_FIELDS`) are filled by
+`store.ResultStore.read` for older chunks: NaN for floats, False for bools.
 """
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
+from scipy import stats
 
 MAX_SUBTASKS = 4
 Z95 = 1.959964  # two-sided 95% normal quantile
@@ -61,7 +74,12 @@ SCHEMA: dict[str, tuple[np.dtype, tuple[int, ...]]] = {
     "anomalies": (np.dtype(np.float32), ()),
     "resolved": (np.dtype(np.float32), ()),
     "overflow": (np.dtype(np.bool_), ()),
+    "d_end": (np.dtype(np.float32), (_S,)),      # m: geodesic distance to the goal at the subtask's end
+    "soft_spl": (np.dtype(np.float32), (_S,)),   # habitat-lab SoftSPL per subtask (`soft_spl`)
+    "stopped": (np.dtype(np.bool_), (_S,)),      # the agent ended the subtask with its stop
 }
+# fields added after the first stores were written: what an older chunk gets for them (store.read)
+NEW_FIELDS = ("d_end", "soft_spl", "stopped")
 
 
 def validate(results, num_methods: int | None = None) -> dict:
@@ -70,7 +88,8 @@ def validate(results, num_methods: int | None = None) -> dict:
     Raises ValueError naming the field for: a missing field, a dtype of the wrong kind (bool / int /
     float; widths are not checked), a wrong trailing shape or row count, num_subtasks outside 1..S, a
     success in a padding slot, a negative or non-finite d0 / path length of a real subtask, a stage
-    reached-flag below its success flag, anomalies < 0 or resolved outside [0, anomalies], a method
+    reached-flag below its success flag, a negative or infinite d_end or a soft_spl outside [0, 1] of a
+    real subtask (NaN allowed: an old store's filled value), anomalies < 0 or resolved outside [0, anomalies], a method
     index outside 0..num_methods-1. Extra fields are allowed (and not checked).
     """
     if not isinstance(results, dict):
@@ -99,6 +118,11 @@ def validate(results, num_methods: int | None = None) -> dict:
         v = r[f][real]
         if not np.all(np.isfinite(v) & (v >= 0)):
             raise ValueError(f"results[{f!r}]: real subtasks need finite values >= 0 (m)")
+    de, ss = r["d_end"][real], r["soft_spl"][real]
+    if np.any(de < 0) or np.any(np.isinf(de)):
+        raise ValueError("results['d_end']: real subtasks need values >= 0 (m), finite or NaN (not recorded)")
+    if np.any((ss < 0) | (ss > 1)):
+        raise ValueError("results['soft_spl']: real subtasks need values in [0, 1] (or NaN: not recorded)")
     if np.any((r["task"] < 0) | (r["task"] >= len(TASKS))):
         raise ValueError(f"results['task']: values must be in 0..{len(TASKS) - 1}")
     if np.any(r["method"] < 0):
@@ -126,6 +150,19 @@ def spl(success, d0, path_length):
     return np.where(s, ratio, 0.0)
 
 
+def soft_spl(success, d0, d_end, path_length):
+    """Per-subtask SoftSPL = max(0, 1 − d_end / d0) · d0 / max(d0, p), elementwise (m); d0 = 0 gives 1.0
+    with success, 0.0 without (module docstring). Progress-weighted SPL: a failure still scores by how much
+    nearer the goal it ended."""
+    s = np.asarray(success, bool)
+    d0 = np.asarray(d0, np.float64)
+    de = np.asarray(d_end, np.float64)
+    p = np.asarray(path_length, np.float64)
+    safe = np.where(d0 > 0, d0, 1.0)
+    v = np.maximum(0.0, 1.0 - de / safe) * d0 / np.maximum(safe, p)
+    return np.where(d0 > 0, v, s.astype(np.float64))
+
+
 @dataclasses.dataclass(frozen=True)
 class Estimate:
     """A point estimate with its 95% interval [lo, hi] and the number n of values it is made of."""
@@ -143,13 +180,18 @@ class Estimate:
 def wilson(k, n, z: float = Z95) -> Estimate:
     """Proportion k / n with the Wilson score interval:
     centre = (p̂ + z²/2n) / (1 + z²/n), half-width = z / (1 + z²/n) · √(p̂(1 − p̂)/n + z²/4n²).
-    n = 0 gives point 0 and [0, 1] (no information). k and n may be non-integer (pooled counts)."""
+    n = 0 gives point 0 and [0, 1] (no information). Integer k, n: scipy.stats.binomtest's Wilson interval;
+    k and n may be non-integer (pooled counts): the formula above, which scipy does not take."""
     k, n = float(k), float(n)
     if n < 0 or k < 0 or k > n:
         raise ValueError(f"wilson needs 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return Estimate(0.0, 0.0, 1.0, 0.0)
     p = k / n
+    if k.is_integer() and n.is_integer():   # scipy's test; its confidence level is the one of z
+        ci = stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=2 * stats.norm.cdf(z) - 1,
+                                                            method="wilson")
+        return Estimate(p, float(max(0.0, min(p, ci.low))), float(min(1.0, max(p, ci.high))), n)
     d = 1.0 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z / d * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
@@ -186,7 +228,7 @@ def method_metrics(results: dict, method: int) -> dict:
     """Metrics of one method's rows (method index `method`). Keys:
 
     episodes (int), overflow (int: episodes with a capacity overflow),
-    SR, SPL (over all real subtasks), SR@s, SPL@s for s = 1..S (over episodes with a subtask s),
+    SR, SPL, SoftSPL (over all real subtasks; SoftSPL over those with a recorded soft_spl, not NaN), SR@s, SPL@s for s = 1..S (over episodes with a subtask s),
     PP_SR (placed / pick-and-place trials), PP_SR@L1..L3, SSR_align, SSR_grasp, SSR_place, RR:
     each an `Estimate`.
     """
@@ -195,6 +237,8 @@ def method_metrics(results: dict, method: int) -> dict:
     spl_v = spl(r["success"], r["d0"], r["path_length"])
     out = {"episodes": len(r["method"]), "overflow": int(r["overflow"].sum()),
            "SR": _proportion(r["success"][real]), "SPL": mean_interval(spl_v[real])}
+    soft = r["soft_spl"][real].astype(np.float64)
+    out["SoftSPL"] = mean_interval(soft[np.isfinite(soft)])
     for s in range(_S):
         out[f"SR@{s + 1}"] = _proportion(r["success"][real[:, s], s])
         out[f"SPL@{s + 1}"] = mean_interval(spl_v[real[:, s], s])

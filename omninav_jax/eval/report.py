@@ -1,24 +1,30 @@
-"""The paper's tables and figures from a results table: Markdown, CSV and PNG.
+"""The paper's tables and figures from a results table: Markdown, CSV, PNG and a per-episode Parquet table.
 
 Rows are methods, columns metrics (metrics.py has the formulas). A Markdown cell reads
 "point [lo, hi]" with the 95% interval (Wilson for SR / SSR / RR, mean ± 1.96·s/√n clipped to [0, 1] for
-SPL); the `n` column counts episodes, and a cell whose metric counts something else (subtasks, trials that
+SPL and SoftSPL); the `n` column counts episodes, and a cell whose metric counts something else (subtasks, trials that
 reached a stage, anomalies) adds "(n=K)". The CSV holds the same numbers unrounded: for each metric
 `<key>`, `<key>_lo`, `<key>_hi`, `<key>_n`.
 
 Columns by task:
-  objectnav, instancenav  SR, SPL
-  dynamic                 SR, SPL, then SR and SPL of subtask 1..4 (the paper's per-subtask bars)
+  objectnav, instancenav  SR, SPL, SoftSPL
+  dynamic                 SR, SPL, SoftSPL, then SR and SPL of subtask 1..4 (the paper's per-subtask bars)
   pickplace               SR per level, SR, SSR alignment / grasp / place, RR
 and always `overflow` (episodes where a capacity ran out: their numbers are suspect).
 With two methods or more, a second table holds the paired differences of every other method against the
 first one (config["methods"][0]): ΔSR, ΔSPL (ΔSR for pickplace) over the episodes both finished, with
 their 95% intervals (metrics.paired_difference); the CSV is the first table only.
+
+results.parquet (`to_table`): the rows themselves, one per (episode, method, subtask) of the real subtasks,
+with names instead of indices, for pandas / DuckDB / polars:
+  `pd.read_parquet("results.parquet").groupby("method").soft_spl.mean()`
 """
 from __future__ import annotations
 
 import csv
 import dataclasses
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +57,7 @@ def metric_columns(task: str, levels=metrics.LEVELS) -> list[tuple[str, str]]:
         cols = [(f"PP_SR@L{lv}", f"SR L{lv}") for lv in levels]
         return cols + [("PP_SR", "SR"), ("SSR_align", "SSR align"), ("SSR_grasp", "SSR grasp"),
                        ("SSR_place", "SSR place"), ("RR", "RR")]
-    cols = [("SR", "SR"), ("SPL", "SPL")]
+    cols = [("SR", "SR"), ("SPL", "SPL"), ("SoftSPL", "SoftSPL")]
     if task == "dynamic":
         for s in range(1, metrics.MAX_SUBTASKS + 1):
             cols += [(f"SR@{s}", f"SR {s}"), (f"SPL@{s}", f"SPL {s}")]
@@ -104,8 +110,9 @@ def markdown(t: Tables, title: str = "") -> str:
     lines += ["| " + " | ".join(r) + " |" for r in t.md_rows]
     lines += ["", "n: episodes per method; (n=K): what that cell averages when it differs (subtasks, trials "
               "that reached the stage, anomalies). Cells: point [95% interval]. SR, SSR, RR: Wilson score "
-              "interval; SPL: mean ± 1.96·s/√n clipped to [0, 1]. SPL = S · d0 / max(d0, path length) "
-              "(habitat-lab). overflow: episodes in which a static capacity ran out."]
+              "interval; SPL, SoftSPL: mean ± 1.96·s/√n clipped to [0, 1]. SPL = S · d0 / max(d0, path length), "
+              "SoftSPL = max(0, 1 − d_end / d0) · d0 / max(d0, path length) (habitat-lab; d_end: distance to "
+              "the goal where the subtask ended). overflow: episodes in which a static capacity ran out."]
     if t.paired_rows:
         lines += ["", "| " + " | ".join(t.paired_columns) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(t.paired_columns) - 1)) + "|"]
@@ -176,9 +183,65 @@ def plot_pickplace(t: Tables, levels, path) -> Path:
     return _save(fig, path)
 
 
+# per-subtask fields [rows, S] and per-episode fields [rows] (repeated on each of its subtask rows)
+SUBTASK_FIELDS = ("success", "d0", "d_end", "path_length", "steps", "spl", "soft_spl", "stopped")
+EPISODE_FIELDS = tuple(f for _, reached, ok in metrics.STAGES for f in (reached, ok)) + (
+    "anomalies", "resolved", "overflow")
+
+
+def to_table(results: dict, methods):
+    """The results as a pyarrow.Table, one row per (episode, method, subtask) of the real subtasks
+    (s < num_subtasks), sorted by (episode, method, subtask).
+
+    Columns: method (string: methods[index]), episode, task (string: metrics.TASKS), level, subtask (0-based),
+    num_subtasks, then SUBTASK_FIELDS (spl: metrics.spl; soft_spl, d_end: as stored, NaN in an old store
+    that did not record them) and EPISODE_FIELDS repeated on every subtask row of the episode. Values are
+    the results' own (no rounding); a reader needs no method index table to use them.
+    """
+    import pyarrow as pa
+
+    names = list(methods)
+    metrics.validate(results, num_methods=len(names))
+    r = {k: np.asarray(v) for k, v in results.items()}
+    rows, S = r["success"].shape
+    real = np.arange(S)[None, :] < r["num_subtasks"][:, None]
+    row, sub = np.nonzero(real)                               # row-major: per row, its subtasks in order
+    order = np.lexsort((sub, r["method"][row], r["episode"][row]))
+    row, sub = row[order], sub[order]
+    per = dict(r, spl=metrics.spl(r["success"], r["d0"], r["path_length"]))
+    cols = {"method": pa.array(np.asarray(names, dtype=object)[r["method"][row]], pa.string()),
+            "episode": pa.array(r["episode"][row]),
+            "task": pa.array(np.asarray(metrics.TASKS, dtype=object)[r["task"][row]], pa.string()),
+            "level": pa.array(r["level"][row]), "subtask": pa.array(sub.astype(np.int32)),
+            "num_subtasks": pa.array(r["num_subtasks"][row])}
+    for f in SUBTASK_FIELDS:
+        cols[f] = pa.array(np.asarray(per[f])[row, sub])
+    for f in EPISODE_FIELDS:
+        cols[f] = pa.array(r[f][row])
+    return pa.table(cols)
+
+
+def write_parquet(path, results: dict, methods) -> Path:
+    """`to_table` as a Parquet file at `path`, written to a temporary file beside it and renamed (a crash
+    leaves the old file or the new one, never half of one)."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        pq.write_table(to_table(results, methods), tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 def write(out_dir, results: dict, method_names, config: dict) -> list[Path]:
-    """Write results.md, results.csv, per_subtask.png (and success_by_level.png for pickplace) into
-    out_dir; return their paths."""
+    """Write results.md, results.csv, per_subtask.png (and success_by_level.png for pickplace), then
+    results.parquet (`to_table`) into out_dir; return their paths in that order."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t = tables(results, method_names, config)
@@ -193,4 +256,5 @@ def write(out_dir, results: dict, method_names, config: dict) -> list[Path]:
     paths = [md, csv_path, plot_per_subtask(t, results, out / "per_subtask.png")]
     if t.task == "pickplace":
         paths.append(plot_pickplace(t, config.get("levels", metrics.LEVELS), out / "success_by_level.png"))
+    paths.append(write_parquet(out / "results.parquet", results, method_names))
     return paths

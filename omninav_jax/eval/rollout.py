@@ -33,7 +33,7 @@ from .tasks import Episode
 @struct.dataclass
 class Record:
     """What one episode leaves, per subtask [S] (padding subtasks stay False / 0): the task layer's
-    `TaskRecord` fields (ended, stopped, success, steps, path_length, start_xy, obj_pos) and the agent's
+    `TaskRecord` fields (ended, stopped, success, steps, path_length, start_xy, end_xy, obj_pos) and the agent's
     own account: overflow (a memory capacity ran out) and, for the manipulation agent, the stage flags of
     the episode's skills OR-ed (policy.STAGES; `placed` also needs the true outcome) and the recovery
     counts of the whole task (False / 0 for the navigation agent)."""
@@ -44,6 +44,7 @@ class Record:
     steps: jax.Array          # int32 [S]
     path_length: jax.Array    # float32 [S] (m)
     start_xy: jax.Array       # float32 [S, 2]: where the subtask started
+    end_xy: jax.Array         # float32 [S, 2]: where it ended (TaskRecord; d_end is measured from there)
     obj_pos: jax.Array        # float32 [O, 3]: object positions at the end (d0 of a relocated target)
     overflow: jax.Array       # bool: memory capacity ran out
     align_reached: jax.Array = False

@@ -6,7 +6,7 @@
             refills a slot with the next row when its episode ends; every chunk_size finished rows, d0 and
             the results table on the host, written atomically to the store as one chunk (an
             interrupted run resumes with the rows not yet stored)
-         -> results.md / results.csv / plots, wandb (offline by default)
+         -> results.md / results.csv / plots / results.parquet, wandb (offline by default)
 
 Every row is computed independently (vmap) and gives the same record whichever pool slot and call it
 runs in, so the table does not depend on the pool size or on when a run was interrupted.
@@ -34,7 +34,7 @@ from ..search.params import SearchConfig
 from ..sim import env as wenv
 from ..sim import houses, perception as per, world
 from . import logging as wb
-from . import report, store, tasks
+from . import metrics, report, store, tasks
 from .rollout import Rollout
 from .startup import cache_root, stage
 
@@ -199,7 +199,9 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
 
 def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
     """The store's results table (eval.metrics.SCHEMA) for rows of one chunk: d0 from where each subtask
-    started, on the true occupancy grid (tasks.start_distance)."""
+    started and d_end from where it ended (TaskRecord.end_xy), both geodesics on the true occupancy grid to
+    the goal's success cells (tasks.start_distances; 0 inside one, 0 for a subtask that never started);
+    soft_spl from them (metrics.soft_spl); stopped: the agent's stop ended it."""
     rec = jax.tree.map(np.asarray, rec)
     n = len(e_idx)
     eps, bank, free = exp.host_episodes, exp.host_bank, exp.free_grids
@@ -214,14 +216,25 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
     d0 = np.zeros((n, S), np.float32)
     for (r, s), v in zip(pairs, d):
         d0[r, s] = v if np.isfinite(v) else 0.0     # unreachable goal (should not be sampled): SPL = SR
+    # d_end: the same geodesic from where each started subtask ended (TaskRecord.end_xy); never started: 0
+    ends = np.asarray([rec.end_xy[r, s] for r, s in pairs])
+    de = tasks.start_distances(free, hi, ends, np.asarray(near), exp.house_config)
+    d_end = np.zeros((n, S), np.float32)
+    for (r, s), v in zip(pairs, de):
+        d_end[r, s] = v if np.isfinite(v) else d0[r, s]   # off the free grid: no progress counted
+    path_length = rec.path_length.astype(np.float32)
+    soft = metrics.soft_spl(rec.success, d0, d_end, path_length).astype(np.float32)
+    real = np.arange(S)[None, :] < eps.num_subtasks[e_idx][:, None]
+    soft = np.where(real, soft, 0.0).astype(np.float32)
     stage = {k: np.asarray(getattr(rec, k)).astype(bool).reshape(n) for k in policy.STAGES}
     return dict(method=m_idx.astype(np.int32), episode=e_idx.astype(np.int32), task=eps.task[e_idx].astype(np.int32),
                 level=eps.level[e_idx].astype(np.int32), num_subtasks=eps.num_subtasks[e_idx].astype(np.int32),
-                success=rec.success.astype(bool), d0=d0, path_length=rec.path_length.astype(np.float32),
+                success=rec.success.astype(bool), d0=d0, path_length=path_length,
                 steps=rec.steps.astype(np.int32), **stage,
                 anomalies=np.asarray(rec.anomalies, np.float32).reshape(n),
                 resolved=np.asarray(rec.resolved, np.float32).reshape(n),
-                overflow=rec.overflow.astype(bool))
+                overflow=rec.overflow.astype(bool), d_end=d_end, soft_spl=soft,
+                stopped=rec.stopped.astype(bool))
 
 
 _EXPERIMENTS: dict = {}

@@ -33,8 +33,11 @@ class TaskRecord:
     """What the task layer records of one episode, per subtask [S] (padding subtasks stay False / 0).
 
     ended, stopped (ended by the agent's stop), success [S] bool; steps [S] int32; path_length [S] (m,
-    base travel in the plane); start_xy [S, 2]: where each subtask started; obj_pos [O, 3]: object
-    positions when the episode ended (a relocated target's d0 is measured to where it was)."""
+    base travel in the plane); start_xy [S, 2]: where each subtask started; end_xy [S, 2]: where it
+    ended: the base pose the success check used when the agent ended it, else (the step limit, or the
+    episode ended without ending it) the base after its last step (the distance to the goal at its end,
+    `d_end`, is measured from there); obj_pos [O, 3]: object positions when the episode ended (a
+    relocated target's d0 is measured to where it was)."""
 
     ended: Bool[Array, "s"]
     stopped: Bool[Array, "s"]
@@ -42,6 +45,7 @@ class TaskRecord:
     steps: Int[Array, "s"]
     path_length: Float[Array, "s"]
     start_xy: Float[Array, "s 2"]
+    end_xy: Float[Array, "s 2"]
     obj_pos: Float[Array, "o 3"]
 
 
@@ -76,7 +80,7 @@ class TaskEnv(brax_base.Wrapper):
         S = ep.goal.shape[0]
         z = jnp.zeros(S, bool)
         rec = TaskRecord(ended=z, stopped=z, success=z, steps=jnp.zeros(S, jnp.int32), path_length=jnp.zeros(S),
-                         start_xy=jnp.zeros((S, 2)).at[0].set(state.obs["base"][:2]),
+                         start_xy=jnp.zeros((S, 2)).at[0].set(state.obs["base"][:2]), end_xy=jnp.zeros((S, 2)),
                          obj_pos=env.object_positions(state.pipeline_state))
         ts = TaskState(episode=ep, subtask=jnp.int32(0), t=jnp.int32(0), done=jnp.bool_(False))
         return state.replace(info={**state.info, "task": ts}, metrics={**state.metrics, "task": rec})
@@ -111,7 +115,10 @@ class TaskEnv(brax_base.Wrapper):
             nstate = env.step(state.replace(info={**state.info, "world": ws.replace(subtask=subtask)}),
                               command.control)
         moved = jnp.linalg.norm(nstate.obs["base"][:2] - base[:2])
-        rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0))
+        # the current subtask's end: the checked pose where it ends now, else where the base is after this step
+        end_xy = jnp.where(cur[:, None], nstate.obs["base"][None, :2], rec.end_xy)
+        rec = rec.replace(path_length=rec.path_length + jnp.where(cur, moved, 0.0),
+                          end_xy=jnp.where(onehot[:, None], base[None, :2], end_xy))
         t = ts.t + 1
         done = ts.done | (subtask >= ep.num_subtasks) | (t >= self.num_steps)
         rec = rec.replace(obj_pos=jnp.where(live & done, env.object_positions(nstate.pipeline_state), rec.obj_pos))

@@ -167,3 +167,39 @@ def test_validate_names_the_bad_field():
             metrics.validate(r)
     with pytest.raises(ValueError, match="method"):
         metrics.summarize(good, ["only_one"])  # two methods' rows, one name
+
+
+def test_soft_spl_hand_cases_and_reference():
+    # success at the goal (d_end = 0) equals SPL; a failure halfway gives 0.5 · d0 / max(d0, p)
+    assert metrics.soft_spl([True], [4.0], [0.0], [5.0])[0] == pytest.approx(metrics.spl([True], [4.0], [5.0])[0])
+    assert metrics.soft_spl([False], [4.0], [2.0], [5.0])[0] == pytest.approx(0.5 * 4.0 / 5.0)
+    assert metrics.soft_spl([False], [4.0], [2.0], [3.0])[0] == pytest.approx(0.5)
+    assert metrics.soft_spl([False], [4.0], [6.0], [3.0])[0] == 0.0          # ended farther than it began
+    # d0 = 0: the outcome decides (1.0 with success, 0.0 without), whatever d_end and p
+    np.testing.assert_array_equal(metrics.soft_spl([True, False], [0.0, 0.0], [0.0, 1.0], [3.0, 0.0]), [1.0, 0.0])
+    rng = np.random.default_rng(5)
+    n = 200
+    s, d0 = rng.random(n) < 0.5, np.where(rng.random(n) < 0.1, 0.0, rng.uniform(0, 8, n))
+    de, p = rng.uniform(0, 10, n), d0 * rng.uniform(0.5, 3, n)
+    np.testing.assert_allclose(metrics.soft_spl(s, d0, de, p), ref.soft_spl(s, d0, de, p), rtol=1e-12)
+
+
+def test_wilson_is_scipys_and_the_formula():
+    """The integer path (scipy.stats.binomtest) gives the hand formula's numbers, 0 and n included; a
+    non-integer pooled count takes the formula."""
+    for k, n in [(0, 1), (1, 1), (0, 10), (10, 10), (3, 10), (1, 2), (50, 97), (0, 500), (500, 500)]:
+        e = metrics.wilson(k, n)
+        np.testing.assert_allclose([e.point, e.lo, e.hi], ref.wilson(k, n), rtol=0, atol=1e-14)
+    e = metrics.wilson(2.5, 7.5)
+    np.testing.assert_allclose([e.point, e.lo, e.hi], ref.wilson(2.5, 7.5), rtol=1e-12)
+
+
+def test_soft_spl_summary_and_old_rows():
+    r = ref.random_results(np.random.default_rng(2), methods=1, episodes=20, subtasks=(1, 1))
+    m = metrics.method_metrics(r, 0)
+    assert m["SoftSPL"].point == pytest.approx(float(np.mean(r["soft_spl"][:, 0])))
+    r["soft_spl"][:5] = np.nan                                   # an old chunk's rows: left out
+    assert metrics.method_metrics(r, 0)["SoftSPL"].n == 15
+    bad = dict(r, soft_spl=np.full_like(r["soft_spl"], 1.5))
+    with pytest.raises(ValueError, match="soft_spl"):
+        metrics.validate(bad)

@@ -17,7 +17,9 @@ def _rows(n, task=0, num_subtasks=1):
             "d0": np.zeros((n, S), np.float32), "path_length": np.zeros((n, S), np.float32),
             "steps": np.zeros((n, S), np.int32), "align_reached": z.copy(), "aligned": z.copy(),
             "grasp_reached": z.copy(), "grasped": z.copy(), "place_reached": z.copy(), "placed": z.copy(),
-            "anomalies": np.zeros(n, np.float32), "resolved": np.zeros(n, np.float32), "overflow": z.copy()}
+            "anomalies": np.zeros(n, np.float32), "resolved": np.zeros(n, np.float32), "overflow": z.copy(),
+            "d_end": np.zeros((n, S), np.float32), "soft_spl": np.zeros((n, S), np.float32),
+            "stopped": np.zeros((n, S), bool)}
 
 
 def _cat(*tables):
@@ -25,8 +27,8 @@ def _cat(*tables):
 
 
 def _objectnav():
-    """Method a: 5 / 8 successes, SPL values [1, 1, 1, .5, .5, 0, 0, 0];
-    method b: 2 / 8, SPL [1, 1, 0 x 6]."""
+    """Method a: 5 / 8 successes, SPL values [1, 1, 1, .5, .5, 0, 0, 0], SoftSPL [1, 1, 1, .5, .5, 1/3, 0, 0]
+    (row 5 ended halfway: d_end 1 of d0 2, path 3); method b: 2 / 8, SPL = SoftSPL [1, 1, 0 x 6]."""
     a, b = _rows(8), _rows(8)
     b["method"][:] = 1
     a["d0"][:, 0] = b["d0"][:, 0] = 2.0
@@ -35,6 +37,12 @@ def _objectnav():
     b["success"][:2, 0] = True
     b["path_length"][:, 0] = 2.0
     a["overflow"][3] = True
+    a["d_end"][5:, 0] = [1.0, 2.0, 2.0]
+    b["d_end"][2:, 0] = 2.0
+    for t in (a, b):
+        t["soft_spl"][:, 0] = ref.soft_spl(t["success"][:, 0], t["d0"][:, 0], t["d_end"][:, 0],
+                                           t["path_length"][:, 0])
+        t["stopped"][:, 0] = t["success"][:, 0]
     return _cat(a, b)
 
 
@@ -44,9 +52,10 @@ def test_objectnav_markdown_has_the_hand_computed_numbers():
     # SR a: Wilson(5, 8) = [0.306, 0.863]. SPL a: mean 0.5, s = sqrt(1.5 / 7) = 0.4629,
     # 1.959964 * 0.4629 / sqrt(8) = 0.3208 -> [0.18, 0.82]. SR b: Wilson(2, 8) = [0.071, 0.591];
     # SPL b: mean 0.25, same s -> [0.25 - 0.32 clipped to 0, 0.57].
-    assert "| method | n | SR | SPL | overflow |" in md
-    assert "| a | 8 | 0.625 [0.31, 0.86] | 0.500 [0.18, 0.82] | 1 |" in md
-    assert "| b | 8 | 0.250 [0.07, 0.59] | 0.250 [0.00, 0.57] | 0 |" in md
+    # SoftSPL a: mean 13/24 = 0.5417, s = 0.4247, h = 0.2944 -> [0.25, 0.84]; b equals its SPL.
+    assert "| method | n | SR | SPL | SoftSPL | overflow |" in md
+    assert "| a | 8 | 0.625 [0.31, 0.86] | 0.500 [0.18, 0.82] | 0.542 [0.25, 0.84] | 1 |" in md
+    assert "| b | 8 | 0.250 [0.07, 0.59] | 0.250 [0.00, 0.57] | 0.250 [0.00, 0.57] | 0 |" in md
     assert "Wilson" in md and "1.96" in md and "Warning:** 1 episode" in md
     # Paired b − a: SR differences [0, 0, -1, -1, -1, 0, 0, 0]: mean -0.375, s = sqrt(15/56) = 0.5175,
     # h = 1.959964 * 0.5175 / sqrt(8) = 0.3586. SPL: [0, 0, -1, -.5, -.5, 0, 0, 0]: mean -0.25,
@@ -58,7 +67,7 @@ def test_objectnav_markdown_has_the_hand_computed_numbers():
 def test_csv_parses_back_to_the_summary_numbers(tmp_path):
     r = _objectnav()
     paths = report.write(tmp_path, r, ["a", "b"], {"task": "objectnav", "name": "on"})
-    assert [p.name for p in paths] == ["results.md", "results.csv", "per_subtask.png"]
+    assert [p.name for p in paths] == ["results.md", "results.csv", "per_subtask.png", "results.parquet"]
     summary = metrics.summarize(r, ["a", "b"])
     with open(tmp_path / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -66,7 +75,7 @@ def test_csv_parses_back_to_the_summary_numbers(tmp_path):
     for row in rows:
         m = summary[row["method"]]
         assert int(row["n"]) == 8 and int(row["overflow"]) == m["overflow"]
-        for k in ("SR", "SPL"):
+        for k in ("SR", "SPL", "SoftSPL"):
             assert [float(row[k + suf]) for suf in ("", "_lo", "_hi", "_n")] == \
                 [m[k].point, m[k].lo, m[k].hi, m[k].n]
     assert float(rows[0]["SR"]) == 0.625 and float(rows[1]["SPL"]) == 0.25
@@ -76,7 +85,7 @@ def test_dynamic_adds_per_subtask_columns():
     rng = np.random.default_rng(0)
     r = ref.random_results(rng, methods=2, episodes=12, task=2, subtasks=(4, 4))
     t = report.tables(r, ["omninav", "omninav*"], {"task": "dynamic"})
-    assert t.md_columns == ["method", "n", "SR", "SPL", "SR 1", "SPL 1", "SR 2", "SPL 2", "SR 3", "SPL 3",
+    assert t.md_columns == ["method", "n", "SR", "SPL", "SoftSPL", "SR 1", "SPL 1", "SR 2", "SPL 2", "SR 3", "SPL 3",
                             "SR 4", "SPL 4", "overflow"]
     row = t.md_rows[1]
     sel = r["method"] == 1
@@ -114,7 +123,7 @@ def test_pickplace_columns_and_numbers():
 def test_empty_method_and_levels_subset():
     r = _objectnav()
     t = report.tables(r, ["a", "b", "never_ran"], {"task": "objectnav"})
-    assert t.md_rows[2] == ["never_ran", "0", "– (n=0)", "– (n=0)", "0"]
+    assert t.md_rows[2] == ["never_ran", "0", "– (n=0)", "– (n=0)", "– (n=0)", "0"]
     r = _rows(4, task=3)
     r["level"][:] = 2
     t = report.tables(r, ["x"], {"task": "pickplace", "levels": [2]})
@@ -224,3 +233,43 @@ def test_wandb_offline_run_holds_summary_and_table(tmp_path):
     assert not (tmp_path / "d").exists()
     with pytest.raises(ValueError, match="tables are for methods"):
         eval_logging.log_run(cfg, r, ["a", "c"], t, tmp_path / "e")
+
+
+def test_parquet_round_trip_one_row_per_real_subtask(tmp_path):
+    """pyarrow reads results.parquet back: string method and task names, one row per real subtask, the
+    npz results' values (spl from metrics.spl, episode fields repeated on each subtask row)."""
+    import pyarrow.parquet as pq
+
+    r = ref.random_results(np.random.default_rng(3), methods=2, episodes=7, task=2, subtasks=(1, 4))
+    names = ["omninav", "omninav*"]
+    paths = report.write(tmp_path, r, names, {"task": "dynamic", "name": "d"})
+    assert paths[-1] == tmp_path / "results.parquet"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]      # renamed into place
+    t = pq.read_table(tmp_path / "results.parquet")
+    assert t.schema.field("method").type == "string" and t.schema.field("task").type == "string"
+    rows = t.to_pylist()
+    assert len(rows) == int(r["num_subtasks"].sum())
+    seen = set()
+    for row in rows:
+        i = int(np.flatnonzero((r["episode"] == row["episode"]) & (r["method"] == names.index(row["method"])))[0])
+        s = row["subtask"]
+        assert 0 <= s < r["num_subtasks"][i] and (i, s) not in seen
+        seen.add((i, s))
+        assert row["task"] == "dynamic" and row["level"] == r["level"][i]
+        for f in ("success", "d0", "d_end", "path_length", "steps", "soft_spl", "stopped"):
+            assert row[f] == r[f][i, s], f
+        assert row["spl"] == ref.spl([r["success"][i, s]], [r["d0"][i, s]], [r["path_length"][i, s]])[0]
+        for f in report.EPISODE_FIELDS:
+            assert row[f] == r[f][i], f
+    keys = [(row["episode"], names.index(row["method"]), row["subtask"]) for row in rows]
+    assert keys == sorted(keys)
+
+
+def test_to_table_reads_in_pandas_style_groupby():
+    """The table answers a question without the method index: SoftSPL per method equals the summary's."""
+    r = _objectnav()
+    t = report.to_table(r, ["a", "b"])
+    m, soft = t.column("method").to_pylist(), np.asarray(t.column("soft_spl"))
+    summary = metrics.summarize(r, ["a", "b"])
+    for name in ("a", "b"):
+        assert np.mean(soft[np.asarray(m) == name]) == pytest.approx(summary[name]["SoftSPL"].point)

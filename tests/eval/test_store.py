@@ -411,3 +411,53 @@ def test_output_paths_stay_under_the_working_directory(tmp_path):
     for bad in (".", "outputs/..", "..", "/"):                   # never the working tree itself
         with pytest.raises(StoreError, match="the working directory or a folder above it"):
             store.resolve_out(bad, allow_outside=True, cwd=cwd)
+
+
+def _write_old_chunk(d, name, chunk):
+    """Put `chunk` without metrics.NEW_FIELDS into store `d` as `name`, listed with its hash (what a writer
+    before those fields left)."""
+    import io
+
+    from omninav_jax.eval import metrics
+
+    buf = io.BytesIO()
+    np.savez(buf, **{k: v for k, v in chunk.items() if k not in metrics.NEW_FIELDS})
+    data = buf.getvalue()
+    (d / name).write_bytes(data)
+    m = json.loads((d / "manifest.json").read_text())
+    m["chunks"][name] = {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data),
+                         "rows": len(chunk["method"]), "versions": None}
+    (d / "manifest.json").write_text(json.dumps(m))
+
+
+def test_an_old_store_without_the_new_fields_loads_filled(tmp_path):
+    """Chunks written before d_end / soft_spl / stopped load with NaN / False there, beside new chunks;
+    their hashes are still checked and duplicates still refused."""
+    from omninav_jax.eval import metrics
+
+    s, _ = _writer(tmp_path)
+    new = _chunk(1, first=3)
+    s.write(1, new)
+    old = _chunk(0)
+    _write_old_chunk(tmp_path, "chunk_00000.npz", old)
+    s.close()
+    r = ResultStore(tmp_path, warn=lambda _: None).load(episodes=99)
+    first = r["episode"] < 3
+    assert np.isnan(r["d_end"][first]).all() and np.isnan(r["soft_spl"][first]).all()
+    assert not r["stopped"][first].any() and r["stopped"].dtype == bool and r["d_end"].dtype == np.float32
+    np.testing.assert_array_equal(r["soft_spl"][~first], new["soft_spl"][np.lexsort((new["method"], new["episode"]))])
+    for k in metrics.SCHEMA:
+        if k not in metrics.NEW_FIELDS:
+            assert len(r[k]) == 12
+    m = metrics.summarize(r, ["a", "b"])
+    assert m["a"]["SoftSPL"].n == 3                           # only the new chunk's (1 subtask x 3 episodes)
+    # the hash check still holds for an old chunk, and a copy of it is still a duplicate
+    p = tmp_path / "chunk_00000.npz"
+    data = p.read_bytes()
+    p.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))
+    with pytest.raises(StoreError, match="chunk_00000.npz"):
+        ResultStore(tmp_path, warn=lambda _: None).load(episodes=99)
+    _write_old_chunk(tmp_path, "chunk_00000.npz", old)
+    _write_old_chunk(tmp_path, "chunk_00002.npz", old)
+    with pytest.raises(StoreError, match="in both chunk_00000.npz and chunk_00002.npz"):
+        ResultStore(tmp_path, warn=lambda _: None).load(episodes=99)

@@ -1,6 +1,7 @@
 """Plain Python reference of the evaluation metrics, loop by loop from their formulas.
 
 SPL (Anderson et al. 2018, habitat-lab `SPL`): S · l / max(l, p); l = 0 with success counts as 1 (any p).
+SoftSPL (habitat-lab `SoftSPL`): max(0, 1 − d_end / l) · l / max(l, p); l = 0 gives 1 with success, else 0.
 Wilson score interval (Wilson 1927): (p̂ + z²/2n ± z √(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n).
 Mean interval: mean ± z · s / √n, s the sample standard deviation, clipped to [0, 1].
 """
@@ -21,6 +22,17 @@ def spl(success, d0, path_length):
             out.append(1.0)
         else:
             out.append(l / max(l, p))
+    return out
+
+
+def soft_spl(success, d0, d_end, path_length):
+    out = []
+    for s, l, e, p in zip(success, d0, d_end, path_length):
+        s, l, e, p = bool(s), float(l), float(e), float(p)
+        if l == 0.0:  # no progress ratio: the outcome decides (as SPL's d0 = 0 convention)
+            out.append(1.0 if s else 0.0)
+        else:
+            out.append(max(0.0, 1.0 - e / l) * l / max(l, p))
     return out
 
 
@@ -109,4 +121,9 @@ def random_results(rng, methods=2, episodes=10, task=0, subtasks=(1, 1)):
     r["anomalies"] = rng.integers(0, 4, rows).astype(np.float32)
     r["resolved"] = np.floor(r["anomalies"] * rng.random(rows)).astype(np.float32)
     r["overflow"] = rng.random(rows) < 0.1
+    # d_end: 0 where the subtask succeeded, else somewhere up to 1.5 d0 from the goal; soft_spl from the loop
+    r["d_end"] = np.where(real & ~r["success"], d0 * rng.uniform(0.0, 1.5, (rows, S)), 0.0).astype(np.float32)
+    r["stopped"] = r["success"] | (real & (rng.random((rows, S)) < 0.3))
+    r["soft_spl"] = np.asarray([soft_spl(*x) for x in zip(r["success"], d0, r["d_end"], path)],
+                               np.float32).reshape(rows, S)
     return r
