@@ -194,7 +194,7 @@ def to_table(results: dict, methods):
     (s < num_subtasks), sorted by (episode, method, subtask).
 
     Columns: method (string: methods[index]), episode, task (string: metrics.TASKS), level, subtask (0-based),
-    num_subtasks, then SUBTASK_FIELDS (spl: metrics.spl; soft_spl, d_end: as stored, NaN in an old store
+    num_subtasks, then SUBTASK_FIELDS (spl: metrics.spl, float64; soft_spl, d_end: as stored, NaN in an old store
     that did not record them) and EPISODE_FIELDS repeated on every subtask row of the episode. Values are
     the results' own (no rounding); a reader needs no method index table to use them.
     """
