@@ -228,7 +228,8 @@ def method_metrics(results: dict, method: int) -> dict:
     """Metrics of one method's rows (method index `method`). Keys:
 
     episodes (int), overflow (int: episodes with a capacity overflow),
-    SR, SPL, SoftSPL (over all real subtasks; SoftSPL over those with a recorded soft_spl, not NaN), SR@s, SPL@s for s = 1..S (over episodes with a subtask s),
+    SR, SPL, SoftSPL (over all real subtasks; SoftSPL over those with a recorded soft_spl, not NaN),
+    SR@s, SPL@s for s = 1..S (over episodes with a subtask s),
     PP_SR (placed / pick-and-place trials), PP_SR@L1..L3, SSR_align, SSR_grasp, SSR_place, RR:
     each an `Estimate`.
     """
