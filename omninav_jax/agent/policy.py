@@ -60,10 +60,14 @@ from ..search.step import SearchState, SearchView
 from . import nav, pick_place
 from .io import Command, Instruction, Observation
 from .params import AgentConfig, AgentParams
-from .state import (APPROACH, DONE, EXPLORE, MANIP, MODE_NAMES, STAGES, VERIFY, AgentState, Context,  # noqa: F401
+from .state import (APPROACH, DONE, EXPLORE, MANIP, MODE_NAMES, STAGES, VERIFY, AgentState, Context,
                     ManipTrack, NavDecision, NavState)
 
 DT = constants.CONTROL_DT              # control period (s)
+
+# The agent's public names: its step and init, and the state's types and modes (defined in state.py).
+__all__ = ["init", "step", "navigate", "pursuit_mode", "DT", "EXPLORE", "APPROACH", "VERIFY", "DONE", "MANIP",
+           "MODE_NAMES", "STAGES", "AgentState", "Context", "ManipTrack", "NavDecision", "NavState"]
 
 
 def init(config: AgentConfig, base: Float[Array, "3"]) -> AgentState:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax.numpy as jnp
 import numpy as np
 from ..types import f32_field as _f32, bool_field as _bool
 from flax import struct
