@@ -184,6 +184,19 @@ def test_soft_spl_hand_cases_and_reference():
     np.testing.assert_allclose(metrics.soft_spl(s, d0, de, p), ref.soft_spl(s, d0, de, p), rtol=1e-12)
 
 
+@given(d0=prob, p=prob, de=prob, extra=st.floats(0.0, 50.0), s=st.booleans())
+def test_soft_spl_properties(d0, p, de, extra, s):
+    """In [0, 1]; non-increasing in the end distance and in the path length; SPL at the goal (d_end = 0);
+    0 when it ended no nearer than it began (d0 > 0)."""
+    v = float(metrics.soft_spl(s, d0, de, p)[()])
+    assert 0.0 <= v <= 1.0
+    assert float(metrics.soft_spl(s, d0, de + extra, p)[()]) <= v + 1e-12
+    assert float(metrics.soft_spl(s, d0, de, p + extra)[()]) <= v + 1e-12
+    if d0 > 0:
+        assert float(metrics.soft_spl(True, d0, 0.0, p)[()]) == pytest.approx(float(metrics.spl(True, d0, p)))
+        assert float(metrics.soft_spl(s, d0, d0 + extra, p)[()]) == 0.0
+
+
 def test_wilson_is_scipys_and_the_formula():
     """The integer path (scipy.stats.binomtest) gives the hand formula's numbers, 0 and n included; a
     non-integer pooled count takes the formula."""
