@@ -45,7 +45,7 @@ def _programs():
     import jax.numpy as jnp
     import numpy as np
 
-    from omninav_jax.agent import methods, policy
+    from omninav_jax.agent import policy
     from omninav_jax.agent.params import AgentConfig
     from omninav_jax.eval import tasks
     from omninav_jax.eval.rollout import Rollout

@@ -22,7 +22,6 @@ from omninav_jax.agent.methods import get as method_params
 from omninav_jax.agent import manipulate as M
 from omninav_jax.agent.skill_motion import goto_pose
 from omninav_jax.interact import base_pose as bp, recovery, robot, shell, shell_store
-from omninav_jax.interact.params import InteractParams
 from omninav_jax.sim import env as wenv, houses
 
 HC = houses.HouseConfig()
