@@ -109,6 +109,9 @@ def _sweep_parser():
                     help="start every grid point over: move its old store aside to <out>.old-<timestamp>/")
     ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                     help="stop each run's pool after SECONDS, keeping the rows finished so far (resume later)")
+    ap.add_argument("--test-study", action="store_true",
+                    help="allow a test config (split: test): the grid is a study reported beside the test table "
+                         "(the lambda curve), never a choice; what the config uses was chosen on dev")
     _allow_outside(ap)
     startup.add_options(ap)
     return ap
@@ -205,9 +208,10 @@ def _sweep(argv) -> int:
     a = _sweep_parser().parse_intermixed_args(argv)
     grid = sweep.parse_grid(a.grid)
     config, where = _load(a)
-    if config.get("split") == "test":
+    if config.get("split") == "test" and not a.test_study:
         raise ValueError(f"{where}: split test: a sweep is tuning, and test houses are never tuned on; "
-                         "sweep a dev config (split: dev)")
+                         "sweep a dev config (split: dev), or pass --test-study for a curve that is reported, "
+                         "not chosen from")
     _out_ok(config, a)
     # every grid point's config is checked before anything runs (a bad value of the last point would
     # otherwise stop the sweep after the others ran)

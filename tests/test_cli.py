@@ -76,6 +76,9 @@ RANGES = [
     (["run", QUICK, "memory.voxel_size=0"], r"MemoryConfig.voxel_size and cell_size must be positive"),
     (["viz", QUICK, "0", "params.search.tau_ee=2"], r"SearchParams: tau_ee must be in \[0, 1\]"),
     (["sweep", QUICK, "--grid", "params.search.lam=0.5,7"], r"\(with overrides params.search.lam=7\): SearchParams: lam"),
+    # --test-study passes the split gate (the range check after it is what stops this one)
+    (["sweep", QUICK, "split=dev", "houses.seed=null", "split=test", "--test-study", "--grid",
+      "params.search.lam=0.5,7"], r"split=test params.search.lam=7\): SearchParams: lam must be in"),
 ]
 
 DRIVER = textwrap.dedent("""
