@@ -1,13 +1,24 @@
-# Experiment 2: fine-grained InstanceNav (attributes + a relation, same-category distractors).
+# Experiment 2 (paper Table INS): fine-grained InstanceNav (attributes + a relation, same-category
+# distractors) on the TEST houses (eval/splits.py: run once per result version; no single episode is
+# looked at before this table is written). The Habitat-like regime of configs/objectnav.yaml
+# (docs/regime.md: 500 decisions of up to 0.25 m / 29 deg, corridor houses of 8-15 rooms, success with the
+# goal in view); the paper's InstanceNav is habitat's, on HM3D.
 task: instancenav
+split: test
 methods: [omninav, without_vlm, without_ee]
 episodes: 1000
 max_steps: 500
 chunk_size: 1024
 seed: 0
-houses: {count: 64, seed: 2000, min_rooms: 3, max_rooms: 8}
-world: {head: [64, 48]}
-# 10 cm voxels: at 64 x 48 a pixel spans ~7 cm at 3 m, so 5 cm voxels rarely overlap between views and
-# every view of an object starts a new instance (measured on objectnav episodes 2 and 9: all 64 slots
-# full with 5 cm voxels, 16 and 41 instances with 10 cm).
-memory: {voxel_size: 0.1}
+houses: {count: 64, layout: corridor, min_rooms: 8, max_rooms: 15}
+world: {head: [64, 48], substeps: 25}
+# The memory of configs/objectnav.yaml (10 cm voxels, the 30 x 30 m box, 192 instance slots); 16 detections
+# a frame: an instance goal is often a small object among larger ones on a cluttered top, and the
+# detector keeps a frame's largest (8 ran out in 73 of ObjectNav's 1,000 test episodes: results/README.md).
+memory: {voxel_size: 0.1, max_instances: 192, max_voxels: 32768, max_new_per_frame: 16,
+         world_origin: [-15.0, -15.0, -0.5], world_extent: [30.0, 30.0, 3.5]}
+# Step-counted parameters at the 0.5 s control period (docs/regime.md); lam 1.0: the one lambda every task
+# shares, chosen on the ObjectNav dev houses (results/lambda_dev), never on test.
+params:
+  agent: {stuck_steps: 6, backoff_steps: 2}
+  search: {commit_steps: 8, lam: 1.0}

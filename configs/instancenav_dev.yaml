@@ -1,0 +1,16 @@
+# InstanceNav on the DEV houses (eval/splits.py): tuning, traces, videos; otherwise the experiment of
+# configs/instancenav.yaml (the Habitat-like regime, corridor houses, success with the goal in view).
+task: instancenav
+split: dev
+methods: [omninav, without_vlm, without_ee]
+episodes: 256
+max_steps: 500
+chunk_size: 1024
+seed: 0
+houses: {count: 64, layout: corridor, min_rooms: 8, max_rooms: 15}
+world: {head: [64, 48], substeps: 25}
+memory: {voxel_size: 0.1, max_instances: 192, max_voxels: 32768, max_new_per_frame: 16,
+         world_origin: [-15.0, -15.0, -0.5], world_extent: [30.0, 30.0, 3.5]}
+params:
+  agent: {stuck_steps: 6, backoff_steps: 2}
+  search: {commit_steps: 8, lam: 1.0}
