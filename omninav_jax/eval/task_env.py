@@ -78,13 +78,15 @@ class TaskEnv(brax_base.Wrapper):
     """Episodes of `eval.tasks` over a `WorldEnv`. num_steps: the episode's step limit (max_steps per
     subtask x the subtasks of the batch's task); manipulation: score pick-and-place subtasks by the
     objects' state (compiled only for the manipulation agent); max_steps: a subtask's step budget (the
-    rollout's, which tells the agent when it is spent; default num_steps), for `stop_reason`."""
+    rollout's, which tells the agent when it is spent; default num_steps), for `stop_reason`.
+    view_height: the success rule's view point height (m): the world's head camera (`view_camera`)."""
 
     def __init__(self, env: WorldEnv, num_steps: int, manipulation: bool = False, max_steps: int | None = None):
         super().__init__(env)
         self.num_steps = num_steps
         self.manipulation = manipulation
         self.max_steps = num_steps if max_steps is None else max_steps
+        self.view_height = view_camera(env).height
 
     def reset(self, rng: jax.Array) -> brax_base.State:
         raise NotImplementedError("TaskEnv starts given episodes (tasks.sample): use reset_to(key, episode)")
@@ -168,10 +170,17 @@ class TaskEnv(brax_base.Wrapper):
         subtask: under vmap only the rows that stop now run the view test (`xla.sparse_cond`; on every row
         it cost 0.9 ms a row and step, 64 rows on 2 CPU cores, against a few ms for a whole agent step)."""
         ops = (ws.house, ws.present, obj_pos, ep.goal[s], base[:2])
-        hit = xla.sparse_cond(jnp.asarray(when), lambda o: nav_hit(*o), lambda o: jnp.bool_(False), ops)
+        hit = xla.sparse_cond(jnp.asarray(when), lambda o: nav_hit(*o, view_height=self.view_height),
+                              lambda o: jnp.bool_(False), ops)
         if self.manipulation:
             hit = jnp.where(ep.task == tasks.PICKPLACE, pickplace_hit(ep, ws, obj_pos, s), hit)
         return hit
+
+
+def view_camera(env: WorldEnv | None) -> tasks.ViewCamera:
+    """The head camera of a `WorldEnv` as the view rules see it (`tasks.ViewCamera.of` its world and head
+    image size); the default camera without an env."""
+    return tasks.HEAD if env is None else tasks.ViewCamera.of(env.config.world, env.config.head)
 
 
 def footprints(house, obj_pos):
@@ -186,17 +195,18 @@ def boxes(house, obj_pos):
             jnp.concatenate([house.furn_hi, obj_pos + house.obj_half]))
 
 
-def nav_hit(house, present, obj_pos, goal, xy) -> Bool[Array, ""]:
+def nav_hit(house, present, obj_pos, goal, xy, view_height: float = tasks.VIEW_HEIGHT) -> Bool[Array, ""]:
     """A navigation subtask's success with the base at xy [2] (goal [F + O] bool): a goal instance (present)
-    within SUCCESS_DIST of xy (its footprint) and `visible` from there: habitat-lab ObjectNav v2, where
-    the stop must be one of the goal's view points (`tasks.viewpoints`, the same rule on the host)."""
+    within SUCCESS_DIST of xy (its footprint) and `visible` from there (the camera at view_height m):
+    habitat-lab ObjectNav v2, where the stop must be one of the goal's view points (`tasks.viewpoints`,
+    the same rule on the host)."""
     lo, hi = footprints(house, obj_pos)
     near = (geometry.box_distance(xy, lo, hi) <= tasks.SUCCESS_DIST) & jnp.concatenate([house.furn_mask, present])
-    return jnp.any(goal & near & visible(house, obj_pos, xy))
+    return jnp.any(goal & near & visible(house, obj_pos, xy, view_height))
 
 
-def visible(house, obj_pos, xy) -> Bool[Array, "n"]:
-    """[F + O] bool: whether each instance is visible from view point (xy [2], tasks.VIEW_HEIGHT), any
+def visible(house, obj_pos, xy, view_height: float = tasks.VIEW_HEIGHT) -> Bool[Array, "n"]:
+    """[F + O] bool: whether each instance is visible from view point (xy [2], view_height m), any
     heading: a segment to one of its sample points (`view_targets`) clear of every wall box and of every
     furniture box but its own (`tasks.viewpoints` states the rule; objects never occlude). Fixed shapes:
     [F + O, targets, W + F] slab tests (geometry.segment_hits_box), no loop over boxes."""
@@ -207,7 +217,7 @@ def visible(house, obj_pos, xy) -> Bool[Array, "n"]:
     ohi = jnp.concatenate([house.wall_hi, house.furn_hi])
     own = jnp.arange(W + F)[None, :] == W + jnp.arange(lo.shape[0])[:, None]       # [N, W + F]
     use = jnp.concatenate([house.wall_mask, house.furn_mask])[None, :] & ~own
-    p0 = jnp.concatenate([xy, jnp.full((1,), tasks.VIEW_HEIGHT, xy.dtype)])
+    p0 = jnp.concatenate([xy, jnp.full((1,), view_height, xy.dtype)])
     hits = geometry.segment_hits_box(p0, pts[:, :, None, :], olo, ohi)               # [N, P, W + F]
     return jnp.any(~jnp.any(hits & use[:, None, :], -1), -1)
 

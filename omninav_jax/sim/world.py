@@ -53,6 +53,11 @@ GRIP_MAX = robot.GRIP_MAX        # finger stroke (m)
 PROXY_KINDS = ("box", "sphere", "capsule")     # object proxies; ellipsoids use the box proxy
 RAY_GROUPS = (1, 0, 0, 0, 0, 0)  # rays see group 0 only: floor, house, objects (no robot, no proxies)
 
+# m: the heights a head camera may be mounted at (`WorldConfig.head_height`; eval/config.py checks a
+# config's against the same range): below 0.2 m it looks through the floor's clutter, above 1.5 m over a
+# person's head; Habitat's ObjectNav / InstanceNav agent carries its camera at 0.88 m.
+HEAD_HEIGHT_RANGE = (0.2, 1.5)
+
 # What a geom id shows (`Template.geom_kind`).
 KIND_NONE, KIND_FLOOR, KIND_WALL, KIND_FURNITURE, KIND_OBJECT = range(5)
 
@@ -65,7 +70,9 @@ class WorldConfig:
     With implicitfast integration the base velocity servos (kv 190 at 18.7 kg: 0.1 s time constant) and
     the arm's kp 100 position servos are stable at 0.02 s (checked in the tests by the base reaching its
     commanded velocity and the arm its targets). solver_iterations / ls_iterations: DESIGN.md's fast
-    settings (4). max_contact_points caps the contacts passed to the solver (the deepest are kept)."""
+    settings (4). max_contact_points caps the contacts passed to the solver (the deepest are kept).
+    head_height: the head camera's height above the floor (m, within HEAD_HEIGHT_RANGE), a mast on the
+    quadruped; None keeps the MJCF's 0.35 m (`head_camera_pos`)."""
 
     house: HouseConfig = HouseConfig()
     timestep: float = robot.TIMESTEP
@@ -76,8 +83,12 @@ class WorldConfig:
     arm_contacts: bool = False
     max_contact_points: int = 12
     object_proxy_radius: float = 0.3      # m from the grasp point; farther objects are not mirrored
+    head_height: float | None = None
 
     def __post_init__(self):
+        lo, hi = HEAD_HEIGHT_RANGE
+        if self.head_height is not None and not lo <= self.head_height <= hi:
+            raise ValueError(f"WorldConfig.head_height must be in [{lo:g}, {hi:g}] m, got {self.head_height!r}")
         if self.timestep <= 0 or self.substeps < 1 or self.house_proxies < 1 or self.max_contact_points < 1:
             raise ValueError("WorldConfig: timestep > 0, substeps >= 1, house_proxies >= 1 and "
                              "max_contact_points >= 1 are required")
@@ -87,6 +98,13 @@ class WorldConfig:
     @property
     def control_dt(self) -> float:
         return self.timestep * self.substeps
+
+
+def head_camera_pos(config: WorldConfig = WorldConfig()) -> tuple[float, float, float]:
+    """The head camera's position in the base frame (m; forward, left, up): the MJCF's, its height replaced
+    by `config.head_height` when set. The base body sits on the floor, so "up" is the height above it."""
+    x, y, z = robot.HEAD_CAMERA_POS
+    return (x, y, z if config.head_height is None else float(config.head_height))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -162,6 +180,8 @@ def build_template(config: WorldConfig = WorldConfig()) -> Template:
             if g.contype == 1 and g.name not in BASE_GEOMS:
                 g.contype = g.conaffinity = 0
     _geom(spec.body("base"), "bumper", "box", BUMPER_POS, BUMPER_HALF, 1, 2, 1)
+    if config.head_height is not None:          # the mast: only the height moves, the camera stays level
+        spec.camera(robot.HEAD_CAMERA_NAME).pos = list(head_camera_pos(config))
     wb = spec.worldbody
     far = (0.0, 0.0, FAR)
     tiny = (_TINY,) * 3

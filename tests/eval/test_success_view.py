@@ -121,6 +121,20 @@ def test_a_tables_top_hides_a_flat_object_not_a_tall_one():
         assert bool(task_env.nav_hit(hj, hj.obj_mask, hj.obj_pos, jnp.asarray(goal), jnp.float32([1.45, 0.5]))) == want
 
 
+def test_from_a_0_88_m_camera_the_table_top_hides_the_flat_object_no_more():
+    """The view rule follows the camera's height (`tasks.ViewCamera`, TaskEnv.view_height): from a 0.88 m
+    mast the same flat book shows over the table's edge, host and device."""
+    flat = hand_house(furniture=[((0.0, 0.0, 0.0), (1.0, 1.0, 0.5), "table")],
+                      objects=[((0.5, 0.5, 0.52), (0.1, 0.1, 0.02), "book")])
+    xy, goal = np.array([[1.45, 0.5]]), np.arange(4) == 2
+    assert tasks.visible_from(flat, 2, xy, camera=tasks.ViewCamera(height=0.88))[0]
+    assert tasks.viewpoints(flat, goal, CFG, camera=tasks.ViewCamera(height=0.88)).any()
+    hj = jax.tree.map(jnp.asarray, flat)
+    for height, want in ((tasks.VIEW_HEIGHT, False), (0.88, True)):
+        got = task_env.nav_hit(hj, hj.obj_mask, hj.obj_pos, jnp.asarray(goal), jnp.float32(xy[0]), view_height=height)
+        assert bool(got) == want
+
+
 # ------------------------------------------------------------------------------------ the stop record
 
 MUG = ((0.5, 0.5, 0.56), (0.05, 0.05, 0.06), "mug")

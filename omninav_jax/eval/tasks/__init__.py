@@ -36,11 +36,11 @@ from . import dynamic, instancenav, objectnav, pickplace
 from .dynamic import MIN_VIEW_FRACTION
 from .episode import (DYNAMIC, INSTANCENAV, MAX_SUBTASKS, OBJECTNAV, PICKPLACE, TASKS, Draft, Draw, Episode,
                       EpisodeInfo, pad_subtasks)
-from .geometry import (HEAD_CAMERA, MIN_VIEW_PIXELS, SUCCESS_DIST, SURFACES, VIEW_CELLS, box_distance, cell_xy,
+from .geometry import (HEAD, HEAD_CAMERA, MIN_VIEW_PIXELS, SUCCESS_DIST, SURFACES, VIEW_CELLS, box_distance, cell_xy,
                        facing_start, footprints, free_grid, goal_cells, in_line_of_sight, mappable,
                        on_host, room_of, start_distance, start_distances, start_far, truth_attributes,
                        truth_categories, view_cells, view_pixels, VIEW_HEIGHT, VIEW_TARGETS, d0_cells,
-                       instance_boxes, view_targets, viewpoints, visible_from)
+                       instance_boxes, view_targets, viewpoints, visible_from, ViewCamera)
 from .objectnav import OBJECTNAV_GOALS
 from .pickplace import DISTURB_SHIFT, DISTURB_WITHIN, MAX_EDGE, MAX_PLACE_TOP, MAX_TOP, MIN_HALF_Z
 from .queries import category_name, instance_query, object_goal_query
@@ -51,7 +51,7 @@ SAMPLERS = {OBJECTNAV: objectnav.draw, INSTANCENAV: instancenav.draw, DYNAMIC: d
 __all__ = [
     "OBJECTNAV", "INSTANCENAV", "DYNAMIC", "PICKPLACE", "TASKS", "MAX_SUBTASKS", "SAMPLERS", "Episode",
     "EpisodeInfo", "Draw", "Draft", "pad_subtasks", "sample",
-    "SUCCESS_DIST", "SURFACES", "HEAD_CAMERA", "MIN_VIEW_PIXELS", "VIEW_CELLS", "on_host", "footprints",
+    "SUCCESS_DIST", "SURFACES", "ViewCamera", "HEAD", "HEAD_CAMERA", "MIN_VIEW_PIXELS", "VIEW_CELLS", "on_host", "footprints",
     "box_distance", "truth_categories", "truth_attributes", "room_of", "cell_xy", "free_grid",
     "goal_cells", "VIEW_HEIGHT", "VIEW_TARGETS", "instance_boxes", "view_targets", "visible_from", "viewpoints",
     "d0_cells", "start_distances", "start_distance", "in_line_of_sight", "view_cells", "view_pixels",
@@ -63,10 +63,11 @@ __all__ = [
 
 
 def sample(task: str, houses_bank: House, starts: np.ndarray, n: int, seed: int, levels=(1, 2, 3),
-           config: HouseConfig = HouseConfig(), max_events: int = 4):
+           config: HouseConfig = HouseConfig(), max_events: int = 4, camera: ViewCamera = HEAD):
     """n episodes of `task` over the bank (episode i uses house i mod H, pick-and-place level
     levels[i mod len]). `starts` [H, k, 2]: candidate start cells per house (the env's `starts`).
-    Returns (stacked Episode, [EpisodeInfo])."""
+    `camera`: the head camera the view rules use (view points, line of sight; the world's,
+    `ViewCamera.of`). Returns (stacked Episode, [EpisodeInfo])."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
     bank = on_host(houses_bank)
@@ -77,18 +78,19 @@ def sample(task: str, houses_bank: House, starts: np.ndarray, n: int, seed: int,
         hi = i % num_h
         house = jax.tree.map(lambda x: x[hi], bank)
         ep, info = _one(task, hi, house, np.asarray(starts[hi]), rng, levels[i % len(levels)], config, max_events,
-                        memo)
+                        memo, camera)
         eps.append(ep)
         infos.append(info)
     return jax.tree.map(lambda *x: jnp.stack(x), *eps), infos
 
 
-def _one(task, hi, house, starts, rng, level, config, max_events, memo):
+def _one(task, hi, house, starts, rng, level, config, max_events, memo, camera=HEAD):
     """One episode: the start's yaw is the first draw, then the task's sampler draws the rest."""
     cats = truth_categories(house)
     tid = TASKS[task]
     draw = Draw(hi=hi, house=house, starts=starts, cats=cats, level=level, config=config,
-                yaw=float(rng.uniform(-np.pi, np.pi)), schedule=events.Schedule.empty(max_events), memo=memo)
+                yaw=float(rng.uniform(-np.pi, np.pi)), schedule=events.Schedule.empty(max_events), memo=memo,
+                camera=camera)
     d = SAMPLERS[tid](rng, draw)
     query, goal = pad_subtasks(d.queries, d.goals, len(cats))
     ep = Episode(house=jnp.int32(hi), start=jnp.asarray([d.start[0], d.start[1], d.start[2]], jnp.float32),

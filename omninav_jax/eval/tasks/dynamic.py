@@ -9,7 +9,7 @@ import numpy as np
 from ...sim.houses import House, HouseConfig
 from ...text import vocabulary
 from .episode import Draft, Draw
-from .geometry import SURFACES, free_grid, mappable, on_host, seen_mask, start_far
+from .geometry import HEAD, SURFACES, ViewCamera, free_grid, mappable, on_host, seen_mask, start_far
 from .queries import instance_query, object_goal_query
 
 MIN_VIEW_FRACTION = 0.25   # preferred least share of the support's view cells that map the object
@@ -30,7 +30,7 @@ def draw(rng, d: Draw) -> Draft:
     seen = seen_mask(d, cats >= 0)
     uniq = [o for o in uniq if seen[o]] or uniq
     if uniq and d.hi not in d.memo:
-        d.memo[d.hi] = _seen_first(house, uniq, d.config)
+        d.memo[d.hi] = _seen_first(house, uniq, d.config, d.camera)
     last = (int(rng.choice(d.memo[d.hi])) if uniq
             else int(rng.choice(np.flatnonzero(cats[F:] >= 0)) + F))
     chosen.add(cats[last])
@@ -64,15 +64,15 @@ def draw(rng, d: Draw) -> Draft:
     return Draft(texts, queries, goals, (start[0], start[1], d.yaw), schedule)
 
 
-def _seen_first(house, objs: list[int], config: HouseConfig) -> list[int]:
+def _seen_first(house, objs: list[int], config: HouseConfig, camera: ViewCamera = HEAD) -> list[int]:
     """The candidates for the 4th target (truth indices `objs`, non-empty): those on a support, then those
-    `mappable` from some view cell, then from MIN_VIEW_FRACTION of them; a preference no candidate meets
-    is dropped."""
+    `mappable` (by `camera`) from some view cell, then from MIN_VIEW_FRACTION of them; a preference no
+    candidate meets is dropped."""
     h = on_host(house)
     F = h.furn_mask.shape[0]
     objs = [i for i in objs if h.obj_support[i - F] >= 0] or objs
     free = free_grid(house, config)
-    share = {i: mappable(house, i - F, config, free) for i in objs}
+    share = {i: mappable(house, i - F, config, free, camera) for i in objs}
     for least in (1e-9, MIN_VIEW_FRACTION):
         objs = [i for i in objs if share[i] >= least] or objs
     return objs

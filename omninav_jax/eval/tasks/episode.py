@@ -14,6 +14,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ...search import query as q
 from ...sim import events
 from ...sim.houses import House, HouseConfig
+from .geometry import HEAD, ViewCamera
 
 OBJECTNAV, INSTANCENAV, DYNAMIC, PICKPLACE = range(4)
 TASKS = {"objectnav": OBJECTNAV, "instancenav": INSTANCENAV, "dynamic": DYNAMIC, "pickplace": PICKPLACE}
@@ -64,6 +65,7 @@ class Draw:
     yaw: float                    # the start's yaw, the episode's first draw (a task may face its own way)
     schedule: events.Schedule     # empty
     memo: dict                    # hi -> what a task computed from the house alone, across one `sample`
+    camera: ViewCamera = HEAD     # the head camera the view rules use (the world's: `ViewCamera.of`)
 
 
 class Draft(NamedTuple):

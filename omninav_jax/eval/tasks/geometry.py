@@ -4,6 +4,7 @@ what the head camera sees. Episodes are sampled from these, so they keep NumPy's
 the same seed gives the same episodes bit for bit (tests/golden/episodes.npz)."""
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -13,7 +14,7 @@ import numpy as np
 from ... import xla
 from ...robot import constants as robot
 from ...search import geodesic, query as q
-from ...sim import houses
+from ...sim import houses, world
 from ...sim.houses import House, HouseConfig
 from ...types import Camera
 
@@ -107,7 +108,29 @@ def _cell_centres(shape, origin, cell_size) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------ view points
 
-VIEW_HEIGHT = float(robot.HEAD_CAMERA_POS[2])   # m: a view point's height (the head camera's)
+@dataclasses.dataclass(frozen=True)
+class ViewCamera:
+    """The head camera as the host-side view rules and the success rule see it: `forward` (m) ahead of
+    the base centre, `height` (m) above the floor, level, an image of width x height_px pixels at 79 deg
+    horizontal FOV (`types.Camera.from_fov`'s defaults, as `sim.camera.head_camera`). The defaults are
+    the MJCF's mount and the configs' 64 x 48: what ObjectNav and dynamic episodes were sampled with.
+    Built from the sim's settings by `of`, so the samplers see what the rendered camera sees."""
+
+    forward: float = float(robot.HEAD_CAMERA_POS[0])
+    height: float = float(robot.HEAD_CAMERA_POS[2])
+    width: int = 64
+    height_px: int = 48
+
+    @classmethod
+    def of(cls, world_config: world.WorldConfig = world.WorldConfig(), head=(64, 48)) -> "ViewCamera":
+        """The camera of a world (`world.head_camera_pos`: its `head_height`, else the MJCF's) rendering
+        head images of head = (width, height) pixels (`EnvConfig.head`)."""
+        x, _, z = world.head_camera_pos(world_config)
+        return cls(forward=float(x), height=float(z), width=int(head[0]), height_px=int(head[1]))
+
+
+HEAD = ViewCamera()        # the default camera (the MJCF's 0.35 m, 64 x 48)
+VIEW_HEIGHT = HEAD.height  # m: the default camera's height (a view point's, unless a ViewCamera says otherwise)
 VIEW_TARGETS = (0.5, 0.75, 1.0)   # heights of an instance's sample points, as fractions of its box's height
 
 
@@ -131,9 +154,9 @@ def view_targets(lo, hi, xy) -> np.ndarray:
     return np.concatenate(pts, 1)
 
 
-def visible_from(house: House, g: int, xy, obj_pos=None) -> np.ndarray:
+def visible_from(house: House, g: int, xy, obj_pos=None, camera: ViewCamera = HEAD) -> np.ndarray:
     """[k] bool: whether truth instance g is visible from view points xy [k, 2] (`viewpoints` has the
-    rule): a segment from (x, y, VIEW_HEIGHT) to one of its `view_targets` clear of every wall box and
+    rule): a segment from (x, y, camera.height) to one of its `view_targets` clear of every wall box and
     every furniture box but g's own."""
     h = on_host(house)
     F = h.furn_mask.shape[0]
@@ -142,18 +165,18 @@ def visible_from(house: House, g: int, xy, obj_pos=None) -> np.ndarray:
     olo = np.concatenate([h.wall_lo[h.wall_mask], h.furn_lo[keep]])
     ohi = np.concatenate([h.wall_hi[h.wall_mask], h.furn_hi[keep]])
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    p0 = np.concatenate([xy, np.full((len(xy), 1), VIEW_HEIGHT)], -1)[:, None, None, :]
+    p0 = np.concatenate([xy, np.full((len(xy), 1), camera.height)], -1)[:, None, None, :]
     p1 = view_targets(lo[g], hi[g], xy)[:, :, None, :]
     hits = _segment_hits_box(p0, p1, olo[None, None], ohi[None, None])          # [k, targets, boxes]
     return (~hits.any(-1)).any(-1)
 
 
 def viewpoints(house: House, goal: np.ndarray, config: HouseConfig = HouseConfig(), obj_pos=None,
-               free: np.ndarray | None = None) -> np.ndarray:
+               free: np.ndarray | None = None, camera: ViewCamera = HEAD) -> np.ndarray:
     """[gx, gy] bool: the view points of goal instances goal [F + O] (habitat-lab ObjectNav v2): free
     cells (`free`: the house's `free_grid`, computed when None) whose centre lies within SUCCESS_DIST of
     a goal instance's xy footprint AND sees that instance. Sees: the head camera's position there, at
-    VIEW_HEIGHT and any heading, has a segment to one of the instance's `view_targets` that is clear of
+    camera.height and any heading, has a segment to one of the instance's `view_targets` that is clear of
     every wall box and every furniture box but the instance's own (objects never occlude: they are small
     and move; furniture does, as rendered: a support can hide what stands on it). No success through walls.
     `TaskEnv.goal_reached` checks the same rule on the device at the stop pose."""
@@ -167,7 +190,7 @@ def viewpoints(house: House, goal: np.ndarray, config: HouseConfig = HouseConfig
     lo, hi = footprints(house, obj_pos)
     for g in np.flatnonzero(goal & np.isfinite(lo[:, 0])):
         ok = box_distance(xy, lo[g][None], hi[g][None])[:, 0] <= SUCCESS_DIST
-        ok[ok] = visible_from(house, int(g), xy[ok], obj_pos)
+        ok[ok] = visible_from(house, int(g), xy[ok], obj_pos, camera)
         out[tuple(cells[ok].T)] = True
     return out
 
@@ -175,7 +198,8 @@ def viewpoints(house: House, goal: np.ndarray, config: HouseConfig = HouseConfig
 def seen_goals(d, ids) -> np.ndarray:
     """Which truth instances `ids` of a sampler's house (`Draw` d) have a view point (`viewpoints`): a
     goal no stop can see cannot succeed, so the samplers leave such goals out, as habitat's ObjectNav v2
-    dataset keeps only goals with view points. Cached per (house, instance) in d.memo for one `sample`."""
+    dataset keeps only goals with view points (seen by d.camera). Cached per (house, instance) in d.memo for
+    one `sample`."""
     n = len(d.cats)
     free = d.memo.get(("free", d.hi))
     if free is None:
@@ -184,7 +208,7 @@ def seen_goals(d, ids) -> np.ndarray:
     for i in np.asarray(ids, int).ravel():
         key = ("seen", d.hi, int(i))
         if key not in d.memo:
-            d.memo[key] = bool(viewpoints(d.house, np.arange(n) == i, d.config, free=free).any())
+            d.memo[key] = bool(viewpoints(d.house, np.arange(n) == i, d.config, free=free, camera=d.camera).any())
         out.append(d.memo[key])
     return np.asarray(out, bool)
 
@@ -198,11 +222,11 @@ def seen_mask(d, mask) -> np.ndarray:
 
 
 def d0_cells(house: House, goal: np.ndarray, config: HouseConfig = HouseConfig(), obj_pos=None,
-             free: np.ndarray | None = None) -> np.ndarray:
+             free: np.ndarray | None = None, camera: ViewCamera = HEAD) -> np.ndarray:
     """[gx, gy] bool: where d0 and d_end are measured to: the goal's `viewpoints`; a goal seen from none
     (its subtask cannot succeed) falls back to its free `goal_cells`, so d0 and SoftSPL stay finite."""
     free = free_grid(house, config) if free is None else free
-    vp = viewpoints(house, goal, config, obj_pos, free)
+    vp = viewpoints(house, goal, config, obj_pos, free, camera)
     return vp if vp.any() else goal_cells(house, goal, config, obj_pos) & free
 
 
@@ -233,20 +257,20 @@ def start_distances(free: np.ndarray, house: np.ndarray, start_xy: np.ndarray, n
 
 
 def start_distance(house: House, start_xy, goal: np.ndarray, config: HouseConfig = HouseConfig(),
-                   obj_pos=None, free: np.ndarray | None = None) -> float:
+                   obj_pos=None, free: np.ndarray | None = None, camera: ViewCamera = HEAD) -> float:
     """d0 (m): geodesic from `start_xy` to the nearest view point of a goal instance (goal [F + O] bool;
     `d0_cells`: its `viewpoints`, else its cells within SUCCESS_DIST); 0 if the start already is such a
     cell; inf if none is reachable. One start of `start_distances`."""
     free = free_grid(house, config) if free is None else free
     if not np.any(goal):
         return float("inf")
-    near = d0_cells(house, goal, config, obj_pos, free)
+    near = d0_cells(house, goal, config, obj_pos, free, camera)
     return float(start_distances(free[None], np.zeros(1, int), np.asarray(start_xy)[None], near[None], config)[0])
 
 
 # ------------------------------------------------------------------------------------ the head camera
 
-HEAD_CAMERA = (robot.HEAD_CAMERA_POS[0], robot.HEAD_CAMERA_POS[2])   # m: forward offset and height
+HEAD_CAMERA = (HEAD.forward, HEAD.height)   # m: the default camera's forward offset and height
 MIN_VIEW_PIXELS = 8        # the memory's min_detection_points: fewer depth pixels and a detection is dropped
 VIEW_CELLS = 32            # view cells examined per support (evenly spaced among the free ones)
 
@@ -262,14 +286,15 @@ def _segment_hits_box(p0, p1, lo, hi) -> np.ndarray:
     return (enter < leave) & (leave > 1e-3) & (enter < 1 - 1e-3)
 
 
-def in_line_of_sight(house, start, o) -> bool:
-    """Whether the head camera at base pose `start` (x, y, yaw) sees object slot o: a segment from the
-    camera to its centre or to a point 3/4 up its height is clear of every wall, piece of furniture and
-    other object box (the object's own box excluded). The camera sits below most tops: facing an object on
-    a table is not seeing it, the table's edge or its neighbours often hide it."""
+def in_line_of_sight(house, start, o, camera: ViewCamera = HEAD) -> bool:
+    """Whether the head camera (`camera`) at base pose `start` (x, y, yaw) sees object slot o: a segment
+    from the camera to its centre or to a point 3/4 up its height is clear of every wall, piece of
+    furniture and other object box (the object's own box excluded). The MJCF's camera (0.35 m) sits below
+    most tops: facing an object on a table is not seeing it, the table's edge or its neighbours often hide
+    it (docs/tasks.md, "The head camera")."""
     h = on_host(house)
     c, s = np.cos(start[2]), np.sin(start[2])
-    cam = np.array([start[0] + HEAD_CAMERA[0] * c, start[1] + HEAD_CAMERA[0] * s, HEAD_CAMERA[1]])
+    cam = np.array([start[0] + camera.forward * c, start[1] + camera.forward * s, camera.height])
     others = np.flatnonzero(h.obj_mask & (np.arange(h.obj_mask.shape[0]) != o))
     lo = np.concatenate([h.wall_lo[h.wall_mask], h.furn_lo[h.furn_mask], h.obj_pos[others] - h.obj_half[others]])
     hi = np.concatenate([h.wall_hi[h.wall_mask], h.furn_hi[h.furn_mask], h.obj_pos[others] + h.obj_half[others]])
@@ -281,11 +306,11 @@ def in_line_of_sight(house, start, o) -> bool:
 
 
 @functools.cache
-def _head_pixel() -> tuple[float, float, float]:
-    """(tan-plane size of one pixel, tan of half the vertical FOV, minimum depth in m) of the configs' head
-    camera (DESIGN.md: 79 deg horizontal, 64 x 48). Built on first use: a JAX value made at import would
-    start the backend before `jax.distributed.initialize` (eval/multihost)."""
-    cam = Camera.from_fov(64, 48)
+def _head_pixel(width: int = 64, height: int = 48) -> tuple[float, float, float]:
+    """(tan-plane size of one pixel, tan of half the vertical FOV, minimum depth in m) of a head camera of
+    width x height pixels (DESIGN.md: 79 deg horizontal; the configs' 64 x 48). Built on first use: a JAX
+    value made at import would start the backend before `jax.distributed.initialize` (eval/multihost)."""
+    cam = Camera.from_fov(width, height)
     return 1.0 / float(cam.fy), float(cam.cy) / float(cam.fy), float(cam.min_depth)
 
 
@@ -299,8 +324,8 @@ def view_cells(house, f: int, config: HouseConfig = HouseConfig(), free=None) ->
     return xy[np.linspace(0, len(xy) - 1, min(VIEW_CELLS, len(xy))).astype(int)] if len(xy) else xy
 
 
-def view_pixels(house, xy, o) -> np.ndarray:
-    """Head-camera pixels [k] of object slot o from base positions xy [k, 2] facing it (occlusion not
+def view_pixels(house, xy, o, camera: ViewCamera = HEAD) -> np.ndarray:
+    """Head-camera (`camera`) pixels [k] of object slot o from base positions xy [k, 2] facing it (occlusion not
     counted: see `in_line_of_sight`): the width of its footprint across the view times its face nearest
     the camera from its bottom (the support's top: the bottom face lies on it) to its top, each in the
     pinhole's image plane, the height clipped to the frame (close to a tall support the object is above
@@ -312,17 +337,18 @@ def view_pixels(house, xy, o) -> np.ndarray:
     u = np.abs(v / np.maximum(dist, 1e-9)[:, None])
     width = 2 * (u[:, 1] * h.obj_half[o, 0] + u[:, 0] * h.obj_half[o, 1])
     depth = 2 * (u[:, 0] * h.obj_half[o, 0] + u[:, 1] * h.obj_half[o, 1])
-    cam = np.maximum(dist - HEAD_CAMERA[0], 0.05)                   # the camera is on the line towards o
+    cam = np.maximum(dist - camera.forward, 0.05)                   # the camera is on the line towards o
     near = np.maximum(cam - depth / 2, 0.05)
-    pixel, half, min_depth = _head_pixel()
-    z = h.obj_pos[o, 2] + np.array([-1.0, 1.0])[:, None] * h.obj_half[o, 2] - HEAD_CAMERA[1]
+    pixel, half, min_depth = _head_pixel(camera.width, camera.height_px)
+    z = h.obj_pos[o, 2] + np.array([-1.0, 1.0])[:, None] * h.obj_half[o, 2] - camera.height
     lo, hi = (np.clip(z / near, -half, half) for z in z)
     return np.where(near >= min_depth, (width / cam) * (hi - lo) / pixel ** 2, 0.0)
 
 
-def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None) -> float:
-    """Share of the view cells of object slot o's support (`view_cells`) from which the head camera,
-    facing o, has it in line of sight with >= MIN_VIEW_PIXELS pixels; 0 without a support or cells."""
+def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None, camera: ViewCamera = HEAD) -> float:
+    """Share of the view cells of object slot o's support (`view_cells`) from which the head camera
+    (`camera`), facing o, has it in line of sight with >= MIN_VIEW_PIXELS pixels; 0 without a support or
+    cells."""
     h = on_host(house)
     f = int(h.obj_support[o])
     xy = view_cells(house, f, config, free) if f >= 0 else np.zeros((0, 2))
@@ -330,8 +356,8 @@ def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None) -> f
         return 0.0
     v = h.obj_pos[o, :2] - xy
     yaw = np.arctan2(v[:, 1], v[:, 0])
-    big = view_pixels(house, xy, o) >= MIN_VIEW_PIXELS
-    seen = [b and in_line_of_sight(house, np.array([x, y, a]), o) for (x, y), a, b in zip(xy, yaw, big)]
+    big = view_pixels(house, xy, o, camera) >= MIN_VIEW_PIXELS
+    seen = [b and in_line_of_sight(house, np.array([x, y, a]), o, camera) for (x, y), a, b in zip(xy, yaw, big)]
     return float(np.mean(seen))
 
 
@@ -347,10 +373,11 @@ def start_far(rng, starts, house, goal, min_dist):
     return starts[ok[0]] if ok else starts[int(np.argmax(d))]
 
 
-def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int | None = None):
+def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int | None = None,
+                 camera: ViewCamera = HEAD):
     """A start (x, y, yaw) among `starts` [n, 2] in the room of a goal instance, dmin..dmax (m) from its
     footprint, facing its centre (the target in the initial view; pick-and-place level 1). With
-    `see_object` (an object slot), only starts with the object in the camera's line of sight
+    `see_object` (an object slot), only starts with the object in the line of sight of `camera`
     (`in_line_of_sight`). None if no start cell qualifies."""
     lo, hi = footprints(house)
     d = box_distance(starts, lo[goal], hi[goal])                     # [n, goals]
@@ -365,7 +392,7 @@ def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int |
         return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
 
     if see_object is not None:
-        ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object)]
+        ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object, camera)]
     if not ok:
         return None
     return pose(*ok[rng.integers(len(ok))])

@@ -39,7 +39,7 @@ def draw(rng, d: Draw) -> Draft:
     queries = [graph, object_goal_query(int(cats[rec]))[1]]
     start = None
     if d.level == 1:
-        start = facing_start(rng, d.starts, house, goal_a, *FACING, see_object=o)
+        start = facing_start(rng, d.starts, house, goal_a, *FACING, see_object=o, camera=d.camera)
         if start is not None:
             yaw = float(start[2])
     if start is None:          # level 2 / 3 (or no in-view start for level 1): out of view
