@@ -72,7 +72,12 @@ DEFAULTS: dict = {
 # result store's hash (store.config_hash, of the filled config) of every config written before them stays.
 # houses.layout: sim.houses.HouseConfig.layout; "corridor" is HouseConfig.corridor()'s houses (eval.run.
 # house_config), whose 30 x 30 m world box the memory must cover (docs/houses.md).
-OPTIONAL = {"houses.layout": "lattice"}
+# world.head_height: sim.world.WorldConfig.head_height, the head camera's mount height (m) in
+# HEAD_HEIGHT_RANGE; absent or null is the MJCF's 0.35 m (docs/tasks.md, "The head camera").
+OPTIONAL = {"houses.layout": "lattice", "world.head_height": None}
+# m: sim.world.HEAD_HEIGHT_RANGE, restated here so that a config is checked before JAX loads (a test keeps
+# the two equal).
+HEAD_HEIGHT_RANGE = (0.2, 1.5)
 
 # dataclass-backed sections: dotted key -> (module, class)
 _DATACLASS_SECTIONS = {
@@ -105,6 +110,10 @@ def _head(v):
     return isinstance(v, list) and len(v) == 2 and all(_pos_int(x) for x in v)
 
 
+def _head_height(v):
+    return v is None or (_is_num(v) and HEAD_HEIGHT_RANGE[0] <= v <= HEAD_HEIGHT_RANGE[1])
+
+
 def _levels(v):
     return isinstance(v, list) and len(v) > 0 and all(_is_int(x) and x in LEVELS for x in v) \
         and len(set(v)) == len(v)
@@ -127,6 +136,8 @@ _LEAVES = {
     "houses.max_rooms": (_pos_int, "an int > 0"),
     "houses.layout": (lambda v: v in ("lattice", "corridor"), "one of lattice|corridor"),
     "world.head": (_head, "[width, height], two ints > 0"),
+    "world.head_height": (_head_height, "a number in [{:g}, {:g}] (m, the head camera's height above the "
+                                        "floor) or null (the MJCF's 0.35 m)".format(*HEAD_HEIGHT_RANGE)),
     "world.substeps": (_pos_int, "an int > 0 (physics steps of 0.02 s per control step)"),
     "levels": (_levels, f"a non-empty list of distinct ints in {list(LEVELS)}"),
     "out": (lambda v: isinstance(v, str) and v != "", "a non-empty string (a folder)"),

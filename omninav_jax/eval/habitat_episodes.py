@@ -186,7 +186,8 @@ def export(config: dict, path, d0: bool = True) -> Path:
     bank, _ = houses.generate_batch(seeds, hc)
     # the env's start cells (WorldEnv.starts, without building the MJX world)
     starts = np.stack([wenv.start_cells(_house(bank, h), hc, run_mod.STARTS_PER_HOUSE, h) for h in range(len(seeds))])
-    eps, infos = tasks.sample(config["task"], bank, starts, config["episodes"], config["seed"], (1, 2, 3), hc)
+    eps, infos = tasks.sample(config["task"], bank, starts, config["episodes"], config["seed"], (1, 2, 3), hc,
+                              camera=run_mod.view_camera(config, hc))
     host = tasks.on_host(eps)
     dist = None
     if d0:

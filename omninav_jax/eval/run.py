@@ -128,6 +128,19 @@ def house_config(section: dict) -> houses.HouseConfig:
     return houses.HouseConfig(**kw)
 
 
+def world_config(config: dict, hc: houses.HouseConfig) -> world.WorldConfig:
+    """The WorldConfig of a config's `world` section over houses `hc`: substeps, and the head camera's
+    mount height `world.head_height` (absent or null: the MJCF's 0.35 m)."""
+    w = config["world"]
+    return world.WorldConfig(house=hc, substeps=w["substeps"], head_height=w.get("head_height"))
+
+
+def view_camera(config: dict, hc: houses.HouseConfig) -> tasks.ViewCamera:
+    """The head camera the config's episodes are sampled and scored with (`tasks.ViewCamera.of` its world
+    and `world.head` image size): what the rendered camera sees."""
+    return tasks.ViewCamera.of(world_config(config, hc), tuple(config["world"]["head"]))
+
+
 def _check_world_box(hc: houses.HouseConfig, mem: MemoryConfig):
     """The memory's map (MemoryConfig.world_origin / world_extent, xy) must cover the houses' world box:
     outside it the agent maps nothing and clips its own position."""
@@ -176,6 +189,7 @@ class Experiment:
     params: AgentParams           # [M]
     house_config: houses.HouseConfig
     bank: houses.House
+    camera: tasks.ViewCamera = tasks.HEAD     # the head camera d0's view points are seen by
 
     @property
     def num_rows(self) -> int:
@@ -230,14 +244,14 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
     hc = house_config(h)
     seeds = splits.house_seeds(config)
     bank, _ = houses.generate_batch(seeds, hc)
-    wc = world.WorldConfig(house=hc, substeps=config["world"]["substeps"])
-    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=wc, head=tuple(config["world"]["head"]),
+    env = wenv.WorldEnv(bank, wenv.EnvConfig(world=world_config(config, hc), head=tuple(config["world"]["head"]),
                                              rgb=False, starts_per_house=STARTS_PER_HOUSE))
+    camera = view_camera(config, hc)
     if config.get("episodes_file"):
         eps, infos = _episodes_file(config, bank, seeds, hc)
     else:
         eps, infos = tasks.sample(task, bank, np.asarray(env.starts), config["episodes"], config["seed"],
-                                  config.get("levels") or (1, 2, 3), hc)
+                                  config.get("levels") or (1, 2, 3), hc, camera=camera)
     acfg = agent_config(config)
     ctx = policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
                          arm_home=env.arm_home)
@@ -253,7 +267,7 @@ def build(config: dict, captions: per.CaptionTable | None = None, variants=None)
     names = [n for n, _ in named]
     params = agent_methods.stack_params([p for _, p in named])
     return Experiment(config=config, rollout=ro, episodes=eps, infos=infos, methods=names, params=params,
-                      house_config=hc, bank=bank)
+                      house_config=hc, bank=bank, camera=camera)
 
 
 def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
@@ -308,7 +322,7 @@ def _view_cells(exp: Experiment, e: int, s: int, obj_pos, cache: dict) -> np.nda
     if key not in cache:
         h = int(exp.host_episodes.house[e])
         cache[key] = tasks.d0_cells(jax.tree.map(lambda x: x[h], exp.host_bank), exp.host_episodes.goal[e, s],
-                                    exp.house_config, obj_pos=obj_pos, free=exp.free_grids[h])
+                                    exp.house_config, obj_pos=obj_pos, free=exp.free_grids[h], camera=exp.camera)
     return cache[key]
 
 

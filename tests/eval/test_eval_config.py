@@ -238,7 +238,7 @@ def test_houses_layout_is_optional_and_kept_only_where_given(tmp_path):
     assert store.config_hash(lattice) != store.config_hash(plain)       # stated, so hashed (same houses)
     cfg = config.load(_write(tmp_path, "task: objectnav\nhouses: {layout: corridor, max_rooms: 15}\n"))
     assert cfg["houses"] == {"count": 16, "seed": 0, "min_rooms": 3, "max_rooms": 15, "layout": "corridor"}
-    assert set(config.OPTIONAL) == {"houses.layout"} and config.OPTIONAL["houses.layout"] == houses.LAYOUTS[0]
+    assert set(config.OPTIONAL) == {"houses.layout", "world.head_height"} and config.OPTIONAL["houses.layout"] == houses.LAYOUTS[0]
     assert config._LEAVES["houses.layout"][1] == "one of " + "|".join(houses.LAYOUTS)
     with pytest.raises(ValueError, match=r"exp.yaml.*houses.layout must be one of lattice\|corridor, got 'grid'"):
         config.load(_write(tmp_path, "task: objectnav\nhouses: {layout: grid}\n"))
