@@ -6,7 +6,11 @@ max_steps: 500
 chunk_size: 1024
 seed: 0
 houses: {count: 64, seed: 2000, min_rooms: 3, max_rooms: 8}
-world: {head: [64, 48]}
+# The head camera on a 0.88 m mast (Habitat's ObjectNav / InstanceNav agent height): at the MJCF's 0.35 m
+# it sits below most tops, and only 32% of the objects on furniture are mappable (>= 8 px in line of sight
+# from some view cell of their support; 66% at 0.6 m, 93% at 0.88 m; 8 corridor houses, n = 472;
+# resolution hardly matters: 33 / 67 / 97% at 128 x 96). docs/tasks.md, "The head camera".
+world: {head: [64, 48], head_height: 0.88}
 # 10 cm voxels: at 64 x 48 a pixel spans ~7 cm at 3 m, so 5 cm voxels rarely overlap between views and
 # every view of an object starts a new instance (measured on objectnav episodes 2 and 9: all 64 slots
 # full with 5 cm voxels, 16 and 41 instances with 10 cm).
