@@ -11,7 +11,11 @@ max_steps: 500
 chunk_size: 1024
 seed: 0
 houses: {count: 64, layout: corridor, min_rooms: 8, max_rooms: 15}
-world: {head: [64, 48], substeps: 25}
+# The head camera on a 0.88 m mast (Habitat's ObjectNav / InstanceNav agent height): at the MJCF's 0.35 m
+# it sits below most tops, and only 32% of the objects on furniture are mappable (>= 8 px in line of sight
+# from some view cell of their support; 66% at 0.6 m, 93% at 0.88 m; 8 corridor houses, n = 472;
+# resolution hardly matters: 33 / 67 / 97% at 128 x 96). docs/tasks.md, "The head camera".
+world: {head: [64, 48], head_height: 0.88, substeps: 25}
 # The memory of configs/objectnav.yaml (10 cm voxels, the 30 x 30 m box, 192 instance slots); 16 detections
 # a frame: an instance goal is often a small object among larger ones on a cluttered top, and the
 # detector keeps a frame's largest (8 ran out in 73 of ObjectNav's 1,000 test episodes: results/README.md).

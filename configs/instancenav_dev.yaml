@@ -8,7 +8,7 @@ max_steps: 500
 chunk_size: 1024
 seed: 0
 houses: {count: 64, layout: corridor, min_rooms: 8, max_rooms: 15}
-world: {head: [64, 48], substeps: 25}
+world: {head: [64, 48], head_height: 0.88, substeps: 25}     # the mast of configs/instancenav.yaml
 memory: {voxel_size: 0.1, max_instances: 192, max_voxels: 32768, max_new_per_frame: 16,
          world_origin: [-15.0, -15.0, -0.5], world_extent: [30.0, 30.0, 3.5]}
 params:
