@@ -401,7 +401,10 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     act_env = jnp.concatenate([v, q_cmd, jnp.reshape(grip, (1,))])
     act_env = jnp.where(jnp.isfinite(act_env), act_env, 0.0)
 
-    changed = nxt != ph
+    # A recovery (retry / re-optimised base) restarts ALIGN with a fresh budget and stall count, also when
+    # the failure came from ALIGN itself (a timeout or a stall far from the endpoint: the phase does not
+    # change, but the clock must, or the new endpoint's alignment times out on its first step).
+    changed = (nxt != ph) | retry | reopt
     new = ms.replace(
         phase=nxt.astype(jnp.int32), t=jnp.where(changed, 0, t + 1).astype(jnp.int32), steps=ms.steps + 1,
         endpoint=endpoint_pose, anchor=jnp.where(changed | ~in_align, jnp.inf, anchor),

@@ -286,6 +286,11 @@ def test_phase_transitions_on_fake_observations():
     ms6, _, ev = SKILL(far, _fake(START), tgt, key, params)
     assert int(ev) == M.REACH_FAIL and int(ms6.action) == recovery.REOPT_BASE and int(ms6.phase) == M.ALIGN
     assert int(ms6.align_timeouts) == 1 and int(ms6.rec.reach_used) == 1
+    # ... with a fresh alignment budget and stall count: the phase stays ALIGN, its clock restarts (it
+    # kept t = align_steps, and the new endpoint's alignment timed out on its first step: issue 37)
+    assert int(ms6.t) == 0 and int(ms6.still) == 0 and not np.any(np.isfinite(np.asarray(ms6.anchor)))
+    ms6b, _, ev = SKILL(ms6, _fake(START), tgt, key, params)
+    assert int(ev) == M.NONE and int(ms6b.phase) == M.ALIGN and int(ms6b.t) == 1 and int(ms6b.align_timeouts) == 1
     # a stalled base (no progress for stall_steps): near the endpoint it has arrived (IK from where it
     # stands), far from it the alignment fails at once; progress restarts the count
     near = at + np.array([0.08, 0.0, 0.1])
@@ -296,6 +301,9 @@ def test_phase_transitions_on_fake_observations():
     stuck_far = ms0.replace(anchor=jnp.asarray(START, jnp.float32), still=jnp.int32(CFG.stall_steps - 1))
     ms13, _, ev = SKILL(stuck_far, _fake(START), tgt, key, params)
     assert int(ev) == M.REACH_FAIL and int(ms13.action) == recovery.REOPT_BASE and int(ms13.align_timeouts) == 1
+    # the stall count restarts with the new endpoint (it kept still = stall_steps: a second stall at once)
+    ms13b, _, ev = SKILL(ms13, _fake(START), tgt, key, params)
+    assert int(ev) == M.NONE and int(ms13b.phase) == M.ALIGN and int(ms13b.align_timeouts) == 1
     ms14, _, ev = SKILL(ms0.replace(anchor=jnp.asarray(near, jnp.float32), still=jnp.int32(CFG.stall_steps - 1)),
                         _fake(START), tgt, key, params)
     assert int(ev) == M.NONE and int(ms14.still) == 0 and int(ms14.phase) == M.ALIGN
