@@ -129,29 +129,21 @@ def test_omninav_picks_carries_and_places_end_to_end():
     # carried to the receptacle: the gripper stays closed on it while navigating
     carry = (tr["subtask"] == 1) & (modes <= policy.VERIFY) & (tr["held"] == o)
     assert carry.any() and np.all(tr["action"][carry, 9] == 1.0)
-    # place: a verified stop at a receptacle started the place skill. Until RESULTS_VERSION 6 it reached the
-    # place point and put the object on the receptacle's top in this episode; at version 6 (the detector's
-    # failure modes together with the memory's box rule: either change alone keeps the place, bisected
-    # 2026-12-24) its base alignment runs out of its budget. So the place is held to issue 37's rule for
-    # now: it either succeeds (every phase, the object on the top) or fails for a recorded reason (the
-    # skill's FAILED phase, an unresolved anomaly, the subtask ended without success).
+    # place: a verified stop at a receptacle started the place skill, which reached the place point. At
+    # RESULTS_VERSION 6 this episode's first place endpoint cannot be reached (the base cycles against the
+    # table while turning to its heading, and the alignment times out); the reachability level of the
+    # recovery re-optimises the base pose and the place succeeds from there (issue 37): every anomaly of
+    # the episode is resolved.
     place = (tr["subtask"] == 1) & (modes == policy.MANIP)
     assert place.any(), summary
-    assert (phases[place] == M.ALIGN).any(), summary
-    assert rec.ended[1]
-    if rec.placed:
-        for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.OPEN, M.RETRACT):
-            assert (phases[place] == ph).any(), (M.PHASE_NAMES[ph], summary)
-        assert rec.place_reached and rec.success[1], "the object rests on the receptacle"
-        rc = np.array(info.goals[1])
-        top = house().furn_hi[rc, 2]
-        assert np.isclose(rec.obj_pos[o, 2], top + house().obj_half[o, 2], atol=1e-4).any()
-    else:
-        # the skill reports FAILED on the step it hands back to navigation (mode EXPLORE again)
-        assert not rec.success[1] and (phases[tr["subtask"] == 1] == M.FAILED).any(), summary
-        assert rec.anomalies > rec.resolved, "the failure is recorded as an unresolved anomaly"
-        assert int(rec.stop_reason[1]) in (metrics.STOP_REASONS.index("give_up"),
-                                           metrics.STOP_REASONS.index("out_of_steps")), rec.stop_reason
+    for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.OPEN, M.RETRACT):
+        assert (phases[place] == ph).any(), (M.PHASE_NAMES[ph], summary)
+    assert rec.ended[1] and rec.place_reached
+    assert rec.placed and rec.success[1], "the object rests on the receptacle"
+    rc = np.array(info.goals[1])
+    top = house().furn_hi[rc, 2]
+    assert np.isclose(rec.obj_pos[o, 2], top + house().obj_half[o, 2], atol=1e-4).any()
+    assert rec.anomalies == rec.resolved, "a successful pick and place resolves every anomaly on the way"
     assert rec.anomalies >= rec.resolved >= 0
 
 
