@@ -72,7 +72,8 @@ def _run_parser():
                     help="start over: move the store in `out` aside to <out>.old-<timestamp>/ (nothing is deleted)")
     _allow_outside(ap)
     ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                    help="stop after about SECONDS, writing the rows finished by then (a resume runs the rest)")
+                    help="stop about SECONDS after the run began (the world's build counts), writing the rows "
+                         "finished by then (a resume runs the rest)")
     ap.add_argument("--distributed", action="store_true",
                     help="multi-host: call jax.distributed.initialize() first (coordinator, process count and id "
                          "from the cluster environment, e.g. SLURM, or JAX_COORDINATOR_ADDRESS / "
@@ -108,7 +109,8 @@ def _sweep_parser():
     ap.add_argument("--fresh", action="store_true",
                     help="start every grid point over: move its old store aside to <out>.old-<timestamp>/")
     ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                    help="stop each run's pool after SECONDS, keeping the rows finished so far (resume later)")
+                    help="stop each run about SECONDS after it began (its world build counts), keeping the rows "
+                         "finished so far (resume later)")
     ap.add_argument("--test-study", action="store_true",
                     help="allow a test config (split: test): the grid is a study reported beside the test table "
                          "(the lambda curve), never a choice; what the config uses was chosen on dev")

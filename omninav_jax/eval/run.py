@@ -357,8 +357,9 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     with more `episodes` than its store extends it (fewer: the first ones are read; eval/store.py). The
     store is opened, and locked against a second writer, before the world is built, so a wrong `out` fails
     at once; `fresh` moves an old store aside first. `max_chunks`: stop after writing that many chunks
-    (a time-boxed run; the next call resumes) and return None. `time_limit` (s): stop once the pool has
-    run that long, after writing the rows finished so far (the last chunk short), and return None: a run
+    (a time-boxed run; the next call resumes) and return None. `time_limit` (s): stop once that long has
+    passed since this call began (the world's build and the episodes' sampling count), after writing the
+    rows finished so far (the last chunk short), and return None: a run
     under a hard wall-clock limit (a device call) keeps every finished row, where a kill keeps only full
     chunks. `stop`: instead of the clock, a
     callable of the number of rows finished so far, asked after every pool call (True: stop now).
@@ -368,20 +369,22 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     Multi-host (after jax.distributed.initialize): every process must call this; every process steps the
     same pool (the done flags come back to all), and process 0 alone writes the store and returns the
     results; the others return None."""
+    t_end = None if time_limit is None else time.perf_counter() + time_limit
     out = Path(config["out"])
     names = list(config["methods"]) if variants is None else [n for n, _ in variants]
     key = config if variant_key is None else {**config, "methods": names, "variants": variant_key}
     lead = jax.process_index() == 0
     st = store.ResultStore(out, key, fresh=fresh) if lead else None     # before building: a wrong `out` fails fast
     try:
-        return _run(config, st, out, log, max_chunks, variants, variant_key, report_out, stop, time_limit)
+        return _run(config, st, out, log, max_chunks, variants, variant_key, report_out, stop, t_end)
     finally:
         if st is not None:
             st.close()
 
 
-def _run(config, st, out, log, max_chunks, variants, variant_key, report_out, stop, time_limit):
-    """`run` once its store is open (`st`: None on processes other than 0)."""
+def _run(config, st, out, log, max_chunks, variants, variant_key, report_out, stop, t_end):
+    """`run` once its store is open (`st`: None on processes other than 0); t_end: the time_limit's
+    deadline on time.perf_counter's clock, or None."""
     n_dev = len(jax.devices())
     chunk = int(np.ceil(config["chunk_size"] / n_dev) * n_dev)
     exp, pool = _program(config, chunk, variants, "" if variants is None else repr(variant_key), log=log)
@@ -403,8 +406,7 @@ def _run(config, st, out, log, max_chunks, variants, variant_key, report_out, st
         if lead:
             st.write(st.next_index(), results_table(exp, rec, rows // M, rows % M))
 
-    if stop is None and time_limit is not None:
-        t_end = time.perf_counter() + time_limit
+    if stop is None and t_end is not None:
         stop = lambda finished: time.perf_counter() >= t_end
     if stop is not None and jax.process_count() > 1:         # every process must stop at the same call
         from jax.experimental import multihost_utils

@@ -5,7 +5,8 @@ set -o pipefail
 source scripts/device/on.sh
 cfg=$1; name=$2; secs=$3; grid=$4; shift 4
 mkdir -p .gpu/$name
-timeout $secs python3 -m omninav_jax.cli sweep $cfg --grid "$grid" out=.gpu/$name wandb.mode=disabled progress=false \
-  "$@" --time-limit $((secs - 75)) 2>&1 | tail -60
+left=$((secs - SECONDS - 20))      # the wheels' install and the imports came first; 20 s for the tar
+timeout $left python3 -m omninav_jax.cli sweep $cfg --grid "$grid" out=.gpu/$name wandb.mode=disabled progress=false \
+  "$@" --time-limit $((left - 75)) 2>&1 | tee $OUT/$name.log | tail -60
 (cd .gpu/$name && tar -cf $OUT/$name.tar $(ls chunk_*.npz manifest.json results.md results.csv curves.png 2>/dev/null))
 tar -tvf $OUT/$name.tar
