@@ -125,3 +125,145 @@ def expected_false_positives(rate, free_slots, patch_fraction):
         total += p_gt
         pk *= rate / (k + 1)
     return total * patch_fraction
+
+
+# ---- the captioner's / VLM's view quality, attribute rates, colour confusions and visible relations ----
+
+def occlusion(depth, instance, n, occ_gap):
+    """[n]: per instance, (outline pixels with a nearer foreign neighbour) / (outline pixels), pixel by
+    pixel: an outline pixel has valid depth and a 4-neighbour inside the image with another id; it is
+    occluded if such a neighbour has valid depth below its own by more than occ_gap."""
+    h, w = depth.shape
+    out, occ = np.zeros(n), np.zeros(n)
+    for r in range(h):
+        for c in range(w):
+            i = instance[r, c]
+            if i < 0 or depth[r, c] <= 0:
+                continue
+            edge = hidden = False
+            for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 <= rr < h and 0 <= cc < w and instance[rr, cc] != i:
+                    edge = True
+                    hidden |= 0 < depth[rr, cc] < depth[r, c] - occ_gap
+            out[i] += edge
+            occ[i] += hidden
+    return occ / np.maximum(out, 1.0)
+
+
+def view_quality(vis, occ, occ_weight):
+    return min(max(vis * (1.0 - occ_weight * occ), 0.0), 1.0)
+
+
+def colour_neighbours(de, scale):
+    """(q [C, C], crowd [C]) from a ΔE table, colour by colour: q[i, j] ∝ exp(-de[i, j] / scale) over
+    j != i; crowd[i] = the row's total weight / the mean total weight."""
+    C = de.shape[0]
+    wgt = np.array([[math.exp(-de[i, j] / scale) if i != j else 0.0 for j in range(C)] for i in range(C)])
+    tot = wgt.sum(1)
+    return wgt / tot[:, None], tot / tot.mean()
+
+
+def attribute_rates(attr, q, p, crowd):
+    """(P(omitted) [4], P(wrong | reported) [4]) of one instance's words `attr` [4] at view quality q:
+    attr_omit + attr_omit_extra (1 - q); (attr_error + attr_error_extra (1 - q)) times crowd[colour] for
+    the colour word; each clipped to [0, 1]."""
+    omit, wrong = np.zeros(4), np.zeros(4)
+    for k in range(4):
+        omit[k] = float(p.attr_omit[k]) + float(p.attr_omit_extra[k]) * (1 - q)
+        wrong[k] = float(p.attr_error[k]) + float(p.attr_error_extra[k]) * (1 - q)
+        if k == 0 and attr[0] >= 0:
+            wrong[k] *= crowd[attr[0]]
+    return np.clip(omit, 0, 1), np.clip(wrong, 0, 1)
+
+
+def reported_word_distribution(word, kind, n_words, q, p, crowd, colour_q):
+    """P(reported = j) [n_words + 1] (last: omitted) of one word of kind index `kind` at view quality q:
+    omitted with P(omit); else kept with 1 - P(wrong), else a colour goes to colour_q[word], another kind
+    uniformly to the other words."""
+    attr = np.full(4, -1)
+    attr[kind] = word
+    omit, wrong = attribute_rates(attr, q, p, crowd)
+    out = np.zeros(n_words + 1)
+    out[-1] = omit[kind]
+    keep = 1 - omit[kind]
+    out[word] += keep * (1 - wrong[kind])
+    for j in range(n_words):
+        if j != word:
+            out[j] += keep * wrong[kind] * (colour_q[word, j] if kind == 0 else 1.0 / (n_words - 1))
+    return out
+
+
+def visible_geometry(depth, instance, rot, trans, fx, fy, cx, cy, n):
+    """Per instance [n]: (lo [3], hi [3], centroid [3], reach) of its valid-depth pixels back-projected
+    to the world (p = rot (depth ((c + 0.5 - cx) / fx, (r + 0.5 - cy) / fy, 1)) + trans), pixel by pixel;
+    reach: the smallest horizontal distance of one of them from trans."""
+    lo, hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+    s, cnt, reach = np.zeros((n, 3)), np.zeros(n), np.full(n, np.inf)
+    h, w = depth.shape
+    for r in range(h):
+        for c in range(w):
+            i, d = instance[r, c], depth[r, c]
+            if i < 0 or d <= 0:
+                continue
+            x = rot @ (d * np.array([(c + 0.5 - cx) / fx, (r + 0.5 - cy) / fy, 1.0])) + trans
+            lo[i], hi[i] = np.minimum(lo[i], x), np.maximum(hi[i], x)
+            s[i] += x
+            cnt[i] += 1
+            reach[i] = min(reach[i], math.hypot(x[0] - trans[0], x[1] - trans[1]))
+    return lo, hi, s / np.maximum(cnt, 1)[:, None], reach
+
+
+def visible_relations(lo, hi, cen, reach, depth, seen, furniture, eye, fy, p, bottom_cut=None):
+    """[n, n, 4] (on, near, above, below) by the world's rules on visible bounds, pair by pair (the rule
+    of `perception.visible_relations`): on(a, b) for the furniture b whose visible top is at a's visible
+    bottom (not cut by the image's bottom row) within tol (up to the sight line over b's front edge when
+    the camera sees b's top from below or from less than top_elevation above) with a's centroid over b's
+    visible footprint (extended by hidden_depth away from the camera then), the smallest excess winning;
+    near(a, b) for a visible footprint gap <= near_dist, a or b furniture, neither on the other."""
+    n = len(seen)
+    rel = np.zeros((n, n, 4), bool)
+    on = np.zeros((n, n), bool)
+    tol_of = lambda a, b: float(p.rel_tol) + float(p.rel_tol_px) * max(depth[a], depth[b]) / fy
+    for a in range(n):
+        best, best_score = -1, np.inf
+        if bottom_cut is not None and bottom_cut[a]:
+            continue
+        for b in range(n):
+            if a == b or not (seen[a] and seen[b] and furniture[b]):
+                continue
+            tol, top = tol_of(a, b), hi[b, 2]
+            below = eye[2] - top < math.tan(float(p.top_elevation)) * reach[b]
+            dz = lo[a, 2] - top
+            lift = 0.0
+            if below:
+                ra = math.hypot(cen[a, 0] - eye[0], cen[a, 1] - eye[1])
+                lift = max(eye[2] + (top - eye[2]) * ra / max(reach[b], 1e-3) - top, 0.0)
+            excess = max(-dz, dz - lift, 0.0)
+            inside = True
+            for k in range(2):
+                blo, bhi = lo[b, k], hi[b, k]
+                if below and eye[k] > hi[b, k]:
+                    blo -= float(p.hidden_depth)
+                if below and eye[k] < lo[b, k]:
+                    bhi += float(p.hidden_depth)
+                inside &= blo - tol <= cen[a, k] <= bhi + tol
+            score = excess + 1e-3 * abs(dz)
+            if excess <= tol and inside and score < best_score:
+                best, best_score = b, score
+        if best >= 0:
+            on[a, best] = True
+    for a in range(n):
+        for b in range(n):
+            rel[a, b, 0] = rel[a, b, 2] = on[a, b]
+            rel[a, b, 3] = on[b, a]
+            if a == b or not (seen[a] and seen[b]) or not (furniture[a] or furniture[b]) or on[a, b] or on[b, a]:
+                continue
+            d = [max(lo[b, k] - hi[a, k], lo[a, k] - hi[b, k], 0.0) for k in range(2)]
+            rel[a, b, 1] = math.hypot(*d) <= float(p.near_dist)
+    return rel
+
+
+def edge_rates(q_pair, p):
+    h = 1.0 - min(max(q_pair, 0.0), 1.0)
+    return (min(max(float(p.edge_miss) + float(p.edge_miss_extra) * h, 0.0), 1.0),
+            min(max(float(p.edge_false) + float(p.edge_false_extra) * h, 0.0), 1.0))

@@ -1,8 +1,8 @@
 """Simulated perception on synthetic images (no MJX): the sensor model's deterministic parts (visibility,
 confusion rows, the false positives' category distribution) against the NumPy reference, its random draws
 against the same reference over many keys, hypothesis properties, masks, captions and their embeddings
-(two tests with the real MiniLM model), the VLM's local graph in the search factor's schema, and that
-Detections feed memory.update."""
+(two tests with the real MiniLM model), and that Detections feed memory.update. The VLM's local graph
+and the view-quality error model are tests/sim/test_vlm.py's."""
 import functools
 
 import jax
@@ -57,8 +57,10 @@ PERCEIVE = jax.jit(lambda k, img, prm: P.perceive(k, img, TRUTH, prm, DET, CAP))
 PERFECT = P.PerceptionParams(p_max=jnp.float32(1.0), area_half=jnp.float32(1e-6), dist_decay=jnp.float32(1e6),
                              border_weight=jnp.float32(1.0), false_positive=jnp.float32(0.0),
                              confuse_base=jnp.float32(0.0), confuse_extra=jnp.float32(0.0),
-                             attr_omit=jnp.zeros(4), attr_error=jnp.zeros(4), edge_miss=jnp.float32(0.0),
-                             edge_false=jnp.float32(0.0))
+                             attr_omit=jnp.zeros(4), attr_omit_extra=jnp.zeros(4), attr_error=jnp.zeros(4),
+                             attr_error_extra=jnp.zeros(4), edge_miss=jnp.float32(0.0),
+                             edge_miss_extra=jnp.float32(0.0), edge_false=jnp.float32(0.0),
+                             edge_false_extra=jnp.float32(0.0))
 K = vocabulary.NUM_CATEGORIES
 
 
@@ -116,9 +118,10 @@ def test_confusion_false_positives_and_attribute_noise():
     assert int(det.category[k]) == book
     a = np.asarray(truth.attr[obj])
     rep = np.asarray(det.attributes[k])
-    for j, kind in enumerate(P.KINDS):                # every reported word is wrong (error rate 1)
-        sl = lexicon.kind_slice(kind)
-        if a[j] >= 0:
+    crowd = np.asarray(P.colour_confusion(p)[1])
+    for j, kind in enumerate(P.KINDS):                # every reported word is wrong (error rate 1; a colour's
+        sl = lexicon.kind_slice(kind)                 # is 1 times its crowding, so only where that is >= 1)
+        if a[j] >= 0 and (j > 0 or crowd[a[0]] >= 1):
             assert rep[sl].sum() == 1 and rep[sl][a[j]] == 0
     fp = np.flatnonzero(np.asarray(det.valid) & (np.asarray(raw.instance) < 0))
     assert len(fp) >= 2                               # more than one per frame when the rate says so
@@ -131,13 +134,17 @@ def test_confusion_false_positives_and_attribute_noise():
 
 
 def test_noisy_attribute_rates():
+    """At view quality 1 with no extra rates the base rates hold per kind (the colour's times its
+    crowding, `colour_confusion`); the quality-dependent rates are tests/sim/test_vlm.py's."""
     attr = jnp.tile(jnp.array([[3, 2, 1, 0]]), (4000, 1))
-    p = P.PerceptionParams(attr_omit=jnp.array([0.1, 0.0, 0.5, 0.0]), attr_error=jnp.array([0.2, 0.5, 0.0, 0.3]))
-    out = np.asarray(P.noisy_attributes(jax.random.PRNGKey(4), attr, p))
+    p = P.PerceptionParams(attr_omit=jnp.array([0.1, 0.0, 0.5, 0.0]), attr_error=jnp.array([0.2, 0.5, 0.0, 0.3]),
+                           attr_omit_extra=jnp.zeros(4), attr_error_extra=jnp.zeros(4))
+    out = np.asarray(P.noisy_attributes(jax.random.PRNGKey(4), attr, jnp.ones(4000), p))
     omit = (out == -1).mean(0)
     wrong = ((out != np.asarray(attr)) & (out >= 0)).mean(0) / np.maximum(1 - omit, 1e-9)
+    crowd = float(P.colour_confusion(p)[1][3])
     np.testing.assert_allclose(omit, [0.1, 0.0, 0.5, 0.0], atol=0.03)
-    np.testing.assert_allclose(wrong, [0.2, 0.5, 0.0, 0.3], atol=0.03)
+    np.testing.assert_allclose(wrong, [0.2 * crowd, 0.5, 0.0, 0.3], atol=0.03)
     assert (out < np.array([len(lexicon.KINDS[k]) for k in P.KINDS])).all()
 
 
@@ -147,30 +154,6 @@ def test_truth_relations_match_reference(seed):
     t = P.Truth.from_house(jax.tree.map(jnp.asarray, h))
     np.testing.assert_array_equal(np.asarray(t.relations), ref.relations(h))
     assert (np.asarray(t.category)[~np.asarray(t.valid)] == -1).all()
-
-
-def test_vlm_local_graph_schema_and_relations():
-    (o, f), *_ = objects_on_furniture()
-    img = image([(f, 10, 24, 0, 20, 2.5), (o, 4, 10, 4, 10, 2.0)])
-    vlm = P.SimVLM(max_nodes=4)
-    cand = jnp.asarray(np.asarray(img.instance) == o)
-    g = jax.jit(vlm)(jax.random.PRNGKey(5), cand, img, TRUTH, PERFECT)
-    assert isinstance(g, LocalGraph)
-    assert g.category.shape == (4,) and g.attributes.shape == (4, lexicon.NUM_ATTRIBUTES) and g.edges.shape == (4, 4, 4)
-    assert bool(g.available) and int(g.category[0]) == int(TRUTH.category[o])
-    j = int(np.flatnonzero(np.asarray(g.valid[1:]) & (np.asarray(g.category[1:]) == int(TRUTH.category[f])))[0]) + 1
-    assert bool(g.edges[0, j, P.ON]) and bool(g.edges[0, j, P.ABOVE]) and bool(g.edges[j, 0, P.BELOW])
-    assert not bool(g.edges[j, 0, P.ON])
-    # The search factor scores it: the candidate's true colour and its support satisfy the query fully.
-    from omninav_jax.search import confirm, query
-    from omninav_jax.search.params import SearchParams
-    name = lambda i: vocabulary.CATEGORIES[int(TRUTH.category[i])]
-    colour = lexicon.COLOURS[int(TRUTH.attr[o, 0])]
-    q = query.build_graph([query.Node(name(o), {"colour": colour}), query.Node(name(f))], [(0, "on", 1)])
-    assert float(confirm.source_score(q, g, SearchParams())) == pytest.approx(1.0)
-    # Nothing under the mask: not available.
-    g0 = vlm(jax.random.PRNGKey(5), jnp.zeros((H, W), bool), img, TRUTH, PERFECT)
-    assert not bool(g0.available) and not bool(g0.valid.any())
 
 
 def test_detections_feed_memory_update():
@@ -438,7 +421,11 @@ def test_lookalikes_agree_with_minilm_name_similarity():
                                          ("lookalike_share", 1.2), ("isolated_factor", -1.0), ("fp_context", 2.0),
                                          ("area_half", 0.0), ("dist_decay", -1.0), ("dist_free", -1.0),
                                          ("min_pixels", -1.0), ("false_positive", -0.5), ("border_weight", 0.0),
-                                         ("fp_size", 1.5), ("edge_miss", 1.1), ("edge_false", -0.1)])
+                                         ("fp_size", 1.5), ("edge_miss", 1.1), ("edge_false", -0.1),
+                                         ("edge_miss_extra", -0.1), ("edge_false_extra", 1.5), ("occ_gap", -0.1),
+                                         ("occ_weight", 1.5), ("colour_de_scale", 0.0), ("rel_tol", -0.01),
+                                         ("rel_tol_px", -1.0), ("near_dist", -0.5), ("hidden_depth", -1.0),
+                                         ("top_elevation", 2.0)])
 def test_params_check_rejects_out_of_range_values(field, value):
     P.PerceptionParams().check()
     with pytest.raises(ValueError, match=f"PerceptionParams: {field}") as e:
@@ -455,3 +442,9 @@ def test_params_check_rejects_bad_tables():
         P.PerceptionParams(lookalike=jnp.zeros((3, 3), bool)).check()
     with pytest.raises(ValueError, match="attr_omit"):
         P.PerceptionParams(attr_omit=jnp.zeros(3)).check()
+    with pytest.raises(ValueError, match="attr_error_extra must"):
+        P.PerceptionParams(attr_error_extra=jnp.zeros(3)).check()
+    with pytest.raises(ValueError, match="attr_error \\+ attr_error_extra"):
+        P.PerceptionParams(attr_error=jnp.full(4, 0.6), attr_error_extra=jnp.full(4, 0.6)).check()
+    with pytest.raises(ValueError, match="edge_miss \\+ edge_miss_extra"):
+        P.PerceptionParams(edge_miss=jnp.float32(0.6), edge_miss_extra=jnp.float32(0.6)).check()
