@@ -1,0 +1,331 @@
+"""Does an ablation's switch change OmniNav's frontier decision? `python experiments/counterfactual.py CONFIG
+[--episodes 0-23] [--ablations without_dpa,without_progress] [--batch 8] [--out FILE] [key=value ...]`.
+
+Re-runs OmniNav on episodes of a config (never a test config) and, at every step, also takes the search
+factor's step (`search.step.step`) with each ablation's SearchParams on OmniNav's own memory, detections,
+pose and committed search state of that step (`state.search`: the committed goal and its age): a
+counterfactual decision, the same inputs with only the switch changed (`agent.methods`: use_dpa,
+use_progress). OmniNav's own trajectory is the package's (`policy.step`'s stages called in its order;
+`--check K` compares its first K episodes with `eval.viz.trace_rows`). Per ablation, over the EXPLORE steps of each episode
+(before it ended):
+  goal differs     the committed frontier goal (SearchView.fcell) differs from OmniNav's; the commit test
+                   (`keep_goal`: a kept goal still a reachable frontier, younger than commit_steps) reads
+                   no switch, so the two keep or re-decide together and a kept goal never differs: the
+                   counts are also given over re-decisions (steps where OmniNav's goal_age is 0, i.e. it
+                   re-chose a goal, with a frontier to choose);
+  argmax differs   the best-scored frontier cell before the commit (`frontier.select` of frontier_score);
+  distance         metres between the two goal cells where they differ (median / p90), and how often the
+                   ablation's goal lies in another region (cell_region) than OmniNav's;
+  posterior        TV distance between the two region posteriors, each normalised over the valid regions
+                   (steps where either sums to 0 are skipped), and how often the posterior moves at all;
+  first divergence per episode, the first step whose committed goal differs: with common random numbers
+                   the ablation's own rollout is OmniNav's bit for bit up to that step.
+Also per step, OmniNav's DA-RPA groups: placed instances (valid, in a valid region) and dependency
+components among them (`region_belief.region_prior`'s labels); groups == instances means use_dpa cannot
+change the prior. Why: the "w/o DA-RPA" and "w/o exploration progress" ablations are near-nulls on the test
+houses (results/README.md, objectnav); this tells whether their switches seldom change the chosen frontier.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from behaviour import parse_range  # noqa: E402
+
+from omninav_jax.agent import policy  # noqa: E402
+
+ABLATIONS = "without_dpa,without_progress"
+FIELDS = ("cell", "arg", "region", "arg_region", "goal_age", "post")    # per view (OmniNav, each ablation)
+
+
+# ---------------------------------------------------------------- the traced counterfactual episode (JAX)
+
+def refuse_test(config: dict) -> None:
+    """This script looks at single episodes: a test-split config is refused outright (one-line ValueError),
+    whether or not its table is written (dev episodes only)."""
+    if config.get("split") == "test":
+        raise ValueError(f"{config.get('name', 'config')}: split test: counterfactual traces look at single "
+                         "episodes; run it on a dev config (configs/objectnav_dev.yaml)")
+
+
+def switches(base, names: list[str]) -> dict:
+    """{SearchParams field: [A] values} of the ablations `names` (agent.methods applied to `base`): the
+    fields any of them changes. An ablation that changes anything outside SearchParams is refused."""
+    import jax
+
+    from omninav_jax.agent import methods
+
+    ps = [methods.get(n, base) for n in names]
+    for n, p in zip(names, ps):
+        same = jax.tree.map(lambda a, b: bool(np.array_equal(a, b)), p.replace(search=base.search), base)
+        if not all(jax.tree.leaves(same)):
+            raise ValueError(f"{n}: changes params outside SearchParams; not a counterfactual search step")
+    fields = [f for f in base.search.__dataclass_fields__
+              if any(not np.array_equal(getattr(p.search, f), getattr(base.search, f)) for p in ps)]
+    return {f: np.stack([np.asarray(getattr(p.search, f)) for p in ps]) for f in fields}
+
+
+def decision(sv, dist):
+    """What the counterfactual compares of one SearchView: the committed goal, the argmax before the commit,
+    their regions, the goal's age and the region posterior."""
+    import jax.numpy as jnp
+
+    from omninav_jax.search import frontier
+
+    arg = frontier.select(sv.frontier_score, dist)[0]
+    at = lambda c: jnp.where(c[0] >= 0, sv.cell_region[jnp.maximum(c[0], 0), jnp.maximum(c[1], 0)], -1)
+    return dict(cell=sv.fcell, arg=arg, region=at(sv.fcell), arg_region=at(arg), goal_age=sv.goal_age,
+                post=sv.posterior)
+
+
+def dpa_groups(mem, target, params, config, ctx):
+    """(placed instances, DA-RPA groups among them) in OmniNav's memory for the target."""
+    import jax.numpy as jnp
+
+    from omninav_jax.search import region_belief
+
+    inst, graph = mem.objects.instances, mem.graph
+    _, aux = region_belief.region_prior(inst.valid, inst.category, inst.belief, graph.region_of, graph.region_valid,
+                                        target, ctx.cooccurrence, params.search, config.search)
+    placed = inst.valid & region_belief._in_valid_region(graph.region_of, graph.region_valid)
+    roots = placed & (aux["label"] == jnp.arange(placed.shape[0]))
+    return jnp.sum(placed), jnp.sum(roots)
+
+
+def agent_step(state, obs, instruction, vlm, budget_out, key, params, config, ctx, alts: dict):
+    """`policy.step` of the navigation agent (its stages, in its order, on the same keys) plus the search step
+    with each ablation's switch values `alts` ({field: [A]}) on the same inputs. Returns (state, command,
+    trace of the step)."""
+    import jax
+    import jax.numpy as jnp
+
+    from omninav_jax.search import step as search_step
+
+    k_mem, k_vlm = jax.random.split(key)
+    mem, minfo, dets = policy._update_memory(state, obs, k_mem, params, config)
+    qg = search_step.subtask_query(instruction.query, state.subtask)
+
+    def search(sp):
+        return search_step.step(mem, minfo["assigned"], dets, obs.base, qg, state.search, vlm, k_vlm, ctx.cooccurrence,
+                                params.memory, sp, config.memory, config.search)
+
+    sv = search(params.search)
+    nd = policy.navigate(state, mem, sv, obs.base, params, config)
+    new, action, info = policy._end_navigation(state, mem, nd, sv, instruction.num_subtasks, budget_out, ctx)
+    # only the switches are batched: whatever reads none of them (maps, geodesic, frontier mask) is shared
+    alt = jax.vmap(lambda v: decision(search(params.search.replace(**v)), sv.dist))(alts)
+    own = decision(sv, sv.dist)
+    placed, groups = dpa_groups(mem, qg.target, params, config, ctx)
+    out = {k: jnp.concatenate([own[k][None], alt[k]]) for k in FIELDS}
+    out.update(mode=nd.mode, exhausted=sv.exhausted, valid=mem.graph.region_valid, placed=placed, groups=groups,
+               base=obs.base, goal=info["goal"], end_mode=info["mode"])
+    return new, policy._command(action, info), out
+
+
+def counterfactual_episode(ro, alts: dict, ep, params, key):
+    """One episode as `Rollout.episode` steps it (sense -> agent -> task env), with `agent_step` as the
+    agent: (record, trace [T, ...]). `live`: the step ran before the episode was done."""
+    import jax
+
+    def step(slot, _):
+        es, ag = slot.es, slot.ag
+        k_per, k_ag = jax.random.split(slot.keys[jax.numpy.minimum(slot.t, ro.num_steps - 1)])
+        obs, _, vlm = ro.sense(k_per, es)
+        ag, command, out = agent_step(ag, obs, ro.task_env.instruction(es), vlm, ag.nav.t_sub >= ro.max_steps - 1,
+                                      k_ag, params, ro.config, ro.ctx, alts)
+        return slot.replace(es=ro.task_env.step(es, command), ag=ag), dict(out, live=~slot.done)
+
+    slot, tr = jax.lax.scan(step, ro.start(ep, params, key), None, length=ro.num_steps)
+    return ro.finish(slot, ep), tr
+
+
+def traced(exp, rows: np.ndarray, alts: dict, batch: int):
+    """Yield (row, its trace as host arrays, success, steps) for `rows`, `batch` at a time (the last batch
+    padded, so one program compiles)."""
+    import functools
+
+    import jax
+
+    if exp.rollout.config.manipulation:
+        raise ValueError("the counterfactual search step is the navigation agent's (not pick-and-place)")
+    alts = {k: jax.numpy.asarray(v) for k, v in alts.items()}
+    fn = jax.jit(jax.vmap(functools.partial(counterfactual_episode, exp.rollout, alts)))
+    for i in range(0, len(rows), batch):
+        idx = rows[i:i + batch]
+        ep, pr, keys, _, _ = exp.rows(np.concatenate([idx, np.repeat(idx[-1:], batch - len(idx))]))
+        rec, tr = jax.tree.map(np.asarray, fn(ep, pr, keys))
+        for j, r in enumerate(idx):
+            yield int(r), {k: v[j] for k, v in tr.items()}, bool(rec.success[j, 0]), int(rec.steps[j, 0])
+
+
+# ---------------------------------------------------------------- counting (host, NumPy)
+
+def tv_distance(p, q, valid):
+    """Total variation distance between posteriors p, q [..., R], each normalised over the valid regions;
+    NaN where either has no mass there."""
+    p, q = np.where(valid, p, 0.0), np.where(valid, q, 0.0)
+    sp, sq = p.sum(-1, keepdims=True), q.sum(-1, keepdims=True)
+    ok = (sp > 0) & (sq > 0)
+    tv = 0.5 * np.abs(p / np.where(ok, sp, 1.0) - q / np.where(ok, sq, 1.0)).sum(-1, keepdims=True)
+    return np.where(ok, tv, np.nan)[..., 0]
+
+
+def first_true(x) -> int:
+    """Index of the first True of x, -1 if none."""
+    i = np.flatnonzero(x)
+    return int(i[0]) if i.size else -1
+
+
+def compare(tr: dict, a: int, cell_size: float) -> dict:
+    """The counts of the module docstring for ablation `a` (view a + 1; view 0 is OmniNav) of one episode's
+    trace: live, mode, exhausted [T], cell / arg [T, V, 2], region / arg_region / goal_age [T, V], post /
+    valid [T, V, R] / [T, R]. Steps are counted where live and mode is EXPLORE."""
+    ex = np.asarray(tr["live"]) & (np.asarray(tr["mode"]) == policy.EXPLORE)
+    pick = lambda k: (np.asarray(tr[k])[:, 0], np.asarray(tr[k])[:, a + 1])   # noqa: E731
+    (c0, c1), (g0, g1), (r0, r1) = pick("cell"), pick("arg"), pick("region")
+    (age0, age1), (p0, p1) = pick("goal_age"), pick("post")
+    redo = ex & ~np.asarray(tr["exhausted"]) & (age0 == 0)
+    diff = ex & np.any(c0 != c1, -1)
+    adiff = ex & np.any(g0 != g1, -1)
+    both = diff & (c0[:, 0] >= 0) & (c1[:, 0] >= 0)
+    tv = tv_distance(p0, p1, np.asarray(tr["valid"]))
+    moved = np.any(np.where(np.asarray(tr["valid"]), p0 != p1, False), -1)
+    return dict(explore=int(ex.sum()), redo=int(redo.sum()), diff=int(diff.sum()), diff_redo=int((diff & redo).sum()),
+                argdiff=int(adiff.sum()), argdiff_redo=int((adiff & redo).sum()),
+                age_mismatch=int((ex & (age0 != age1)).sum()), other_region=int((both & (r0 != r1)).sum()),
+                dist=cell_size * np.linalg.norm((c0 - c1)[both].astype(float), axis=-1),
+                tv=tv[ex & np.isfinite(tv)], moved=int((ex & moved).sum()),
+                first=first_true(diff), first_arg=first_true(adiff))
+
+
+def groups(tr: dict) -> dict:
+    """DA-RPA groups over one episode's EXPLORE steps: steps, sums of placed instances and of groups, steps
+    where every placed instance is its own group."""
+    ex = np.asarray(tr["live"]) & (np.asarray(tr["mode"]) == policy.EXPLORE)
+    n, g = np.asarray(tr["placed"])[ex], np.asarray(tr["groups"])[ex]
+    return dict(steps=int(ex.sum()), placed=int(n.sum()), groups=int(g.sum()), alone=int((n == g).sum()))
+
+
+def _q(x, q, digits: int = 2) -> str:
+    return f"{np.quantile(x, q):.{digits}f}" if len(x) else "-"
+
+
+def _frac(a, b) -> str:
+    return f"{a / b:.3f} ({a}/{b})" if b else "-"
+
+
+def table(per_ep: list[dict], names: list[str]) -> str:
+    """Per ablation, over every episode's `compare` dicts (per_ep[e][name]): the fractions of EXPLORE steps
+    and of re-decisions whose goal / argmax differ, distance and TV quantiles, first divergences."""
+    head = ("| ablation | episodes | EXPLORE steps | re-decisions | goal differs (EXPLORE) | goal differs "
+            "(re-decisions) | argmax differs (EXPLORE) | argmax differs (re-decisions) | distance m median / p90 "
+            "| other region | posterior moved | TV median / p90 / mean |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    div = ["", "| ablation | episodes diverged | first divergence step median / p10 / p90 | argmax: diverged | "
+           "first argmax divergence median |", "|---|---|---|---|---|"]
+    for n in names:
+        c = [e[n] for e in per_ep]
+        s = lambda k: sum(x[k] for x in c)                   # noqa: E731
+        cat = lambda k: np.concatenate([x[k] for x in c])    # noqa: E731
+        d, tv = cat("dist"), cat("tv")
+        lines.append(f"| {n} | {len(c)} | {s('explore')} | {s('redo')} | {_frac(s('diff'), s('explore'))} | "
+                     f"{_frac(s('diff_redo'), s('redo'))} | {_frac(s('argdiff'), s('explore'))} | "
+                     f"{_frac(s('argdiff_redo'), s('redo'))} | {_q(d, 0.5)} / {_q(d, 0.9)} | "
+                     f"{_frac(s('other_region'), len(d))} | {_frac(s('moved'), s('explore'))} | "
+                     f"{_q(tv, 0.5, 3)} / {_q(tv, 0.9, 3)} / {(f'{tv.mean():.3f}' if len(tv) else '-')} |")
+        f = np.asarray([x["first"] for x in c if x["first"] >= 0])
+        fa = np.asarray([x["first_arg"] for x in c if x["first_arg"] >= 0])
+        div.append(f"| {n} | {len(f)}/{len(c)} | {_q(f, 0.5)} / {_q(f, 0.1)} / {_q(f, 0.9)} | {len(fa)}/{len(c)} | "
+                   f"{_q(fa, 0.5)} |")
+    return "\n".join(lines + div)
+
+
+def group_line(gs: list[dict]) -> str:
+    s = lambda k: sum(g[k] for g in gs)                      # noqa: E731
+    st = max(s("steps"), 1)
+    return (f"DA-RPA groups (OmniNav's memory, EXPLORE steps): {s('placed') / st:.1f} placed instances and "
+            f"{s('groups') / st:.1f} groups per step; every instance its own group on {_frac(s('alone'), s('steps'))} "
+            "steps")
+
+
+# ---------------------------------------------------------------- the run
+
+def check_trajectory(exp, rows, trs: list[dict]) -> str:
+    """OmniNav's trace here against the package's own traced rows (`eval.viz.trace_rows`): base, mode, goal
+    bit for bit (trace_rows' mode is the mode after the subtask's bookkeeping: end_mode here)."""
+    from omninav_jax.eval import viz
+
+    _, ref = viz.trace_rows(exp, rows)
+    pairs = (("base", "base"), ("end_mode", "mode"), ("goal", "goal"))       # (here, trace_rows)
+    bad = [k for k, r in pairs if not all(np.array_equal(t[k], ref[r][j]) for j, t in enumerate(trs))]
+    return "trajectory check: identical to eval.viz.trace_rows" if not bad else f"trajectory check FAILED: {bad}"
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("config")
+    ap.add_argument("overrides", nargs="*", help="key=value config overrides")
+    ap.add_argument("--episodes", default="0-23", help="episode ids: 0-23 or 1,4,9-12")
+    ap.add_argument("--ablations", default=ABLATIONS, help="comma-separated agent.methods names (search switches)")
+    ap.add_argument("--batch", type=int, default=8, help="episodes traced at once")
+    ap.add_argument("--check", type=int, default=0, metavar="K",
+                    help="also compare OmniNav's trace of the first K episodes (K <= batch) with viz.trace_rows")
+    ap.add_argument("--out", default="", help="also write the report to this file")
+    return ap
+
+
+def main(argv=None) -> int:
+    import jax
+
+    from omninav_jax.eval import config as cfg_mod, run as run_mod
+
+    a = parser().parse_intermixed_args(argv)
+    t0 = time.time()
+    config = cfg_mod.load(a.config, a.overrides)
+    refuse_test(config)
+    eps = parse_range(a.episodes)
+    config["episodes"] = max(config["episodes"], int(eps.max()) + 1)   # episode i is the same for any count
+    base = run_mod.base_params(config)
+    names = [n for n in a.ablations.split(",") if n]
+    alts = switches(base, names)
+    exp = run_mod.build(config, variants=[("omninav", base)])         # row r = episode r
+    cs = float(exp.rollout.config.memory.cell_size)
+    per_ep, gs, trs, log = [], [], [], []
+    for r, tr, succ, steps in traced(exp, eps, alts, a.batch):
+        c = {n: compare(tr, k, cs) for k, n in enumerate(names)}
+        per_ep.append(c)
+        gs.append(groups(tr))
+        if len(trs) < min(a.check, a.batch, len(eps)):
+            trs.append(tr)
+        line = (f"episode {r}: {'success' if succ else 'failure'}, {steps} steps; "
+                + ", ".join(f"{n}: {c[n]['diff']} goal / {c[n]['argdiff']} argmax diffs, first {c[n]['first']}"
+                            for n in names))
+        log.append(line)
+        print(f"{line} [{time.time() - t0:.0f} s]", flush=True)
+    check = check_trajectory(exp, eps[:len(trs)], trs) if a.check else ""
+    report = [f"# counterfactual search steps: {config['name']}, episodes {a.episodes} (n = {len(eps)})",
+              "command: python experiments/counterfactual.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              f"date {datetime.date.today().isoformat()}; machine: CPU, 2 cores ({platform.processor() or 'cpu'}); "
+              f"jax {jax.__version__}; lambda {float(base.search.lam)}, commit_steps {float(base.search.commit_steps)}; "
+              f"wall {time.time() - t0:.0f} s", "", table(per_ep, names), "", group_line(gs)]
+    if check:
+        report.append(check)
+    report += ["", "per episode:"] + log
+    text = "\n".join(report)
+    print("\n" + text)
+    if a.out:
+        Path(a.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
