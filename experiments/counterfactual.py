@@ -6,8 +6,8 @@ factor's step (`search.step.step`) with each ablation's SearchParams on OmniNav'
 pose and committed search state of that step (`state.search`: the committed goal and its age): a
 counterfactual decision, the same inputs with only the switch changed (`agent.methods`: use_dpa,
 use_progress). OmniNav's own trajectory is the package's (`policy.step`'s stages called in its order;
-`--check K` compares its first K episodes with `eval.viz.trace_rows`). Per ablation, over the EXPLORE steps of each episode
-(before it ended):
+`--check K` compares its first K episodes with `eval.viz.trace_rows`, and each ablation's own rollout with
+the prediction below). Per ablation, over the EXPLORE steps of each episode (before it ended):
   goal differs     the committed frontier goal (SearchView.fcell) differs from OmniNav's; the commit test
                    (`keep_goal`: a kept goal still a reachable frontier, younger than commit_steps) reads
                    no switch, so the two keep or re-decide together and a kept goal never differs: the
@@ -18,8 +18,9 @@ use_progress). OmniNav's own trajectory is the package's (`policy.step`'s stages
                    ablation's goal lies in another region (cell_region) than OmniNav's;
   posterior        TV distance between the two region posteriors, each normalised over the valid regions
                    (steps where either sums to 0 are skipped), and how often the posterior moves at all;
-  first divergence per episode, the first step whose committed goal differs: with common random numbers
-                   the ablation's own rollout is OmniNav's bit for bit up to that step.
+  first divergence per episode, the first step whose goal differs among the steps OmniNav drives to its
+                   frontier goal: with common random numbers the ablation's own rollout is OmniNav's bit
+                   for bit up to that step (`--check K` verifies it on K episodes).
 Also per step, OmniNav's DA-RPA groups: placed instances (valid, in a valid region) and dependency
 components among them (`region_belief.region_prior`'s labels); groups == instances means use_dpa cannot
 change the prior. Why: the "w/o DA-RPA" and "w/o exploration progress" ablations are near-nulls on the test
@@ -28,7 +29,6 @@ houses (results/README.md, objectnav); this tells whether their switches seldom 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import platform
 import sys
@@ -187,8 +187,11 @@ def first_true(x) -> int:
 
 def compare(tr: dict, a: int, cell_size: float) -> dict:
     """The counts of the module docstring for ablation `a` (view a + 1; view 0 is OmniNav) of one episode's
-    trace: live, mode, exhausted [T], cell / arg [T, V, 2], region / arg_region / goal_age [T, V], post /
-    valid [T, V, R] / [T, R]. Steps are counted where live and mode is EXPLORE."""
+    trace: live, mode, exhausted [T], goal [T, 2] (OmniNav's driven goal), cell / arg [T, V, 2], region /
+    arg_region / goal_age [T, V], post / valid [T, V, R] / [T, R]. Steps are counted where live and mode is
+    EXPLORE; `first` is the first step where the goal differs among the steps where OmniNav drives to its
+    frontier goal (live, not VERIFY, goal == cell: EXPLORE, or APPROACH without an approach cell), the step
+    where the ablation's own rollout can first depart; `first_arg` the first EXPLORE step whose argmax differs."""
     ex = np.asarray(tr["live"]) & (np.asarray(tr["mode"]) == policy.EXPLORE)
     pick = lambda k: (np.asarray(tr[k])[:, 0], np.asarray(tr[k])[:, a + 1])   # noqa: E731
     (c0, c1), (g0, g1), (r0, r1) = pick("cell"), pick("arg"), pick("region")
@@ -199,12 +202,13 @@ def compare(tr: dict, a: int, cell_size: float) -> dict:
     both = diff & (c0[:, 0] >= 0) & (c1[:, 0] >= 0)
     tv = tv_distance(p0, p1, np.asarray(tr["valid"]))
     moved = np.any(np.where(np.asarray(tr["valid"]), p0 != p1, False), -1)
+    steer = np.asarray(tr["live"]) & (np.asarray(tr["mode"]) != policy.VERIFY) & np.all(np.asarray(tr["goal"]) == c0, -1)
     return dict(explore=int(ex.sum()), redo=int(redo.sum()), diff=int(diff.sum()), diff_redo=int((diff & redo).sum()),
                 argdiff=int(adiff.sum()), argdiff_redo=int((adiff & redo).sum()),
                 age_mismatch=int((ex & (age0 != age1)).sum()), other_region=int((both & (r0 != r1)).sum()),
                 dist=cell_size * np.linalg.norm((c0 - c1)[both].astype(float), axis=-1),
                 tv=tv[ex & np.isfinite(tv)], moved=int((ex & moved).sum()),
-                first=first_true(diff), first_arg=first_true(adiff))
+                first=first_true(steer & np.any(c0 != c1, -1)), first_arg=first_true(adiff))
 
 
 def groups(tr: dict) -> dict:
@@ -259,15 +263,38 @@ def group_line(gs: list[dict]) -> str:
 
 # ---------------------------------------------------------------- the run
 
-def check_trajectory(exp, rows, trs: list[dict]) -> str:
-    """OmniNav's trace here against the package's own traced rows (`eval.viz.trace_rows`): base, mode, goal
-    bit for bit (trace_rows' mode is the mode after the subtask's bookkeeping: end_mode here)."""
-    from omninav_jax.eval import viz
+PAIRS = (("base", "base"), ("end_mode", "mode"), ("goal", "goal"))     # (here, eval.viz.trace_rows)
 
-    _, ref = viz.trace_rows(exp, rows)
-    pairs = (("base", "base"), ("end_mode", "mode"), ("goal", "goal"))       # (here, trace_rows)
-    bad = [k for k, r in pairs if not all(np.array_equal(t[k], ref[r][j]) for j, t in enumerate(trs))]
-    return "trajectory check: identical to eval.viz.trace_rows" if not bad else f"trajectory check FAILED: {bad}"
+
+def agrees(tr: dict, ref: dict, a: int, cell_size: float) -> bool:
+    """Whether the package's own traced row of ablation `a` (`ref`: base, mode, goal [T, ...]) is what the
+    counterfactual predicts from OmniNav's trace `tr`: the same base poses and modes up to the first
+    divergence (all live steps if none), and there its goal is the counterfactual's."""
+    f = compare(tr, a, cell_size)["first"]
+    n = f + 1 if f >= 0 else int(np.sum(tr["live"]))
+    same = np.array_equal(tr["base"][:n], ref["base"][:n]) and np.array_equal(tr["end_mode"][:n], ref["mode"][:n])
+    return same and (f < 0 or np.array_equal(ref["goal"][f], tr["cell"][f, a + 1]))
+
+
+def check_rows(config: dict, base, names: list[str], eps, trs: list[dict], cell_size: float) -> list[str]:
+    """OmniNav's traces here against the package's own traced rows (`eval.viz.trace_rows`; its mode is the
+    mode after the subtask's bookkeeping, end_mode here), bit for bit, and each ablation's own row against
+    the counterfactual (`agrees`)."""
+    from omninav_jax.agent import methods
+    from omninav_jax.eval import run as run_mod, viz
+
+    exp = run_mod.build(config, variants=[("omninav", base)] + [(n, methods.get(n, base)) for n in names])
+    m = 1 + len(names)
+    _, ref = viz.trace_rows(exp, np.asarray([e * m + k for e in eps for k in range(m)]))
+    row = lambda i: {k: ref[k][i] for k in ("base", "mode", "goal")}     # noqa: E731
+    own = sum(all(np.array_equal(t[a], ref[b][j * m]) for a, b in PAIRS) for j, t in enumerate(trs))
+    out = [f"check (eval.viz.trace_rows, episodes {', '.join(map(str, eps))}): OmniNav's trace identical "
+           f"(base, mode, goal) in {own}/{len(trs)}"]
+    for k, n in enumerate(names):
+        ok = sum(agrees(t, row(j * m + 1 + k), k, cell_size) for j, t in enumerate(trs))
+        out.append(f"check: {n}'s own rollout = OmniNav's up to the predicted first divergence, with the "
+                   f"counterfactual goal there, in {ok}/{len(trs)}")
+    return out
 
 
 def parser() -> argparse.ArgumentParser:
@@ -278,7 +305,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--ablations", default=ABLATIONS, help="comma-separated agent.methods names (search switches)")
     ap.add_argument("--batch", type=int, default=8, help="episodes traced at once")
     ap.add_argument("--check", type=int, default=0, metavar="K",
-                    help="also compare OmniNav's trace of the first K episodes (K <= batch) with viz.trace_rows")
+                    help="also trace the first K episodes (K <= batch) of OmniNav and each ablation with "
+                         "eval.viz.trace_rows and compare (check_rows)")
+    ap.add_argument("--save", default="", help="also save the compact traces (npz) to this file")
     ap.add_argument("--out", default="", help="also write the report to this file")
     return ap
 
@@ -299,10 +328,11 @@ def main(argv=None) -> int:
     alts = switches(base, names)
     exp = run_mod.build(config, variants=[("omninav", base)])         # row r = episode r
     cs = float(exp.rollout.config.memory.cell_size)
-    per_ep, gs, trs, log = [], [], [], []
+    per_ep, gs, trs, log, saved = [], [], [], [], []
     for r, tr, succ, steps in traced(exp, eps, alts, a.batch):
         c = {n: compare(tr, k, cs) for k, n in enumerate(names)}
         per_ep.append(c)
+        saved.append(tr)
         gs.append(groups(tr))
         if len(trs) < min(a.check, a.batch, len(eps)):
             trs.append(tr)
@@ -311,15 +341,17 @@ def main(argv=None) -> int:
                             for n in names))
         log.append(line)
         print(f"{line} [{time.time() - t0:.0f} s]", flush=True)
-    check = check_trajectory(exp, eps[:len(trs)], trs) if a.check else ""
+    check = check_rows(config, base, names, eps[:len(trs)], trs, cs) if trs else []
     report = [f"# counterfactual search steps: {config['name']}, episodes {a.episodes} (n = {len(eps)})",
               "command: python experiments/counterfactual.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               f"date {datetime.date.today().isoformat()}; machine: CPU, 2 cores ({platform.processor() or 'cpu'}); "
               f"jax {jax.__version__}; lambda {float(base.search.lam)}, commit_steps {float(base.search.commit_steps)}; "
               f"wall {time.time() - t0:.0f} s", "", table(per_ep, names), "", group_line(gs)]
-    if check:
-        report.append(check)
+    report += check
     report += ["", "per episode:"] + log
+    if a.save:
+        np.savez_compressed(a.save, episodes=eps, names=np.asarray(names),
+                            **{k: np.stack([t[k] for t in saved]) for k in saved[0]})
     text = "\n".join(report)
     print("\n" + text)
     if a.out:

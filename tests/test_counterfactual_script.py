@@ -43,9 +43,12 @@ def _trace():
     post[3, 2] = [0.2, 0.2, 0.9]            # moved, same normalised posterior: TV 0
     post[0, 2] = [0.0, 0.0, 0.3]            # no mass on the valid regions: TV skipped (moved)
     valid = np.tile(np.array([True, True, False]), (T, 1))
+    goal = own.copy()
+    goal[4] = [30, 30]                      # approaching a candidate: OmniNav does not drive to its frontier
+    base = np.cumsum(np.ones((T, 3)), 0)
     placed = np.array([0, 1, 2, 3, 3, 4, 4, 9])
     groups = np.array([0, 1, 2, 2, 3, 3, 4, 1])
-    return dict(live=live, mode=mode, exhausted=exhausted, cell=cell, arg=arg, region=region, goal_age=age,
+    return dict(live=live, mode=mode, exhausted=exhausted, goal=goal, base=base, end_mode=mode.copy(), cell=cell, arg=arg, region=region, goal_age=age,
                 post=post, valid=valid, placed=placed, groups=groups)
 
 
@@ -69,6 +72,32 @@ def test_compare_counts_a_constructed_trace():
     np.testing.assert_allclose(b["tv"], [0.0] * 5)            # step 0 skipped
     assert b["moved"] == 2                                    # steps 0 and 3
     assert (b["first"], b["first_arg"]) == (6, -1)
+
+
+def test_first_divergence_counts_steps_driven_to_the_frontier():
+    tr = _trace()
+    tr["cell"][4, 2] = [2, 2]                   # ablation 1 differs while OmniNav approaches ...
+    assert cf.compare(tr, 1, 0.1)["first"] == 6  # ... toward its candidate: no divergence there
+    tr["goal"][4] = tr["cell"][4, 0]            # approaching with no approach cell: it drives to the frontier
+    b = cf.compare(tr, 1, 0.1)
+    assert b["first"] == 4 and b["diff"] == 1   # not an EXPLORE step: the EXPLORE counts do not move
+
+
+def test_agrees_checks_an_ablation_row_against_the_prediction():
+    tr = _trace()
+    ref = dict(base=tr["base"].copy(), mode=tr["mode"].copy(), goal=tr["goal"].copy())
+    ref["base"][2:] += 1.0                      # ablation 0 departs after its first divergence (step 1) ...
+    assert not cf.agrees(tr, ref, 0, 0.1)       # ... but its goal there is not the counterfactual's
+    ref["goal"][1] = [13, 14]
+    assert cf.agrees(tr, ref, 0, 0.1)
+    ref["base"][1] += 1.0                       # departs at the divergence step itself: not predicted
+    assert not cf.agrees(tr, ref, 0, 0.1)
+    same = dict(base=tr["base"], mode=tr["mode"], goal=tr["goal"])
+    assert not cf.agrees(tr, same, 1, 0.1)      # ablation 1 diverges at step 6 with goal (23, 24)
+    tr["cell"][6, 2] = tr["cell"][6, 0]         # never diverges: its row must be OmniNav's on the live steps
+    same["base"] = same["base"].copy()
+    same["base"][7] += 1.0                      # step 7 is after the end
+    assert cf.agrees(tr, same, 1, 0.1)
 
 
 def test_groups_and_table():
