@@ -202,7 +202,8 @@ def compare(tr: dict, a: int, cell_size: float) -> dict:
     both = diff & (c0[:, 0] >= 0) & (c1[:, 0] >= 0)
     tv = tv_distance(p0, p1, np.asarray(tr["valid"]))
     moved = np.any(np.where(np.asarray(tr["valid"]), p0 != p1, False), -1)
-    steer = np.asarray(tr["live"]) & (np.asarray(tr["mode"]) != policy.VERIFY) & np.all(np.asarray(tr["goal"]) == c0, -1)
+    steer = (np.asarray(tr["live"]) & (np.asarray(tr["mode"]) != policy.VERIFY)
+             & np.all(np.asarray(tr["goal"]) == c0, -1))
     return dict(explore=int(ex.sum()), redo=int(redo.sum()), diff=int(diff.sum()), diff_redo=int((diff & redo).sum()),
                 argdiff=int(adiff.sum()), argdiff_redo=int((adiff & redo).sum()),
                 age_mismatch=int((ex & (age0 != age1)).sum()), other_region=int((both & (r0 != r1)).sum()),
@@ -253,6 +254,12 @@ def table(per_ep: list[dict], names: list[str]) -> str:
     return "\n".join(lines + div)
 
 
+def age_line(per_ep: list[dict], names: list[str]) -> str:
+    """The commit test reads no switch: the goal ages must agree on every EXPLORE step (a sanity count)."""
+    return "goal-age mismatches (EXPLORE steps): " + ", ".join(
+        f"{n} {sum(e[n]['age_mismatch'] for e in per_ep)}" for n in names)
+
+
 def group_line(gs: list[dict]) -> str:
     s = lambda k: sum(g[k] for g in gs)                      # noqa: E731
     st = max(s("steps"), 1)
@@ -276,20 +283,25 @@ def agrees(tr: dict, ref: dict, a: int, cell_size: float) -> bool:
     return same and (f < 0 or np.array_equal(ref["goal"][f], tr["cell"][f, a + 1]))
 
 
-def check_rows(config: dict, base, names: list[str], eps, trs: list[dict], cell_size: float) -> list[str]:
+def check_rows(config: dict, base, names: list[str], eps, trs: list[dict], cell_size: float, batch: int) -> list[str]:
     """OmniNav's traces here against the package's own traced rows (`eval.viz.trace_rows`; its mode is the
     mode after the subtask's bookkeeping, end_mode here), bit for bit, and each ablation's own row against
-    the counterfactual (`agrees`)."""
+    the counterfactual (`agrees`). The rows are padded to `batch`, the row count the traces here ran at: on
+    the CPU the same row traced in programs of 6 and 8 rows differed by ~2e-6 m in its base pose from step 1
+    (measured), which then grows."""
     from omninav_jax.agent import methods
     from omninav_jax.eval import run as run_mod, viz
 
     exp = run_mod.build(config, variants=[("omninav", base)] + [(n, methods.get(n, base)) for n in names])
     m = 1 + len(names)
-    _, ref = viz.trace_rows(exp, np.asarray([e * m + k for e in eps for k in range(m)]))
+    rows = np.asarray([e * m + k for e in eps for k in range(m)])
+    if len(rows) > batch:
+        raise ValueError(f"--check: {len(eps)} episodes x {m} methods do not fit a batch of {batch} rows")
+    _, ref = viz.trace_rows(exp, np.concatenate([rows, np.repeat(rows[-1:], batch - len(rows))]))
     row = lambda i: {k: ref[k][i] for k in ("base", "mode", "goal")}     # noqa: E731
     own = sum(all(np.array_equal(t[a], ref[b][j * m]) for a, b in PAIRS) for j, t in enumerate(trs))
-    out = [f"check (eval.viz.trace_rows, episodes {', '.join(map(str, eps))}): OmniNav's trace identical "
-           f"(base, mode, goal) in {own}/{len(trs)}"]
+    out = [f"check (eval.viz.trace_rows, {batch} rows, episodes {', '.join(map(str, eps))}): OmniNav's trace "
+           f"identical (base, mode, goal) in {own}/{len(trs)}"]
     for k, n in enumerate(names):
         ok = sum(agrees(t, row(j * m + 1 + k), k, cell_size) for j, t in enumerate(trs))
         out.append(f"check: {n}'s own rollout = OmniNav's up to the predicted first divergence, with the "
@@ -305,8 +317,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--ablations", default=ABLATIONS, help="comma-separated agent.methods names (search switches)")
     ap.add_argument("--batch", type=int, default=8, help="episodes traced at once")
     ap.add_argument("--check", type=int, default=0, metavar="K",
-                    help="also trace the first K episodes (K <= batch) of OmniNav and each ablation with "
-                         "eval.viz.trace_rows and compare (check_rows)")
+                    help="also trace the first K episodes of OmniNav and each ablation (K x (1 + ablations) <= "
+                         "batch rows) with eval.viz.trace_rows and compare (check_rows)")
     ap.add_argument("--save", default="", help="also save the compact traces (npz) to this file")
     ap.add_argument("--out", default="", help="also write the report to this file")
     return ap
@@ -341,12 +353,13 @@ def main(argv=None) -> int:
                             for n in names))
         log.append(line)
         print(f"{line} [{time.time() - t0:.0f} s]", flush=True)
-    check = check_rows(config, base, names, eps[:len(trs)], trs, cs) if trs else []
+    check = check_rows(config, base, names, eps[:len(trs)], trs, cs, a.batch) if trs else []
     report = [f"# counterfactual search steps: {config['name']}, episodes {a.episodes} (n = {len(eps)})",
               "command: python experiments/counterfactual.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               f"date {datetime.date.today().isoformat()}; machine: CPU, 2 cores ({platform.processor() or 'cpu'}); "
-              f"jax {jax.__version__}; lambda {float(base.search.lam)}, commit_steps {float(base.search.commit_steps)}; "
-              f"wall {time.time() - t0:.0f} s", "", table(per_ep, names), "", group_line(gs)]
+              f"jax {jax.__version__}; lambda {float(base.search.lam)}, "
+              f"commit_steps {float(base.search.commit_steps)}; "
+              f"wall {time.time() - t0:.0f} s", "", table(per_ep, names), "", age_line(per_ep, names), group_line(gs)]
     report += check
     report += ["", "per episode:"] + log
     if a.save:

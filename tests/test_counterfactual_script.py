@@ -48,8 +48,8 @@ def _trace():
     base = np.cumsum(np.ones((T, 3)), 0)
     placed = np.array([0, 1, 2, 3, 3, 4, 4, 9])
     groups = np.array([0, 1, 2, 2, 3, 3, 4, 1])
-    return dict(live=live, mode=mode, exhausted=exhausted, goal=goal, base=base, end_mode=mode.copy(), cell=cell, arg=arg, region=region, goal_age=age,
-                post=post, valid=valid, placed=placed, groups=groups)
+    return dict(live=live, mode=mode, exhausted=exhausted, goal=goal, base=base, end_mode=mode.copy(), cell=cell,
+                arg=arg, region=region, goal_age=age, post=post, valid=valid, placed=placed, groups=groups)
 
 
 def test_compare_counts_a_constructed_trace():
@@ -111,6 +111,7 @@ def test_groups_and_table():
     y_div = [s.strip() for s in lines[-1].strip("|").split("|")]
     assert y_div == ["y", "2/2", "6.00 / 6.00 / 6.00", "0/2", "-"]
     assert "every instance its own group on 0.667 (8/12) steps" in cf.group_line([cf.groups(tr)] * 2)
+    assert cf.age_line([c, c], ["x", "y"]).endswith("x 0, y 2")
 
 
 def test_tv_distance():
