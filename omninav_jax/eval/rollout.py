@@ -4,7 +4,10 @@ local devices with `jax.sharding` (a 1-D mesh over the batch axis; XLA partition
 communication is gathering the per-row records).
 
 Common random numbers: an episode's key depends on the episode only, so every method meets the same
-sensor noise and detector draws, and a row gives the same record alone or batched with other methods.
+sensor noise and detector draws, and a row gets the same draws alone or batched with other methods. Its
+floats need not be the same bits: XLA vectorises a program per batch shape, and on the CPU one row traced
+in programs of 6 and of 8 rows differed by ~2e-6 m from step 1 (experiments/counterfactual.py, measured
+2026-12-24), enough for a long episode to take another branch later; compare rows at one batch shape.
 """
 from __future__ import annotations
 
