@@ -5,7 +5,7 @@ on furniture are mappable (`tasks.mappable` > 0), where the MJCF's 0.35 m camera
 about a third: the camera, not the houses, is what makes the difference (docs/tasks.md, "The head camera").
 
 NumPy on the host, no MJX program compiled: 8 lattice houses (HouseConfig(min_rooms=3, max_rooms=8), seeds
-4000-4007, the pick-and-place config's houses), ~2 s per camera for every object, ~1 s for the
+4000-4007, the pick-and-place config's houses before its test split), ~2 s per camera for every object, ~1 s for the
 pick-and-place episodes, ~7 s for the InstanceNav ones (its sampler computes every instance's view points)."""
 import types
 
