@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
 
 from ..interact import base_pose
 from ..interact.params import InteractParams
@@ -18,6 +19,19 @@ from .skill_motion import footprint_hits, wrap_angle
 
 if TYPE_CHECKING:
     from .manipulate import ManipConfig
+
+# m: obstacle points lower than this are floor, not obstacles (a false detection on the floor, a rug): the
+# chassis drives over them (its collision box, robot/constants BUMPER_*, spans 0.02-0.38 m), while walls
+# and furniture rise above it. The occupancy grid has its own band (memory.progress_map,
+# obstacle_min_height); this is the points' rule.
+FLOOR_CLEARANCE = 0.03
+
+
+def obstacle_points_ok(obstacle_pts: Float[Array, "p 3"], obstacle_mask: Bool[Array, "p"]) -> Bool[Array, "p"]:
+    """The obstacle points the endpoint search uses: masked in, usable (`base_pose.usable_points`) and at
+    least FLOOR_CLEARANCE above the floor (z, world m)."""
+    p = jnp.asarray(obstacle_pts, jnp.float32)
+    return jnp.asarray(obstacle_mask) & base_pose.usable_points(p) & (p[:, 2] >= FLOOR_CLEARANCE)
 
 
 def planning_shell(shell: Shell, config: ManipConfig) -> Shell:
@@ -28,7 +42,8 @@ def planning_shell(shell: Shell, config: ManipConfig) -> Shell:
 def refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size, shell: Shell,
            params: InteractParams, config: ManipConfig) -> base_pose.BasePoseResult:
     """x* = argmin J(x) (Eq. base_pose_distribution, `base_pose.energy` unchanged) over base poses whose
-    chassis footprint is free on the occupancy grid, by the two-stage PSO of `base_pose.optimize`.
+    chassis footprint is free on the occupancy grid, by the two-stage PSO of `base_pose.optimize`. Obstacle
+    points below FLOOR_CLEARANCE are left out (`obstacle_points_ok`).
 
     Why the constraint: J_collision (Eq. chassis) is a mean of softplus terms, which stays O(1) even with
     the base centre inside a table (docs/parameters.md), while the paper requires collision safety of the
@@ -40,7 +55,7 @@ def refine(key, target, obstacle_pts, obstacle_mask, occupied, origin, cell_size
     finite = base_pose.input_ok(target, shell)
     t = jnp.where(finite, target, 0.0)
     obs = jnp.asarray(obstacle_pts, jnp.float32)
-    ok_o = obstacle_mask & base_pose.usable_points(obs)
+    ok_o = obstacle_points_ok(obs, obstacle_mask)
     obs = jnp.where(ok_o[:, None], obs, 0.0)
     sh = planning_shell(shell, config)
     ic = config.interact
