@@ -378,7 +378,9 @@ def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int |
     """A start (x, y, yaw) among `starts` [n, 2] in the room of a goal instance, dmin..dmax (m) from its
     footprint, facing its centre (the target in the initial view; pick-and-place level 1). With
     `see_object` (an object slot), only starts with the object in the line of sight of `camera`
-    (`in_line_of_sight`). None if no start cell qualifies."""
+    (`in_line_of_sight`) and covering >= MIN_VIEW_PIXELS of its pixels (`view_pixels`: in line of sight
+    is not in view when its near face is closer than the camera's minimum depth, or a few pixels far
+    away). None if no start cell qualifies."""
     lo, hi = footprints(house)
     d = box_distance(starts, lo[goal], hi[goal])                     # [n, goals]
     g = np.flatnonzero(goal)
@@ -392,7 +394,8 @@ def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int |
         return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
 
     if see_object is not None:
-        ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object, camera)]
+        ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object, camera)
+              and view_pixels(house, starts[i][None], see_object, camera)[0] >= MIN_VIEW_PIXELS]
     if not ok:
         return None
     return pose(*ok[rng.integers(len(ok))])
