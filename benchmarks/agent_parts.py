@@ -144,7 +144,7 @@ def main(argv=None):
         img = image_of(es)
         vlm = lambda kk, mask: vlm_model(kk, mask, img, truth, ro.perception)
         obs = Observation(frame=img.frame(), detections=d, base=es.obs["base"], arm_qpos=es.obs["arm_qpos"],
-                          holding=es.obs["held"] >= 0)
+                          gripper=es.obs["gripper"])
         task = Instruction(query=ep.query, num_subtasks=ep.num_subtasks)
         return policy.step(ag, obs, task, vlm, False, k, p, cfg, ctx)
 

@@ -2,7 +2,7 @@
 
 The agent sees only what a robot has: its head camera's depth frame, the detections of its perception
 stack (a sensor model in simulation, a detector on a robot), its base pose estimate, its arm joints and
-whether the gripper holds something, plus the task's instruction (the parsed query of every subtask).
+the finger encoder (whether the gripper holds something is the agent's inference, `agent.gripper`), plus the task's instruction (the parsed query of every subtask).
 Ground truth (instance maps, slot ids, goal masks, relations) never reaches it: that belongs to the task
 layer (`eval.task_env`) and to traces.
 """
@@ -22,13 +22,14 @@ class Observation:
     frame: the head camera's depth image [h, w] with its pose (camera to world) and intrinsics;
     detections: the perception stack's instance masks [D, h, w], categories, caption embeddings and
     attribute counts; base [3]: the base pose estimate (x, y, yaw); arm_qpos [6]: measured arm joints;
-    holding: the gripper holds an object (finger state)."""
+    gripper [1]: the finger encoder, the finger joint's opening (m; 0 closed, 0.044 open), which a held
+    object keeps apart (`agent.gripper.holds` reads it)."""
 
     frame: DepthFrame
     detections: Detections
     base: Float[Array, "3"]
     arm_qpos: Float[Array, "6"]
-    holding: Bool[Array, ""]
+    gripper: Float[Array, "1"]
 
 
 @struct.dataclass

@@ -8,13 +8,17 @@ control step (10 Hz) until the phase is DONE or FAILED:
              arrival solve IK for the target from the current base pose → REACH_PRE (IK failed: REACH_FAIL;
              timeout: REACH_FAIL). A base that stalls (contact: the carried object or the arm against
              the receptacle, say) counts as arrived if it stalls near the endpoint (IK from where it
-             stands decides), and as REACH_FAIL at once if it stalls farther away.
+             stands decides), and as REACH_FAIL at once if it stalls farther away. A base that keeps
+             moving without approaching the endpoint (neither its distance nor its heading error improved
+             on their best of the alignment for progress_steps steps: a cycle, say, against a table that
+             blocks the final turn) is treated as a stall: arrived if near, else REACH_FAIL.
   REACH_PRE  arm to the pre-grasp / pre-place pose, `pre_dist` back along the approach.
   REACH      arm to the grasp / place point (gripper open for a pick, closed for a place).
-  CLOSE      (pick) close; success iff the gripper holds an object (obs["holding"]) → LIFT, else
-             MANIP_FAIL.
+  CLOSE      (pick) close; success iff the gripper holds an object (obs["holding"]: the agent's
+             inference from the finger encoder, `agent.gripper`) → LIFT, else MANIP_FAIL.
   LIFT       (pick) lift it `lift_height` straight up; still held → DONE (OK), else MANIP_FAIL (slip).
-  OPEN       (place) open → RETRACT.
+  OPEN       (place) open → RETRACT. A place whose object is no longer held before OPEN (a slip while
+             aligning or reaching) is a TASK_FAIL: the object must be found again.
   RETRACT    (place) `lift_height` straight up; released within `place_tol` of the place point → DONE
              (OK); still held → MANIP_FAIL; released elsewhere → TASK_FAIL (the object must be re-found).
 
@@ -31,6 +35,12 @@ search). With params.recovery False (w/o recovery, OK-Robot*) any failure termin
 
 A non-finite target (lost from view, or bad input to `start`) is a task-level failure (TASK_FAIL); actions
 are finite in every case.
+
+Every failure also records its cause (`ManipState.cause`, CAUSE_NAMES) for the per-episode failure
+reason: align_failed (REACH_FAIL: timeout, stall or no progress far from the endpoint, IK failed on
+arrival, no endpoint), grasp_missed (CLOSE ended with nothing held), slipped (the object lost after the
+grasp: LIFT, or a place before OPEN), place_failed (RETRACT still holding, or released off the place
+point), target_lost (the target non-finite: lost from view, bad input).
 """
 from __future__ import annotations
 
@@ -57,6 +67,10 @@ PICK, PLACE = 0, 1
 # events (recovery's, plus "none yet")
 NONE = -1
 OK, MANIP_FAIL, REACH_FAIL, TASK_FAIL = recovery.OK, recovery.MANIP_FAIL, recovery.REACH_FAIL, recovery.TASK_FAIL
+# failure causes (module docstring), NO_CAUSE before any failure
+CAUSE_NAMES = ("align_failed", "grasp_missed", "slipped", "place_failed", "target_lost")
+ALIGN_FAILED, GRASP_MISSED, SLIPPED, PLACE_FAILED, TARGET_LOST = range(len(CAUSE_NAMES))
+NO_CAUSE = -1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,6 +102,13 @@ class ManipConfig:
       less than stall_turn (rad) from where the count started; stalled within stall_pos_tol (m) and
       stall_yaw_tol (rad) of the endpoint it has arrived (the energy's shell margin leaves room for that),
       farther away it fails the alignment without waiting for the timeout.
+    Progress: the alignment progresses on a step where the distance to the endpoint falls below its best
+      so far by more than progress_move (m) or the heading error below its best by more than
+      progress_turn (rad); progress_steps steps without progress count as a stall (above). 60 steps (6 s):
+      the longest stretch of a sound approach without either improving is the initial turn toward the
+      endpoint (up to π at w_max 1 rad/s, ~3.5 s with the slow-down), during which the heading error to
+      the final heading may grow; a base cycling against an obstacle at 0.07-0.15 m (the case seen, issue
+      37) sets its best distance on its first pass and never betters it.
     pre_dist (m): pre-grasp / pre-place offset back along the approach; lift_height (m): the lift after a
       grasp and the retreat after a release, straight up; place_tol (m): a release within
       this of the place point (xy) counts as placed; reach_tol (m): the arm "reached" the point when the
@@ -123,6 +144,9 @@ class ManipConfig:
     stall_turn: float = 0.02
     stall_pos_tol: float = 0.15
     stall_yaw_tol: float = 0.35
+    progress_steps: int = 60
+    progress_move: float = 0.02
+    progress_turn: float = 0.05
     arm_tol: float = 0.02
     min_arm_steps: int = 5
     k_bias: float = 0.3
@@ -143,7 +167,7 @@ class ManipConfig:
     interact: InteractConfig = InteractConfig()
 
     def __post_init__(self):
-        for f in ("align_steps", "stall_steps", "reach_pre_steps", "reach_steps", "close_steps", "open_steps", "lift_steps",
+        for f in ("align_steps", "stall_steps", "progress_steps", "reach_pre_steps", "reach_steps", "close_steps", "open_steps", "lift_steps",
                   "retract_steps", "ik_iters", "ik_seeds"):
             if int(getattr(self, f)) <= 0:
                 raise ValueError(f"ManipConfig.{f} must be positive, got {getattr(self, f)!r}")
@@ -154,7 +178,7 @@ class ManipConfig:
         if self.ik_method not in ("closed_form", "dls"):
             raise ValueError(f"ManipConfig.ik_method must be 'closed_form' or 'dls', not {self.ik_method!r}")
         for f in ("k_lin", "k_ang", "v_max", "w_max", "pos_tol", "yaw_tol", "stall_move", "stall_turn",
-                  "stall_pos_tol", "stall_yaw_tol", "arm_tol", "ik_pos_tol", "ik_rot_tol",
+                  "stall_pos_tol", "stall_yaw_tol", "progress_move", "progress_turn", "arm_tol", "ik_pos_tol", "ik_rot_tol",
                   "place_tol", "reach_tol"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"ManipConfig.{f} must be > 0")
@@ -169,13 +193,14 @@ class ManipState:
     OmniNav endpoint (metrics); endpoint_ok: the endpoint search found a pose (OmniNav: reachable by the
     shell; OK-Robot: a navigable cell). q_hold: arm target while driving; q_pre / q_goal / q_lift: the IK
     solutions (pre pose, grasp / place pose, lift / retreat pose); anchor / still: the base pose where the
-    stall count started and the steps since; approach: the approach used (0 top-down,
+    stall count started and the steps since; best_gap [2]: the best (distance, heading error) to the
+    endpoint in this alignment (inf: none yet) and stale the steps since either improved; approach: the approach used (0 top-down,
     1 45° down, 2 horizontal); bias: integral servo correction; ik_ok / ik_err: the last IK solve.
     action: the recovery action of the last failure (recovery.CONTINUE / RETRY_MANIP / REOPT_BASE /
     REPLAN_TASK / TERMINATE; IDLE until one); rec: the task's `recovery.RecoveryState` (thread it from
     the pick's final state into the place's `start`). Stage flags for the step-wise success rates. The
     obstacle points and grids given to `start` are kept for REOPT_BASE. bad_input: `start` got a
-    non-finite target."""
+    non-finite target. cause: the last failure's cause (CAUSE_NAMES; NO_CAUSE before any)."""
 
     phase: Int[Array, ""]
     t: Int[Array, ""]
@@ -186,6 +211,8 @@ class ManipState:
     endpoint_ok: Bool[Array, ""]
     anchor: Float[Array, "3"]
     still: Int[Array, ""]
+    best_gap: Float[Array, "2"]
+    stale: Int[Array, ""]
     q_hold: Float[Array, "6"]
     q_pre: Float[Array, "6"]
     q_goal: Float[Array, "6"]
@@ -205,6 +232,7 @@ class ManipState:
     bad_input: Bool[Array, ""]
     align_timeouts: Int[Array, ""]
     ik_failures: Int[Array, ""]
+    cause: Int[Array, ""]
     obstacle_pts: Float[Array, "p 3"]
     obstacle_mask: Bool[Array, "p"]
     occupied: Bool[Array, "nx ny"]
@@ -259,17 +287,31 @@ def start(kind, target_xyz: Float[Array, "3"], obstacle_pts: Float[Array, "p 3"]
         phase=jnp.where(fail, FAILED, ALIGN).astype(jnp.int32), t=jnp.int32(0), steps=jnp.int32(0),
         kind=jnp.asarray(kind, jnp.int32), endpoint=pose,
         energy=jnp.where(finite, refined.energy, 0.0), endpoint_ok=found,
-        anchor=jnp.full(3, jnp.inf), still=jnp.int32(0), q_hold=z6, q_pre=z6, q_goal=z6, q_lift=z6,
+        anchor=jnp.full(3, jnp.inf), still=jnp.int32(0), best_gap=jnp.full(2, jnp.inf), stale=jnp.int32(0), q_hold=z6, q_pre=z6, q_goal=z6, q_lift=z6,
         approach=jnp.int32(-1), bias=z6,
         ik_ok=z, ik_err=jnp.float32(0.0), action=jnp.where(fail, act_f, recovery.IDLE).astype(jnp.int32),
         rec=_sel(fail, rec_f, rec), align_reached=z, aligned=z, grasp_reached=z, grasped=z, place_reached=z,
         placed=z, bad_input=~finite, align_timeouts=jnp.int32(0), ik_failures=jnp.int32(0),
+        cause=jnp.where(fail, jnp.where(finite, ALIGN_FAILED, TARGET_LOST), NO_CAUSE).astype(jnp.int32),
         obstacle_pts=jnp.asarray(obstacle_pts, jnp.float32), obstacle_mask=jnp.asarray(obstacle_mask),
         occupied=jnp.asarray(occupied), navigable=jnp.asarray(navigable),
         origin=jnp.asarray(origin, jnp.float32), cell_size=jnp.asarray(cell_size, jnp.float32))
 
 
 # ------------------------------------------------------------------------------------------- step
+
+def alignment_progress(best: Float[Array, "2"], stale: Int[Array, ""], dist, yaw_err, config: ManipConfig):
+    """(best [2], stale) after a step of the alignment at (dist m, yaw_err rad) from the endpoint: the best
+    (distance, heading error) so far (inf: none yet) and the steps since the last progress (ManipConfig,
+    Progress: a fall below the best by more than progress_move / progress_turn). Non-finite gaps are no
+    progress."""
+    gap = jnp.stack([dist, yaw_err]).astype(jnp.float32)
+    margin = jnp.array([config.progress_move, config.progress_turn], jnp.float32)
+    ok = jnp.isfinite(gap)
+    better = ok & ((gap < best - margin) | ~jnp.isfinite(best))
+    progressed = jnp.any(better)
+    return jnp.where(better, gap, best), jnp.where(progressed, 0, stale + 1).astype(jnp.int32)
+
 
 def _pose_and_feasible(key, ms: ManipState, target, shell: Shell, params: InteractParams, config: ManipConfig):
     """A new endpoint for the skill's target from its stored obstacle points and grids, and its feasibility."""
@@ -303,8 +345,9 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     moved = (d_anchor > config.stall_move) | (turn > config.stall_turn) | ~jnp.all(jnp.isfinite(ms.anchor))
     anchor = jnp.where(moved, base, ms.anchor)
     still = jnp.where(moved, 0, ms.still + 1)
-    stalled = in_align & ~arrived & (still >= config.stall_steps)
     d_end, yaw_end = pose_gap(base, ms.endpoint)
+    best_gap, stale = alignment_progress(ms.best_gap, ms.stale, d_end, yaw_end, config)
+    stalled = in_align & ~arrived & ((still >= config.stall_steps) | (stale >= config.progress_steps))
     close = (d_end <= config.stall_pos_tol) & (yaw_end <= config.stall_yaw_tol)
     arrive = in_align & (arrived | (stalled & close)) & finite
     timeout = in_align & ~arrive & ((t + 1 >= config.align_steps) | stalled)
@@ -345,9 +388,16 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     nxt = jnp.where((ph == OPEN) & over, RETRACT, nxt)
     retract_end = (ph == RETRACT) & done_arm
     ev = jnp.where(retract_end, jnp.where(~released, MANIP_FAIL, jnp.where(ms.placed, OK, TASK_FAIL)), ev)
+    # a place whose object slipped out before OPEN: it must be found again
+    carrying = ~pick & ((ph == ALIGN) | (ph == REACH_PRE) | (ph == REACH))
+    dropped = carrying & ~holding & (ev == NONE)
+    ev = jnp.where(dropped, TASK_FAIL, ev)
     # the target lost from view during the skill: task level
     ev = jnp.where(active & ~finite, TASK_FAIL, ev)
     ev = jnp.where(active, ev, NONE)
+    cause = jnp.select([active & ~finite, ev == REACH_FAIL, close_end & (ev == MANIP_FAIL),
+                        (lift_end & (ev == MANIP_FAIL)) | dropped, retract_end & (ev != OK) & (ev != NONE)],
+                       [TARGET_LOST, ALIGN_FAILED, GRASP_MISSED, SLIPPED, PLACE_FAILED], ms.cause)
 
     # stage flags
     align_reached = ms.align_reached | arrive
@@ -408,12 +458,14 @@ def step(ms: ManipState, obs: dict, target_xyz: Float[Array, "3"], key, chain: A
     new = ms.replace(
         phase=nxt.astype(jnp.int32), t=jnp.where(changed, 0, t + 1).astype(jnp.int32), steps=ms.steps + 1,
         endpoint=endpoint_pose, anchor=jnp.where(changed | ~in_align, jnp.inf, anchor),
-        still=jnp.where(changed | ~in_align, 0, still).astype(jnp.int32), q_hold=q_hold, q_pre=new_q_pre, q_goal=new_q_goal, q_lift=new_q_lift,
+        still=jnp.where(changed | ~in_align, 0, still).astype(jnp.int32),
+        best_gap=jnp.where(changed | ~in_align, jnp.inf, best_gap),
+        stale=jnp.where(changed | ~in_align, 0, stale).astype(jnp.int32), q_hold=q_hold, q_pre=new_q_pre, q_goal=new_q_goal, q_lift=new_q_lift,
         approach=jnp.where(arrive & ik_ok, appr, ms.approach), bias=bias,
         ik_ok=jnp.where(arrive, ik_ok, ms.ik_ok), ik_err=jnp.where(arrive, ik_err, ms.ik_err),
         action=action.astype(jnp.int32), rec=rec, align_reached=align_reached, aligned=aligned,
         grasp_reached=grasp_reached, grasped=grasped, place_reached=place_reached, placed=placed,
         align_timeouts=ms.align_timeouts + timeout.astype(jnp.int32),
-        ik_failures=ms.ik_failures + (arrive & ~ik_ok).astype(jnp.int32))
+        ik_failures=ms.ik_failures + (arrive & ~ik_ok).astype(jnp.int32), cause=cause.astype(jnp.int32))
     new = _sel(active, new, ms.replace(steps=ms.steps + 1))
     return new, act_env, ev

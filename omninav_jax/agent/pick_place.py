@@ -14,7 +14,7 @@ from ..memory.step import MemoryState
 from ..search import grid
 from ..search.step import SearchState, SearchView
 from ..xla import sparse_cond
-from . import manipulate, nav
+from . import gripper, manipulate, nav
 from .io import Observation
 from .params import AgentConfig, AgentParams
 from .state import (DONE, EXPLORE, MANIP, PICK_SUBTASK, PLACE_SUBTASK, STAGES, AgentState, Context, ManipTrack,
@@ -134,10 +134,12 @@ def idle_skill(config: AgentConfig) -> manipulate.ManipState:
     return manipulate.ManipState(
         phase=jnp.int32(manipulate.DONE), t=jnp.int32(0), steps=jnp.int32(0), kind=jnp.int32(manipulate.PICK),
         endpoint=jnp.zeros(3, jnp.float32), energy=z, endpoint_ok=f,
-        anchor=jnp.full(3, jnp.inf, jnp.float32), still=jnp.int32(0), q_hold=z6, q_pre=z6,
+        anchor=jnp.full(3, jnp.inf, jnp.float32), still=jnp.int32(0), best_gap=jnp.full(2, jnp.inf, jnp.float32),
+        stale=jnp.int32(0), q_hold=z6, q_pre=z6,
         q_goal=z6, q_lift=z6, approach=jnp.int32(-1), bias=z6, ik_ok=f, ik_err=z, action=jnp.int32(recovery.IDLE),
         rec=recovery.RecoveryState.init(), align_reached=f, aligned=f, grasp_reached=f, grasped=f,
         place_reached=f, placed=f, bad_input=f, align_timeouts=jnp.int32(0), ik_failures=jnp.int32(0),
+        cause=jnp.int32(manipulate.NO_CAUSE),
         obstacle_pts=jnp.zeros((p, 3), jnp.float32), obstacle_mask=jnp.zeros(p, bool),
         occupied=jnp.zeros((w, w), bool), navigable=jnp.zeros((w, w), bool), origin=jnp.zeros(2, jnp.float32),
         cell_size=jnp.float32(config.memory.cell_size))
@@ -152,13 +154,14 @@ def step(state: AgentState, mem: MemoryState, sensed: Observation, nd: NavDecisi
     action and the navigation state is frozen. Returns (state, action [10], info)."""
     if ctx.chain is None or ctx.shell is None:
         raise ValueError("AgentConfig.manipulation needs Context.chain and Context.shell")
-    base, holding = sensed.base, sensed.holding
+    tr = state.manip
+    base = sensed.base
+    holding = gripper.holds(sensed.gripper, tr.closed)      # the finger encoder and the agent's own command
     origin = jnp.asarray(config.memory.world_origin[:2], jnp.float32)
     occ, plan, dist = sv.occupied | ~grid.dilate(sv.traversable, SEEN_FLOOR_CELLS), sv.plan, sv.dist
     mc = config.manip
     inst = mem.objects.instances
     n = inst.valid.shape[0]
-    tr = state.manip
     active = state.mode != DONE
     in_manip = active & (state.mode == MANIP)
     k_start, k_skill = jax.random.split(jax.random.fold_in(key, 1))
@@ -231,7 +234,13 @@ def step(state: AgentState, mem: MemoryState, sensed: Observation, nd: NavDecisi
     target = jnp.where(begin_ok, tgt0, jnp.where(in_manip & (tr.ms.kind == manipulate.PICK) & alive & ~lifted,
                                                   inst.centroid[c], tr.target))
     stages = tr.stages | jnp.where(in_manip | begin_ok, _stage_flags(ms), False)
-    track = ManipTrack(ms=ms, target=target, held_half=held_half, stages=stages)
+    # the episode's failure account (ManipTrack): the last cause, skills started, replan, a fatal end
+    cause = jnp.where(in_manip, ms_run.cause, jnp.where(begin_ok, ms_started.cause, manipulate.NO_CAUSE))
+    cause = jnp.where(cause != manipulate.NO_CAUSE, cause, tr.cause)
+    cause = jnp.where(begin_bad, manipulate.SLIPPED, cause)      # the object was lost on the way
+    started = tr.started | (begin_ok & (jnp.arange(2) == jnp.where(is_pick, 0, 1)))
+    replanned = jnp.where(begin_ok, False, tr.replanned | replan)
+    fatal = tr.fatal | terminate | begin_bad
 
     # ---- action: the skill's while it runs; otherwise navigation, the gripper closed on a held object
     stand = (mode == DONE) | ended | begin_ok
@@ -239,6 +248,9 @@ def step(state: AgentState, mem: MemoryState, sensed: Observation, nd: NavDecisi
     nav_act = jnp.concatenate([jnp.stack([vx, 0.0, wz]), ctx.arm_home, holding.astype(jnp.float32)[None]])
     action = jnp.where(in_manip, act_skill, nav_act)
     action = jnp.where(jnp.isfinite(action), action, 0.0)
+    track = ManipTrack(ms=ms, target=target, held_half=held_half, stages=stages,
+                       closed=gripper.closed_steps(tr.closed, action[9]), cause=cause, started=started,
+                       replanned=replanned, fatal=fatal)
 
     ss = SearchState(blocked=jnp.where(ended, False, frz(state.search.blocked, nd.search.blocked)),
                      goal=jnp.where(reset | hold_nav | (mode != EXPLORE), -1, nd.search.goal),

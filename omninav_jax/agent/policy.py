@@ -57,7 +57,7 @@ from ..robot import constants
 from ..search import grid
 from ..search import step as search_step
 from ..search.step import SearchState, SearchView
-from . import nav, pick_place
+from . import manipulate, nav, pick_place
 from .io import Command, Instruction, Observation
 from .params import AgentConfig, AgentParams
 from .state import (APPROACH, DONE, EXPLORE, MANIP, MODE_NAMES, STAGES, VERIFY, AgentState, Context,
@@ -75,7 +75,9 @@ def init(config: AgentConfig, base: Float[Array, "3"]) -> AgentState:
     manip = None
     if config.manipulation:
         manip = ManipTrack(ms=pick_place.idle_skill(config), target=jnp.zeros(3, jnp.float32),
-                           held_half=jnp.float32(0.05), stages=jnp.zeros(len(STAGES), bool))
+                           held_half=jnp.float32(0.05), stages=jnp.zeros(len(STAGES), bool), closed=jnp.int32(0),
+                           cause=jnp.int32(manipulate.NO_CAUSE), started=jnp.zeros(2, bool),
+                           replanned=jnp.bool_(False), fatal=jnp.bool_(False))
     return AgentState(memory=memory_step.init(config.memory),
                       search=SearchState.init(config.memory.max_instances, config.memory.grid_shape),
                       nav=NavState(verify=jnp.float32(0.0), turned=jnp.float32(0.0), backoff=jnp.float32(0.0),

@@ -43,12 +43,23 @@ class ManipTrack:
     threaded from skill to skill, so rec.anomalies / rec.resolved count the whole episode. target: the
     skill's target (pick: the candidate's last perceived centroid; place: the place point). held_half:
     half height (m) of the picked instance's memory box, for the place height. stages: the stage flags
-    of every skill run in the episode, OR-ed (order `STAGES`)."""
+    of every skill run in the episode, OR-ed (order `STAGES`). closed: consecutive steps the gripper was
+    commanded closed (`gripper.closed_steps`, for `gripper.holds`). The episode's failure account (the
+    record's pick-and-place reason, eval/rollout.py): cause, the last failure's cause
+    (manipulate.CAUSE_NAMES; SLIPPED also for a place started with nothing in the gripper; NO_CAUSE);
+    started [2]: a pick / place skill started; replanned: the last failure was answered by a task replan
+    and no skill started since; fatal: the episode ended on a failure (the skill's terminate, or a place
+    with nothing to place)."""
 
     ms: manipulate.ManipState
     target: Float[Array, "3"]
     held_half: Float[Array, ""]
     stages: Bool[Array, "6"]
+    closed: Int[Array, ""]
+    cause: Int[Array, ""]
+    started: Bool[Array, "2"]
+    replanned: Bool[Array, ""]
+    fatal: Bool[Array, ""]
 
 
 @struct.dataclass

@@ -154,7 +154,7 @@ class Rollout:
     def sense(self, key, es):
         """The robot's observation of the world state `es` (the agent's only input from the world): the
         head frame, the simulated perception stack's detections, the base pose, the arm joints and the
-        gripper's hold; with the perception's raw detections (ground truth, for traces) and the VLM as the
+        finger encoder (not the world's held slot: the agent infers a hold, `agent.gripper`); with the perception's raw detections (ground truth, for traces) and the VLM as the
         robot asks it: `vlm(key, candidate_mask [h, w]) -> LocalGraph`."""
         cfg = self.config
         detector = per.SimDetector(max_detections=cfg.memory.max_new_per_frame)
@@ -168,7 +168,7 @@ class Rollout:
         dets, raw = per.perceive(key, image, truth, self.perception, detector, captioner)
         vlm = lambda kk, mask: vlm_model(kk, mask, image, truth, self.perception)
         robot = Observation(frame=image.frame(), detections=dets, base=obs["base"], arm_qpos=obs["arm_qpos"],
-                            holding=obs["held"] >= 0)
+                            gripper=obs["gripper"])
         return robot, raw, vlm
 
     def finish(self, slot: Slot, ep: Episode) -> Record:

@@ -14,6 +14,12 @@ follow. Grasping is a state write: when grip > 0.5 and nothing is held, the pres
 is nearest the point between the fingers, within `grasp_radius`, is attached (it follows link 6, the
 gripper's body, rigidly); grip < 0.5 releases it onto the highest furniture top under it (or the floor).
 
+The finger encoder (obs["gripper"] [1], m: the finger joint's opening, 0 closed, GRIP_MAX open) is a
+sensor model (`finger_opening`): the physics does not simulate the fingers against a held object (the
+finger-collision proxies leave it out), so while an object is held the encoder reads where its surface
+stops the fingers; otherwise the physical finger joint. The agent decides from it whether it holds
+something (`agent.gripper`); obs["held"], the slot id, is ground truth for the task layer and traces.
+
 Reward is 0 and done False: tasks and success belong to the evaluation code, which advances
 `WorldState.subtask`, sets `WorldState.target` and writes an `events.Schedule`.
 """
@@ -91,6 +97,25 @@ def start_cells(house: House, config: houses.HouseConfig, n: int, seed: int) -> 
     return (np.asarray(config.world_origin) + (pick + 0.5) * config.cell_size).astype(np.float32)
 
 
+def finger_opening(q_finger, held, obj_half, obj_kind, closing_axis, inset, stroke):
+    """The finger encoder's reading (m): max(q_finger, the opening a held object leaves), else q_finger.
+
+    The held object leaves its half extent along the closing axis (unit [3], world) minus the fingers'
+    inset (the pad's inner face sits `inset` m off the joint's zero), clipped to [0, stroke]: a box's
+    support Σ|u_i|·h_i, a round kind's (sphere, capsule, ellipsoid) ellipsoid norm √Σ(u_i·h_i)². Fingers
+    close onto the object's surface and stop there (max), as a real parallel gripper's would; a slip or a
+    release (held -1) leaves the physical joint, which closes to ~0 on nothing. obj_half [O, 3], obj_kind
+    [O] (houses.GEOMS index), held: slot or -1."""
+    h = obj_half[jnp.clip(held, 0, obj_half.shape[0] - 1)]
+    k = obj_kind[jnp.clip(held, 0, obj_kind.shape[0] - 1)]
+    u = jnp.abs(closing_axis)
+    box = jnp.sum(u * h)
+    rnd = jnp.sqrt(jnp.sum((u * h) ** 2))
+    w = jnp.where(k == houses.GEOMS.index("box"), box, rnd)
+    obj = jnp.clip(w - inset, 0.0, stroke)
+    return jnp.where(held >= 0, jnp.maximum(q_finger, obj), q_finger)
+
+
 def yaw_rot(yaw):
     return geometry.rot_z(yaw)
 
@@ -118,6 +143,10 @@ class WorldEnv(brax_base.Env):
         self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[:, 0], jnp.float32)
         self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[:, 1], jnp.float32)
         self._data0 = mjx.make_data(tpl.model)
+        # the finger pad's inner face off the joint's zero (m): the pad box's offset minus its half width
+        fg = int(tpl.fingers[0])
+        self._finger_inset = float(abs(m.geom_pos[fg, 1]) - m.geom_size[fg, 1])
+        self._obj_kind = jnp.asarray(config.world.house.object_layout, jnp.int32)
         types = [int(world._GEOM_TYPE[k]) for k in houses.GEOMS]
         self._caps = None if config.ray_caps is None else dict(zip(types, config.ray_caps))
 
@@ -136,6 +165,11 @@ class WorldEnv(brax_base.Env):
     def arm_home(self) -> Float[Array, "6"]:
         """The arm's joint positions at reset (the MJCF's qpos0): its rest pose."""
         return self._data0.qpos[jnp.asarray(self.template.qpos_arm)]
+
+    @property
+    def finger_inset(self) -> float:
+        """m: how far a finger pad's inner face sits off the finger joint's zero (`finger_opening`)."""
+        return self._finger_inset
 
     def placed(self, sharding) -> "WorldEnv":
         """A copy of this env whose constant arrays (house bank, starts, cameras, initial data, control
@@ -313,9 +347,12 @@ class WorldEnv(brax_base.Env):
         head = cam.render(m, d, tpl, ws.house, tpl.head_cam, self.head_camera, k1, ws.params.head,
                           rgb=self.config.rgb, caps=self._caps)
         fingers = d.qpos[jnp.asarray(tpl.qpos_finger)]
+        axis = d.xmat[tpl.link6_body][:, 1]             # the fingers close along link 6's y axis
+        opening = finger_opening(fingers[0], ws.held, ws.house.obj_half, self._obj_kind, axis, self._finger_inset,
+                                 world.GRIP_MAX)
         obs = {"depth": head.depth, "instance": head.instance, "category": head.category,
                "camera": head.pose, "base": self.base_pose(d), "arm_qpos": d.qpos[jnp.asarray(tpl.qpos_arm)],
-               "gripper": fingers[:1], "held": ws.held, "ray_overflow": head.overflow}
+               "gripper": opening[None], "held": ws.held, "ray_overflow": head.overflow}
         if self.config.rgb:
             obs["rgb"] = head.rgb
         if self.wrist_camera is not None:

@@ -19,7 +19,7 @@ import pytest
 from scipy import ndimage
 
 from omninav_jax.agent.methods import get as method_params
-from omninav_jax.agent import manipulate as M
+from omninav_jax.agent import gripper, manipulate as M
 from omninav_jax.agent.skill_motion import goto_pose
 from omninav_jax.interact import base_pose as bp, recovery, robot, shell, shell_store
 from omninav_jax.sim import env as wenv, houses
@@ -101,8 +101,11 @@ SKILL = jax.jit(lambda ms, obs, target, key, params: M.step(ms, obs, target, key
 ENV_STEP = jax.jit(ENV.step)
 
 
-def _obs(state):
-    return {"base": state.obs["base"], "arm_qpos": state.obs["arm_qpos"], "holding": state.obs["held"] >= 0}
+def _obs(state, closed):
+    """What the skill senses: base, arm joints and the hold the agent infers from the finger encoder and its
+    own grip commands (`closed`: gripper.closed_steps so far), never the world's held slot."""
+    return {"base": state.obs["base"], "arm_qpos": state.obs["arm_qpos"],
+            "holding": gripper.holds(state.obs["gripper"], closed)}
 
 
 def _object(state):
@@ -116,10 +119,12 @@ def rollout(method, hook=None, max_steps=400):
     state, ms = BEGIN(jax.random.PRNGKey(0), jnp.asarray(OBJ), params)
     events, phases = [], []
     key = jax.random.PRNGKey(1)
+    closed = jnp.int32(0)
     for i in range(max_steps):
         target = jnp.asarray(_object(state))
-        ms, act, ev = SKILL(ms, _obs(state), target, jax.random.fold_in(key, i), params)
+        ms, act, ev = SKILL(ms, _obs(state, closed), target, jax.random.fold_in(key, i), params)
         assert np.all(np.isfinite(np.asarray(act)))
+        closed = gripper.closed_steps(closed, act[9])
         state = ENV_STEP(state, act)
         if hook is not None:
             state = hook(state, ms)
@@ -258,6 +263,7 @@ def test_phase_transitions_on_fake_observations():
     assert float(act[9]) == 1.0 and np.all(np.asarray(act[:3]) == 0)
     ms2, act, ev = SKILL(close, _fake(at, ms.q_goal, -1), tgt, key, params)
     assert int(ev) == M.MANIP_FAIL and int(ms2.action) == recovery.RETRY_MANIP and int(ms2.phase) == M.ALIGN
+    assert int(ms2.cause) == M.GRASP_MISSED
     np.testing.assert_allclose(np.asarray(ms2.q_hold), np.asarray(ms.q_lift))
     # open loop: the same failure terminates
     nr = method_params("without_recovery").interact
@@ -307,6 +313,23 @@ def test_phase_transitions_on_fake_observations():
     ms14, _, ev = SKILL(ms0.replace(anchor=jnp.asarray(near, jnp.float32), still=jnp.int32(CFG.stall_steps - 1)),
                         _fake(START), tgt, key, params)
     assert int(ev) == M.NONE and int(ms14.still) == 0 and int(ms14.phase) == M.ALIGN
+    # a base that moves (no stall) but has not bettered its best gap for progress_steps steps is treated
+    # as stalled: far from the endpoint an alignment failure (cause align_failed), near it arrived
+    cycling = ms0.replace(best_gap=jnp.array([0.05, 0.05], jnp.float32), stale=jnp.int32(CFG.progress_steps - 1))
+    ms15, _, ev = SKILL(cycling, _fake(START), tgt, key, params)
+    assert int(ev) == M.REACH_FAIL and int(ms15.action) == recovery.REOPT_BASE and int(ms15.cause) == M.ALIGN_FAILED
+    assert int(ms15.stale) == 0 and not np.any(np.isfinite(np.asarray(ms15.best_gap)))
+    ms16, _, ev = SKILL(cycling, _fake(near), tgt, key, params)
+    assert bool(ms16.align_reached) and int(ms16.align_timeouts) == 0
+    # progress restarts the count
+    ms17, _, ev = SKILL(cycling.replace(best_gap=jnp.array([9.0, 3.0], jnp.float32)), _fake(START), tgt, key, params)
+    assert int(ev) == M.NONE and int(ms17.stale) == 0
+    # a place whose object slipped out before OPEN: TASK_FAIL, cause slipped
+    carry = ms0.replace(kind=jnp.int32(M.PLACE))
+    ms18, _, ev = SKILL(carry, _fake(START, held=-1), tgt, key, params)
+    assert int(ev) == M.TASK_FAIL and int(ms18.cause) == M.SLIPPED
+    ms19, _, ev = SKILL(carry, _fake(START, held=SLOT), tgt, key, params)
+    assert int(ev) == M.NONE and int(ms19.cause) == M.NO_CAUSE
     # the target lost from view mid-skill → TASK_FAIL → replan; actions stay finite
     ms7, act, ev = SKILL(ms0, _fake(at), jnp.array([np.nan, 0.0, 0.0]), key, params)
     assert int(ev) == M.TASK_FAIL and int(ms7.action) == recovery.REPLAN_TASK and int(ms7.phase) == M.FAILED
@@ -320,7 +343,7 @@ def test_bad_target_at_start_fails_with_a_flag():
     state, ms = BEGIN(jax.random.PRNGKey(0), jnp.array([np.nan, 1.0, 0.5]), method_params("omninav").interact)
     assert int(ms.phase) == M.FAILED and bool(ms.bad_input)
     assert int(ms.action) == recovery.REPLAN_TASK and np.all(np.asarray(ms.endpoint) == 0)
-    _, act, ev = SKILL(ms, _obs(state), jnp.array([np.nan, 1.0, 0.5]), jax.random.PRNGKey(0),
+    _, act, ev = SKILL(ms, _obs(state, jnp.int32(0)), jnp.array([np.nan, 1.0, 0.5]), jax.random.PRNGKey(0),
                        method_params("omninav").interact)
     assert np.all(np.isfinite(np.asarray(act))) and int(ev) == M.NONE
 

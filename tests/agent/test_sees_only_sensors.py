@@ -1,7 +1,7 @@
 """The agent sees only what a robot has (issue 33): its step is traced from an `io.Observation` (head
-depth frame, the perception stack's detections, base pose, arm joints, whether the gripper holds
-something) and an `io.Instruction`, with a VLM that reads nothing but the candidate mask. No instance or
-category image, no object slot id, no goal mask or relation of the world reaches it. Tracing only (no
+depth frame, the perception stack's detections, base pose, arm joints, the finger encoder: whether
+the gripper holds something is the agent's inference, `agent.gripper`) and an `io.Instruction`, with a
+VLM that reads nothing but the candidate mask. No instance or category image, no object slot id, no goal mask or relation of the world reaches it. Tracing only (no
 compile): the navigation agent on the tiny runner world, the manipulation agent on a pick-and-place
 episode."""
 import copy
@@ -22,7 +22,7 @@ from stand_ins import TINY_CONFIG, fake_encode, tiny_pickplace
 
 # Every field the agent's inputs have, down to the shared pytrees: a new field is a decision to review.
 ROBOT_FIELDS = {
-    io.Observation: {"frame", "detections", "base", "arm_qpos", "holding"},
+    io.Observation: {"frame", "detections", "base", "arm_qpos", "gripper"},
     types.DepthFrame: {"depth", "valid", "pose", "camera"},
     types.Detections: {"mask", "category", "embedding", "attributes", "valid"},
     io.Instruction: {"query", "num_subtasks"},
@@ -87,3 +87,18 @@ def test_the_manipulation_agent_steps_from_robot_inputs():
     command = _trace(ro, ep, methods.get("omninav"), jax.random.PRNGKey(0))
     assert command.control.shape == (10,) and command.end_episode.dtype == jnp.bool_
     assert command.target.shape == (3,)
+
+
+def test_no_agent_code_reads_a_world_slot_id():
+    """The done-criterion of issue 37: the agent's package never reads the world's held slot (its hold
+    comes from the finger encoder, agent.gripper) nor the world state."""
+    import pathlib
+    import re
+
+    import omninav_jax.agent as agent_pkg
+
+    root = pathlib.Path(agent_pkg.__file__).parent
+    for f in root.glob("*.py"):
+        text = f.read_text()
+        for pat in (r"\[\s*[\"']held[\"']\s*\]", r"\bws\.held\b", r"info\[\s*[\"']world[\"']\s*\]"):
+            assert not re.search(pat, text), (f.name, pat)

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from omninav_jax.agent import gripper
 from omninav_jax.sim import camera, env as wenv, events, houses, world
 from reference import houses as ref
 
@@ -262,6 +263,20 @@ def test_grasp_attach_follow_and_release():
                                       - np.asarray(st.pipeline_state.xpos[TPL.link6_body]))
     assert abs(link6(moved) - link6(s1)) < 1e-4          # rigidly attached to the gripper body
     assert np.linalg.norm(np.asarray(ENV.grasp_point(moved.pipeline_state)) - gp) > 0.05
+    # the finger encoder reads the opening the held object leaves (the physics closes through it), and a
+    # slip lets the fingers shut: the agent senses both (agent.gripper)
+    axis = moved.pipeline_state.xmat[TPL.link6_body][:, 1]
+    want = wenv.finger_opening(jnp.float32(0.0), jnp.int32(slot), house.obj_half, jnp.asarray(
+        ENV.config.world.house.object_layout), axis, ENV.finger_inset, world.GRIP_MAX)
+    q_phys = float(moved.pipeline_state.qpos[TPL.qpos_finger[0]])
+    assert q_phys < 1e-3 and float(moved.obs["gripper"][0]) == pytest.approx(float(want), abs=1e-6)
+    assert float(moved.obs["gripper"][0]) > gripper.HOLD_MIN_OPENING
+    w = ws(moved)
+    slippy = moved.replace(info={**moved.info, "world": w.replace(params=w.params.replace(
+        events=w.params.events.replace(slip_prob=jnp.float32(1.0))))})
+    slid = STEP(slippy, close.at[4].set(0.6))
+    assert bool(slid.info["events"]["slipped"]) and int(ws(slid).held) == -1
+    assert float(slid.obs["gripper"][0]) < 1e-3 and not bool(gripper.holds(slid.obs["gripper"], 10))
     dropped = STEP(moved, jnp.zeros(10).at[4].set(0.6))
     assert int(ws(dropped).held) == -1 and bool(dropped.info["events"]["released"])
     p = np.asarray(ENV.object_positions(dropped.pipeline_state))[slot]
