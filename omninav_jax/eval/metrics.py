@@ -52,6 +52,18 @@ wrong_stop (stopped, goal not reached), give_up (ended by the agent without a st
 ran out), out_of_steps (never ended, or ended without a stop as the budget ran out); STOP_UNKNOWN: a
 padding subtask or an old store. `failure_breakdown` counts them; `sr_by_distance` bins SR by d0
 (DISTANCE_BINS).
+
+Pick-and-place reasons (`pp_reason`, per row, codes into PP_REASONS; PP_UNKNOWN for other tasks and old
+stores), the first that applies: success (placed on a goal receptacle); wrong_object (the pick ended with
+a stop, but not holding A); place_failed also for a place that ended with a stop off the receptacle; then,
+for an episode that ended on a failure the agent could not recover from (recovery terminated it, or a
+place began with nothing in the gripper), the last failure's cause: align_failed (no endpoint, timeout,
+stall or no progress, IK failed), grasp_missed, slipped (lost after the grasp: lift, carry, place),
+place_failed, target_lost (lost from view); replan_exhausted (the last failure was answered by a task
+replan and the re-search ended without a new skill); not_found / receptacle_not_found (the subtask ended
+without its skill ever starting: search gave up or ran out of steps); out_of_steps (the skill had
+started, the step budget ran out).
+`pp_failure_breakdown` counts them per method and level.
 """
 from __future__ import annotations
 
@@ -72,6 +84,13 @@ STAGES = (("align", "align_reached", "aligned"), ("grasp", "grasp_reached", "gra
 STOP_REASONS = ("success", "wrong_stop", "give_up", "out_of_steps")
 SUCCESS, WRONG_STOP, GIVE_UP, OUT_OF_STEPS = range(len(STOP_REASONS))
 STOP_UNKNOWN = -1      # padding subtask, or a store from before stop_reason
+# How a pick-and-place episode ended (`pp_reason`, one per row; eval.rollout.pickplace_reason decides it):
+# module docstring, "Pick-and-place reasons".
+PP_REASONS = ("success", "not_found", "wrong_object", "align_failed", "grasp_missed", "slipped", "place_failed",
+              "target_lost", "receptacle_not_found", "replan_exhausted", "out_of_steps")
+(PP_SUCCESS, PP_NOT_FOUND, PP_WRONG_OBJECT, PP_ALIGN_FAILED, PP_GRASP_MISSED, PP_SLIPPED, PP_PLACE_FAILED,
+ PP_TARGET_LOST, PP_RECEPTACLE_NOT_FOUND, PP_REPLAN_EXHAUSTED, PP_OUT_OF_STEPS) = range(len(PP_REASONS))
+PP_UNKNOWN = -1        # not a pick-and-place row, or a store from before pp_reason
 DISTANCE_BINS = (0.0, 3.0, 6.0, 9.0, 12.0)   # m: d0 bin edges [0, 3), [3, 6), [6, 9), [9, 12), [12, inf)
 
 _S = MAX_SUBTASKS
@@ -103,10 +122,11 @@ SCHEMA: dict[str, tuple[np.dtype, tuple[int, ...]]] = {
     "stop_dist": (np.dtype(np.float32), (_S,)),  # m: from the stop's base to that instance's footprint (NaN)
     "house": (np.dtype(np.int32), ()),           # the episode's house (index in the bank; -1: not recorded)
     "capacity": (np.dtype(np.int32), ()),        # bitmask over CAPACITY_FLAGS of what ran out (-1: not recorded)
+    "pp_reason": (np.dtype(np.int32), ()),       # pick-and-place: how the episode ended (PP_REASONS, PP_UNKNOWN)
 }
 # fields added after the first stores were written: what an older chunk gets for them (store.read)
 NEW_FIELDS = {"d_end": np.nan, "soft_spl": np.nan, "stopped": False, "stop_reason": STOP_UNKNOWN,
-              "stop_category": -1, "stop_dist": np.nan, "house": -1, "capacity": -1}
+              "stop_category": -1, "stop_dist": np.nan, "house": -1, "capacity": -1, "pp_reason": PP_UNKNOWN}
 
 
 def validate(results, num_methods: int | None = None) -> dict:
@@ -118,7 +138,9 @@ def validate(results, num_methods: int | None = None) -> dict:
     reached-flag below its success flag, a negative or infinite d_end or a soft_spl outside [0, 1] of a
     real subtask (NaN allowed: an old store's filled value), a stop_reason outside STOP_UNKNOWN..3 or
     disagreeing with success (a known reason is SUCCESS exactly where success is), a stop_category < -1, a
-    negative stop_dist, anomalies < 0 or resolved outside [0, anomalies], a method
+    negative stop_dist, a pp_reason outside PP_UNKNOWN..10, on a row of another task, or disagreeing with
+    placed (a known reason is 'success' exactly where placed is), anomalies < 0 or resolved outside
+    [0, anomalies], a method
     index outside 0..num_methods-1. Extra fields are allowed (and not checked).
     """
     if not isinstance(results, dict):
@@ -153,6 +175,14 @@ def validate(results, num_methods: int | None = None) -> dict:
     if np.any((ss < 0) | (ss > 1)):
         raise ValueError("results['soft_spl']: real subtasks need values in [0, 1] (or NaN: not recorded)")
     _validate_stops(r, real)
+    pr = r["pp_reason"]
+    if np.any((pr < PP_UNKNOWN) | (pr >= len(PP_REASONS))):
+        raise ValueError(f"results['pp_reason']: codes must be in {PP_UNKNOWN}..{len(PP_REASONS) - 1}")
+    pp = r["task"] == TASKS.index("pickplace")
+    if np.any(~pp & (pr != PP_UNKNOWN)):
+        raise ValueError("results['pp_reason']: only pick-and-place rows have a reason")
+    if np.any(pp & (pr != PP_UNKNOWN) & ((pr == PP_SUCCESS) != r["placed"])):
+        raise ValueError("results['pp_reason']: a known reason must be 'success' exactly where placed is True")
     cap = r["capacity"]
     if np.any((cap < -1) | (cap >= 1 << len(CAPACITY_FLAGS))):
         raise ValueError(f"results['capacity']: a bitmask over {len(CAPACITY_FLAGS)} flags, or -1 (not recorded)")
@@ -325,6 +355,19 @@ def failure_breakdown(results: dict, method: int, top: int = 3) -> dict:
     order = np.lexsort((cats, -k))[:top]
     return {"n": int(why.size), "counts": counts,
             "wrong_categories": [(int(cats[i]), int(k[i])) for i in order]}
+
+
+def pp_failure_breakdown(results: dict, method: int, level: int | None = None) -> dict:
+    """How one method's pick-and-place episodes (of `level`, or all) ended: n (episodes) and counts
+    {reason: k} over PP_REASONS and "unknown" (PP_UNKNOWN: an old store)."""
+    r = _method_rows(results, method)
+    keep = r["task"] == TASKS.index("pickplace")
+    if level is not None:
+        keep &= r["level"] == level
+    why = r["pp_reason"][keep]
+    counts = {name: int(np.sum(why == i)) for i, name in enumerate(PP_REASONS)}
+    counts["unknown"] = int(np.sum(why == PP_UNKNOWN))
+    return {"n": int(why.size), "counts": counts}
 
 
 PAIRED_KEYS = {"SR": "ΔSR", "SPL": "ΔSPL", "PP_SR": "ΔSR"}

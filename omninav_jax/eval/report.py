@@ -17,6 +17,8 @@ their 95% intervals (metrics.paired_difference); the CSV is the first table only
 Then, for every task: SR per start-distance bin (d0 in [0, 3), [3, 6), [6, 9), [9, 12), >= 12 m;
 metrics.sr_by_distance) and how the subtasks ended (metrics.failure_breakdown: the share of success,
 wrong_stop with its most frequent true categories, give_up, out_of_steps, and unknown for an old store's rows).
+For pickplace also how the episodes ended, per method and level (metrics.pp_failure_breakdown: the share
+of each of metrics.PP_REASONS).
 
 results.parquet (`to_table`): the rows themselves, one per (episode, method, subtask) of the real subtasks,
 with names instead of indices, for pandas / DuckDB / polars:
@@ -58,6 +60,8 @@ class Tables:
     failure_columns: list = dataclasses.field(default_factory=list)
     failure_rows: list = dataclasses.field(default_factory=list)
     capacity: dict = dataclasses.field(default_factory=dict)   # CAPACITY_FLAGS name -> rows it ran out in
+    pp_failure_columns: list = dataclasses.field(default_factory=list)
+    pp_failure_rows: list = dataclasses.field(default_factory=list)
 
 
 def metric_columns(task: str, levels=metrics.LEVELS) -> list[tuple[str, str]]:
@@ -124,8 +128,9 @@ def tables(results: dict, method_names, config: dict) -> Tables:
         est = [metrics.paired_difference(results, i, 0, k) for k in keys]
         hb = metrics.paired_house_bootstrap(results, i, 0, keys[0])
         paired_rows.append([name, _count(est[0].n)] + [_signed(e) for e in est] + [_house_cell(hb, signed=True)])
+    pp = pp_failure_table(results, names, config.get("levels", metrics.LEVELS)) if task == "pickplace" else ([], [])
     return Tables(task, cols, md_columns, md_rows, csv_columns, csv_rows, summary, paired_columns, paired_rows,
-                  *distance_table(results, names), *failure_table(results, names), capacity_counts(results))
+                  *distance_table(results, names), *failure_table(results, names), capacity_counts(results), *pp)
 
 
 def capacity_counts(results: dict) -> dict[str, int]:
@@ -162,6 +167,20 @@ def failure_table(results: dict, names, top: int = 3) -> tuple[list, list]:
     return cols + (["unknown"] if unknown else []), rows
 
 
+def pp_failure_table(results: dict, names, levels=metrics.LEVELS) -> tuple[list, list]:
+    """(columns, rows) of how each method's pick-and-place episodes ended, per level and over all
+    (metrics.pp_failure_breakdown): one row per (method, level) with n episodes and the share "0.250 (k=2)"
+    of each reason of metrics.PP_REASONS that occurs in some row, and unknown only where some row has old
+    rows."""
+    groups = [(name, i, lv) for i, name in enumerate(names) for lv in list(levels) + [None]]
+    bd = [metrics.pp_failure_breakdown(results, i, lv) for _, i, lv in groups]
+    used = [k for k in metrics.PP_REASONS + ("unknown",) if any(b["counts"][k] for b in bd)]
+    share = lambda k, n: f"{k / n:.3f} (k={k})" if n else "–"
+    rows = [[name, "all" if lv is None else f"L{lv}", str(b["n"])] + [share(b["counts"][k], b["n"]) for k in used]
+            for (name, _, lv), b in zip(groups, bd)]
+    return ["method", "level", "n"] + used, rows
+
+
 def _category(k: int) -> str:
     """A category's name; -1 (a stop with no believed target) is "none"."""
     return vocabulary.CATEGORIES[k] if 0 <= k < len(vocabulary.CATEGORIES) else "none"
@@ -189,7 +208,8 @@ def markdown(t: Tables, title: str = "") -> str:
               "eval/metrics.py): episodes of one house are not independent, so this interval is the one to read "
               "when a claim is about houses like these; h = houses."]
     for cols, rows, note in ((t.distance_columns, t.distance_rows, DISTANCE_NOTE),
-                             (t.failure_columns, t.failure_rows, FAILURE_NOTE)):
+                             (t.failure_columns, t.failure_rows, FAILURE_NOTE),
+                             (t.pp_failure_columns, t.pp_failure_rows, PP_FAILURE_NOTE)):
         if rows:
             lines += ["", "| " + " | ".join(cols) + " |", "|" + "|".join(["---"] + ["---:"] * (len(cols) - 1)) + "|"]
             lines += ["| " + " | ".join(r) + " |" for r in rows] + ["", note]
@@ -206,6 +226,12 @@ def markdown(t: Tables, title: str = "") -> str:
 DISTANCE_NOTE = ("SR by start distance: the subtasks whose d0 (geodesic from the subtask's start to the "
                  "nearest view point of its goal; in a store older than RESULTS_VERSION 6, to its cells within "
                  "1 m) falls in the bin, Wilson 95% interval, n=K subtasks.")
+PP_FAILURE_NOTE = ("How the pick-and-place episodes ended (shares of n, k episodes; eval/metrics.py, "
+                   "'Pick-and-place reasons'): success; not_found / receptacle_not_found, the subtask ended "
+                   "before its skill ever started; wrong_object, the pick took something else; align_failed, "
+                   "grasp_missed, slipped, place_failed, target_lost, the cause of the failure the episode ended "
+                   "on; replan_exhausted, the re-search after a task replan found nothing; out_of_steps, the "
+                   "budget ran out with the skill started. Only reasons that occur are columns.")
 FAILURE_NOTE = ("How the subtasks ended (shares of n, k subtasks): success; wrong_stop, the agent stopped "
                 "without a goal within 1 m in view ('wrong stops at': the true category nearest where it "
                 "believed its target was); give_up, it ended the subtask without a stop; out_of_steps, the step "
@@ -301,7 +327,8 @@ def to_table(results: dict, methods):
     Columns: method (string: methods[index]), episode, task (string: metrics.TASKS), level, subtask (0-based),
     num_subtasks, then SUBTASK_FIELDS (spl: metrics.spl, float64; soft_spl, d_end, stop_dist: as stored, NaN
     in an old store that did not record them), stop_reason (string: metrics.STOP_REASONS, "unknown" for
-    STOP_UNKNOWN) and stop_category (string: the category's name, null without one) and EPISODE_FIELDS
+    STOP_UNKNOWN), stop_category (string: the category's name, null without one), pp_reason (string:
+    metrics.PP_REASONS, null for other tasks and old stores) and EPISODE_FIELDS
     repeated on every subtask row of the episode. Values are the results' own (no rounding); a reader
     needs no method index or category table to use them.
     """
@@ -327,6 +354,8 @@ def to_table(results: dict, methods):
     cols["stop_reason"] = pa.array([metrics.STOP_REASONS[k] if k >= 0 else "unknown" for k in why], pa.string())
     cat = r["stop_category"][row, sub]
     cols["stop_category"] = pa.array([vocabulary.CATEGORIES[k] if k >= 0 else None for k in cat], pa.string())
+    pr = r["pp_reason"][row] if "pp_reason" in r else np.full(len(row), metrics.PP_UNKNOWN)
+    cols["pp_reason"] = pa.array([metrics.PP_REASONS[k] if k >= 0 else None for k in pr], pa.string())
     for f in EPISODE_FIELDS:
         cols[f] = pa.array(r[f][row])
     return pa.table(cols)

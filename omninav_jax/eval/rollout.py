@@ -25,7 +25,7 @@ from ..memory import progress_map
 from ..sim import perception as per
 from ..sim.camera import Image
 from ..sim.env import WorldEnv
-from . import tasks
+from . import metrics, tasks
 from .task_env import TaskEnv
 from .tasks import Episode
 
@@ -38,8 +38,11 @@ class Record:
     own account and the static capacities: overflow (any capacity ran out: capacity != 0), capacity (which:
     a bitmask over metrics.CAPACITY_FLAGS, OR-ed over the episode's steps) and, for the manipulation agent,
     the stage flags of
-    the episode's skills OR-ed (policy.STAGES; `placed` also needs the true outcome) and the recovery
-    counts of the whole task (False / 0 for the navigation agent)."""
+    the episode's skills OR-ed (policy.STAGES; `placed` also needs the true outcome), the recovery
+    counts of the whole task, the agent's failure account (pp_cause, pp_started, pp_replanned, pp_fatal:
+    `state.ManipTrack`'s cause, started, replanned, fatal) and pp_reason, how a pick-and-place episode
+    ended (`pickplace_reason`; metrics.PP_REASONS, PP_UNKNOWN for the other tasks) (False / 0 / -1 for the
+    navigation agent)."""
 
     ended: jax.Array          # bool [S]
     stopped: jax.Array        # bool [S]: the agent stopped (did not give up or run out of steps)
@@ -62,6 +65,11 @@ class Record:
     placed: jax.Array = False
     anomalies: jax.Array = 0.0
     resolved: jax.Array = 0.0
+    pp_cause: jax.Array = -1
+    pp_started: jax.Array = None      # bool [2]
+    pp_replanned: jax.Array = False
+    pp_fatal: jax.Array = False
+    pp_reason: jax.Array = -1
 
 
 def capacity_bits(memory, camera_rays, house, detections, subgraph, geodesic) -> jax.Array:
@@ -179,6 +187,10 @@ class Rollout:
             # `placed` is the ground truth (the object rests on a goal receptacle when the place ended:
             # success of subtask 1); the skill's own flag only sees its gripper near the place point.
             rec = rec.replace(placed=rec.placed & jnp.where(ep.task == tasks.PICKPLACE, rec.success[1], True))
+            rec = rec.replace(pp_reason=jnp.where(ep.task == tasks.PICKPLACE, pickplace_reason(rec),
+                                                  metrics.PP_UNKNOWN).astype(jnp.int32))
+        else:
+            rec = rec.replace(pp_reason=jnp.int32(metrics.PP_UNKNOWN))
         return rec
 
     def episode(self, ep: Episode, params: AgentParams, key) -> Record:
@@ -305,9 +317,33 @@ def _manip_record(ag: policy.AgentState) -> dict:
     """The Record's pick-and-place fields from the agent state (zeros without the manipulation agent)."""
     if ag.manip is None:
         f, z = jnp.bool_(False), jnp.float32(0.0)
-        return {**{k: f for k in policy.STAGES}, "anomalies": z, "resolved": z}
-    out = {k: ag.manip.stages[i] for i, k in enumerate(policy.STAGES)}
-    return dict(out, anomalies=ag.manip.ms.rec.anomalies, resolved=ag.manip.ms.rec.resolved)
+        return {**{k: f for k in policy.STAGES}, "anomalies": z, "resolved": z, "pp_cause": jnp.int32(-1),
+                "pp_started": jnp.zeros(2, bool), "pp_replanned": f, "pp_fatal": f}
+    t = ag.manip
+    out = {k: t.stages[i] for i, k in enumerate(policy.STAGES)}
+    return dict(out, anomalies=t.ms.rec.anomalies, resolved=t.ms.rec.resolved, pp_cause=t.cause,
+                pp_started=t.started, pp_replanned=t.replanned, pp_fatal=t.fatal)
+
+
+# the skill's failure causes (manipulate.CAUSE_NAMES order) as pick-and-place reasons
+_CAUSE_REASON = (metrics.PP_ALIGN_FAILED, metrics.PP_GRASP_MISSED, metrics.PP_SLIPPED, metrics.PP_PLACE_FAILED,
+                 metrics.PP_TARGET_LOST)
+
+
+def pickplace_reason(rec: Record) -> jax.Array:
+    """How a pick-and-place episode ended (int32, metrics.PP_REASONS; the rule is metrics' module
+    docstring, "Pick-and-place reasons"), from its task record (success, stopped of subtasks 0 / 1) and
+    the agent's failure account (pp_cause, pp_started, pp_replanned, pp_fatal). The failing subtask s is
+    the pick unless it succeeded."""
+    s = jnp.where(rec.success[0], 1, 0)
+    cause = jnp.asarray(_CAUSE_REASON, jnp.int32)[jnp.clip(rec.pp_cause, 0, len(_CAUSE_REASON) - 1)]
+    cause = jnp.where(rec.pp_cause >= 0, cause, metrics.PP_OUT_OF_STEPS)
+    never = jnp.where(s == 0, metrics.PP_NOT_FOUND, metrics.PP_RECEPTACLE_NOT_FOUND)
+    return jnp.select(
+        [rec.success[1], rec.stopped[s] & (s == 0), rec.stopped[s], rec.pp_fatal, rec.pp_replanned,
+         ~rec.pp_started[s]],
+        [metrics.PP_SUCCESS, metrics.PP_WRONG_OBJECT, metrics.PP_PLACE_FAILED, cause, metrics.PP_REPLAN_EXHAUSTED,
+         never], metrics.PP_OUT_OF_STEPS).astype(jnp.int32)
 
 
 def batch_program(fn, sharding: NamedSharding):

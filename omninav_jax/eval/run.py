@@ -275,7 +275,7 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
     started and d_end from where it ended (TaskRecord.end_xy), both geodesics on the true occupancy grid to
     the goal's view points (tasks.d0_cells, tasks.start_distances; 0 at one, 0 for a subtask that never
     started); soft_spl from them (metrics.soft_spl); stopped: the agent's stop ended it; stop_reason,
-    stop_category, stop_dist as recorded (TaskRecord)."""
+    stop_category, stop_dist as recorded (TaskRecord); pp_reason as recorded (Record.pp_reason)."""
     rec = jax.tree.map(np.asarray, rec)
     n = len(e_idx)
     eps, free = exp.host_episodes, exp.free_grids
@@ -311,7 +311,8 @@ def results_table(exp: Experiment, rec, e_idx, m_idx) -> dict:
                 d_end=d_end, soft_spl=soft,
                 stopped=rec.stopped.astype(bool), stop_reason=rec.stop_reason.astype(np.int32),
                 stop_category=rec.stop_category.astype(np.int32), stop_dist=rec.stop_dist.astype(np.float32),
-                house=eps.house[e_idx].astype(np.int32))
+                house=eps.house[e_idx].astype(np.int32),
+                pp_reason=np.asarray(rec.pp_reason, np.int32).reshape(n))
 
 
 def _view_cells(exp: Experiment, e: int, s: int, obj_pos, cache: dict) -> np.ndarray:

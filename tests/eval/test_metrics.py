@@ -297,3 +297,29 @@ def test_validate_capacity_bits():
         metrics.validate(off)
     old = {**r, "capacity": np.full(6, -1, np.int32), "overflow": ~r["overflow"]}   # an old store: not checked
     metrics.validate(old)
+
+
+def test_validate_and_count_pickplace_reasons():
+    r = ref.random_results(np.random.default_rng(5), methods=2, episodes=12, task=3)
+    metrics.validate(r)
+    pp = r["pp_reason"]
+    assert np.all((pp == metrics.PP_SUCCESS) == r["placed"])
+    b = metrics.pp_failure_breakdown(r, 0)
+    m0 = r["method"] == 0
+    assert b["n"] == int(m0.sum()) and sum(b["counts"].values()) == b["n"]
+    assert b["counts"]["success"] == int(r["placed"][m0].sum())
+    lv = metrics.pp_failure_breakdown(r, 0, level=2)
+    assert lv["n"] == int((m0 & (r["level"] == 2)).sum())
+    bad = {**r, "pp_reason": np.where(r["placed"], metrics.PP_GRASP_MISSED, pp).astype(np.int32)}
+    if r["placed"].any():
+        with pytest.raises(ValueError, match="pp_reason"):
+            metrics.validate(bad)
+    with pytest.raises(ValueError, match="pp_reason"):
+        metrics.validate({**r, "pp_reason": np.full_like(pp, len(metrics.PP_REASONS))})
+    nav = ref.random_results(np.random.default_rng(5), methods=1, episodes=4, task=0)
+    metrics.validate(nav)
+    with pytest.raises(ValueError, match="only pick-and-place"):
+        metrics.validate({**nav, "pp_reason": np.zeros_like(nav["pp_reason"])})
+    old = {**r, "pp_reason": np.full_like(pp, metrics.PP_UNKNOWN)}     # an old store's rows
+    metrics.validate(old)
+    assert metrics.pp_failure_breakdown(old, 0)["counts"]["unknown"] == int(m0.sum())

@@ -24,7 +24,8 @@ def _rows(n, task=0, num_subtasks=1):
             "stopped": np.zeros((n, S), bool), "stop_reason": np.where(np.arange(S) < num_subtasks, 3, -1)
             .astype(np.int32)[None].repeat(n, 0), "stop_category": np.full((n, S), -1, np.int32),
             "stop_dist": np.full((n, S), np.nan, np.float32),
-            "house": np.arange(n, dtype=np.int32) % 4, "capacity": np.zeros(n, np.int32)}
+            "house": np.arange(n, dtype=np.int32) % 4, "capacity": np.zeros(n, np.int32),
+            "pp_reason": np.full(n, -1, np.int32)}
 
 
 def _cat(*tables):
@@ -385,3 +386,22 @@ def test_to_table_reads_in_pandas_style_groupby():
     summary = metrics.summarize(r, ["a", "b"])
     for name in ("a", "b"):
         assert np.mean(soft[np.asarray(m) == name]) == pytest.approx(summary[name]["SoftSPL"].point)
+
+
+def test_pickplace_failure_breakdown_per_method_and_level():
+    r = _rows(6, task=3)
+    r["level"][:] = [1, 1, 2, 2, 3, 3]
+    r["align_reached"][:] = r["aligned"][:] = True
+    r["grasp_reached"][:] = r["grasped"][:] = r["place_reached"][:] = True
+    r["placed"][:] = [1, 0, 0, 0, 1, 0]
+    r["pp_reason"][:] = [metrics.PP_SUCCESS, metrics.PP_GRASP_MISSED, metrics.PP_NOT_FOUND, metrics.PP_NOT_FOUND,
+                         metrics.PP_SUCCESS, metrics.PP_ALIGN_FAILED]
+    t = report.tables(r, ["omninav"], {"task": "pickplace", "levels": [1, 2, 3]})
+    assert t.pp_failure_columns == ["method", "level", "n", "success", "not_found", "align_failed", "grasp_missed"]
+    by = {row[1]: row for row in t.pp_failure_rows}
+    assert by["L1"] == ["omninav", "L1", "2", "0.500 (k=1)", "0.000 (k=0)", "0.000 (k=0)", "0.500 (k=1)"]
+    assert by["L2"][4] == "1.000 (k=2)" and by["all"][2] == "6" and by["all"][3] == "0.333 (k=2)"
+    md = report.markdown(t)
+    assert "| omninav | L3 | 2 |" in md and report.PP_FAILURE_NOTE in md
+    nav = report.tables(_rows(4), ["a"], {"task": "objectnav"})
+    assert nav.pp_failure_rows == [] and report.PP_FAILURE_NOTE not in report.markdown(nav)

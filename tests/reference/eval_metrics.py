@@ -134,6 +134,8 @@ def random_results(rng, methods=2, episodes=10, task=0, subtasks=(1, 1)):
                                np.float32).reshape(rows, S)
     r["house"] = (r["episode"] % max(2, episodes // 4)).astype(np.int32)     # a few episodes per house
     r["capacity"] = np.where(r["overflow"], 1 + (r["episode"] % 3) * 8, 0).astype(np.int32)
+    # pick-and-place reasons consistent with placed (no draw: the other fields' draws stay as they were)
+    r["pp_reason"] = np.where(task == 3, np.where(r["placed"], 0, 1 + r["episode"] % 10), -1).astype(np.int32)
     return r
 
 
