@@ -237,10 +237,13 @@ def step(state: AgentState, mem: MemoryState, sensed: Observation, nd: NavDecisi
     # the episode's failure account (ManipTrack): the last cause, skills started, replan, a fatal end
     cause = jnp.where(in_manip, ms_run.cause, jnp.where(begin_ok, ms_started.cause, manipulate.NO_CAUSE))
     cause = jnp.where(cause != manipulate.NO_CAUSE, cause, tr.cause)
-    cause = jnp.where(begin_bad, manipulate.SLIPPED, cause)      # the object was lost on the way
+    # a place begun with nothing in the gripper after a successful grasp: the object was lost on the way
+    # (without one, the pick never succeeded: its own reason stands)
+    lost = begin_bad & tr.stages[STAGES.index("grasped")]
+    cause = jnp.where(lost, manipulate.SLIPPED, cause)
     started = tr.started | (begin_ok & (jnp.arange(2) == jnp.where(is_pick, 0, 1)))
     replanned = jnp.where(begin_ok, False, tr.replanned | replan)
-    fatal = tr.fatal | terminate | begin_bad
+    fatal = tr.fatal | terminate | lost
 
     # ---- action: the skill's while it runs; otherwise navigation, the gripper closed on a held object
     stand = (mode == DONE) | ended | begin_ok

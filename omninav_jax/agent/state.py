@@ -46,10 +46,11 @@ class ManipTrack:
     of every skill run in the episode, OR-ed (order `STAGES`). closed: consecutive steps the gripper was
     commanded closed (`gripper.closed_steps`, for `gripper.holds`). The episode's failure account (the
     record's pick-and-place reason, eval/rollout.py): cause, the last failure's cause
-    (manipulate.CAUSE_NAMES; SLIPPED also for a place started with nothing in the gripper; NO_CAUSE);
+    (manipulate.CAUSE_NAMES; SLIPPED also for a place started with nothing in the gripper after a
+    successful grasp; NO_CAUSE);
     started [2]: a pick / place skill started; replanned: the last failure was answered by a task replan
     and no skill started since; fatal: the episode ended on a failure (the skill's terminate, or a place
-    with nothing to place)."""
+    with nothing to place after a successful grasp)."""
 
     ms: manipulate.ManipState
     target: Float[Array, "3"]

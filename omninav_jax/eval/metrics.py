@@ -57,9 +57,9 @@ Pick-and-place reasons (`pp_reason`, per row, codes into PP_REASONS; PP_UNKNOWN 
 stores), the first that applies: success (placed on a goal receptacle); wrong_object (the pick ended with
 a stop, but not holding A); place_failed also for a place that ended with a stop off the receptacle; then,
 for an episode that ended on a failure the agent could not recover from (recovery terminated it, or a
-place began with nothing in the gripper), the last failure's cause: align_failed (no endpoint, timeout,
-stall or no progress, IK failed), grasp_missed, slipped (lost after the grasp: lift, carry, place),
-place_failed, target_lost (lost from view); replan_exhausted (the last failure was answered by a task
+place began with nothing in the gripper after a successful grasp), the last failure's cause:
+align_failed (no endpoint, timeout, stall or no progress, IK failed), grasp_missed, slipped (lost after
+the grasp: lift, carry, place), place_failed, target_lost (lost from view); replan_exhausted (the last failure was answered by a task
 replan and the re-search ended without a new skill); not_found / receptacle_not_found (the subtask ended
 without its skill ever starting: search gave up or ran out of steps); out_of_steps (the skill had
 started, the step budget ran out).
