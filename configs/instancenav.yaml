@@ -15,6 +15,10 @@ houses: {count: 64, layout: corridor, min_rooms: 8, max_rooms: 15}
 # it sits below most tops, and only 32% of the objects on furniture are mappable (>= 8 px in line of sight
 # from some view cell of their support; 66% at 0.6 m, 93% at 0.88 m; 8 corridor houses, n = 472;
 # resolution hardly matters: 33 / 67 / 97% at 128 x 96). docs/tasks.md, "The head camera".
+# KNOWN PROBLEM (measured 2026-12-24, CPU, code of ef63c35): on 16 dev episodes the agent with the mast
+# never stops (16 / 16 out of steps, 40-64 m walked, for all three methods alike); the same episodes with
+# world.head_height=null (0.35 m): 4 successes, 3 wrong stops, 3 give-ups, 6 out of steps. Being traced
+# (issue 37) before this config is run on the test houses.
 world: {head: [64, 48], head_height: 0.88, substeps: 25}
 # The memory of configs/objectnav.yaml (10 cm voxels, the 30 x 30 m box, 192 instance slots); 16 detections
 # a frame: an instance goal is often a small object among larger ones on a cluttered top, and the
