@@ -3,9 +3,7 @@ holding rule (`agent.gripper`); the alignment's progress detector (`manipulate.a
 constructed sequences; floor-height obstacle points left out of the endpoint search
 (`skill_endpoint.obstacle_points_ok`); the pick-and-place failure reason (`rollout.pickplace_reason`).
 Eager or small jitted functions: no world or agent program is compiled here."""
-import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from omninav_jax.types import LocalGraph
 from omninav_jax.sim import camera, houses, perception as P
 from omninav_jax.text import lexicon, vocabulary
 from omninav_jax.types import Pose

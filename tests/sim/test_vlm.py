@@ -17,7 +17,6 @@ from omninav_jax.search import confirm, query
 from omninav_jax.search.params import SearchParams
 from omninav_jax.sim import camera, perception as P
 from omninav_jax.text import lexicon, vocabulary
-from omninav_jax.types import Pose
 from reference import sim_perception as ref
 
 K = vocabulary.NUM_CATEGORIES
