@@ -17,8 +17,9 @@ houses: {count: 64, layout: corridor, min_rooms: 8, max_rooms: 15}
 # resolution hardly matters: 33 / 67 / 97% at 128 x 96). docs/tasks.md, "The head camera".
 # KNOWN PROBLEM (measured 2026-12-24, CPU, code of ef63c35): on 16 dev episodes the agent with the mast
 # never stops (16 / 16 out of steps, 40-64 m walked, for all three methods alike); the same episodes with
-# world.head_height=null (0.35 m): 4 successes, 3 wrong stops, 3 give-ups, 6 out of steps. Being traced
-# (issue 37) before this config is run on the test houses.
+# world.head_height=null (0.35 m): 4 successes, 3 wrong stops, 3 give-ups, 6 out of steps. In the quick
+# config's small houses at 10 Hz the mast works (4 / 8 successes against 2 / 8 at 0.35 m), so the failure
+# needs this regime. Being traced (issue 37) before this config is run on the test houses.
 world: {head: [64, 48], head_height: 0.88, substeps: 25}
 # The memory of configs/objectnav.yaml (10 cm voxels, the 30 x 30 m box, 192 instance slots); 16 detections
 # a frame: an instance goal is often a small object among larger ones on a cluttered top, and the
