@@ -15,10 +15,11 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from ..robot.constants import GRIP_CLOSED
+
 HOLD_MIN_OPENING = 0.003   # m: a closed finger further open than this rests on an object (pads meet at 0;
                            # the generator's narrowest objects, 2 cm half width, leave 1.8 cm)
 SETTLE_STEPS = 2           # control steps (0.2 s at 10 Hz) of a closed command before the opening is read
-GRIP_CLOSED = 0.5          # a grip command above this closes the gripper (sim/env.py's attach threshold)
 
 
 def closed_steps(prev: Int[Array, ""], grip_cmd: Float[Array, ""]) -> Int[Array, ""]:

@@ -29,6 +29,10 @@ BASE_GEOMS = ("trunk", "head", "fl_thigh", "fl_calf", "fl_foot", "fr_thigh", "fr
 BUMPER_POS = (-0.0275, 0.0, 0.20)
 BUMPER_HALF = (0.3575, 0.162, 0.18)
 
+# The action's grip value in [0, 1] (0 open, 1 closed): above GRIP_CLOSED the gripper is commanded closed
+# (the world attaches a graspable object then, and releases it below; the agent counts closed commands).
+GRIP_CLOSED = 0.5
+
 # Control: 0.02 s physics steps, 5 a control step: 10 Hz, a navigation policy's rate (the MJCF's own
 # 0.005 s timestep is for stand-alone use; the world sets these).
 TIMESTEP = 0.02

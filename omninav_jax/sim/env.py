@@ -41,6 +41,7 @@ from .. import geometry
 from . import camera as cam
 from . import events, house_grid, houses, world
 from .houses import House
+from ..robot.constants import GRIP_CLOSED
 from ..types import f32_field as _f32
 from ..xla import f32_dots, matmul
 
@@ -302,10 +303,10 @@ class WorldEnv(brax_base.Env):
         rot6 = d.xmat[tpl.link6_body]
         held, offset = ws.held, ws.held_offset
         held, slipped = events.slip(k_slip, held, p.events)
-        released = ((grip < 0.5) | slipped) & (ws.held >= 0)
+        released = ((grip < GRIP_CLOSED) | slipped) & (ws.held >= 0)
         dist = jnp.where(ws.present, jnp.linalg.norm(obj - gp, axis=-1), jnp.inf)
         cand = jnp.argmin(dist)
-        attach = (grip > 0.5) & (ws.held < 0) & (dist[cand] <= p.grasp_radius)
+        attach = (grip > GRIP_CLOSED) & (ws.held < 0) & (dist[cand] <= p.grasp_radius)
         held = jnp.where(attach, cand, jnp.where(released, -1, held)).astype(jnp.int32)
         x6 = d.xpos[tpl.link6_body]
         offset = jnp.where(attach, matmul(rot6.T, obj[cand] - x6), offset)
