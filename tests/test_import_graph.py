@@ -101,6 +101,8 @@ def test_imports_follow_the_layers(path):
     ("agent", "import omninav_jax.eval.run\n", ["omninav_jax.eval.run"]),
     ("search", "from .. import sim\n", ["omninav_jax.sim"]),
     ("sim", "from ..types import LocalGraph\nfrom . import world\n", []),
+    ("data", "from ..overrides import apply_overrides\n", []),             # the grammar eval and data share
+    ("overrides", "from ..eval import config\n", ["omninav_jax.eval.config"]),
 ])
 def test_the_layer_rule_sees_a_violation(unit, src, bad):
     assert _violations(PKG / unit / "probe.py", src) == bad

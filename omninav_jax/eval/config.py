@@ -4,7 +4,8 @@
                                            "methods=[omninav,nearest_frontier]"])
 
 Files are read with yaml.safe_load (no code runs); an override's right-hand side is parsed the same way,
-so `8` is an int, `0.3` a float, `[a,b]` a list, `null` None. The result is a plain nested dict with every
+so `8` is an int, `0.3` a float, `[a,b]` a list, `null` None (the grammar, and the check of a dataclass
+field's value from its annotation, are omninav_jax/overrides.py's, shared with `omninav map`). The result is a plain nested dict with every
 default of `DEFAULTS` filled in. Unknown keys and wrong types are errors naming the dotted key and file.
 
 Sections that name a factor's fields are checked against the dataclass's fields, and `methods` against
@@ -23,11 +24,12 @@ from __future__ import annotations
 import ast
 import copy
 import functools
-import numbers
 from pathlib import Path
 
 import yaml
 
+# apply_overrides and yaml_error_line are also this module's names (eval/sweep.py and tests use them)
+from ..overrides import apply_overrides, check_section, is_int, is_num, yaml_error_line
 from . import splits
 from .metrics import LEVELS, TASKS
 
@@ -90,16 +92,8 @@ _DATACLASS_SECTIONS = {
 _METHODS = ("omninav_jax.agent.methods", "METHODS")
 
 
-def _is_int(v):
-    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-
-def _is_num(v):
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
-
-
 def _pos_int(v):
-    return _is_int(v) and v > 0
+    return is_int(v) and v > 0
 
 
 def _str_list(v):
@@ -111,11 +105,11 @@ def _head(v):
 
 
 def _head_height(v):
-    return v is None or (_is_num(v) and HEAD_HEIGHT_RANGE[0] <= v <= HEAD_HEIGHT_RANGE[1])
+    return v is None or (is_num(v) and HEAD_HEIGHT_RANGE[0] <= v <= HEAD_HEIGHT_RANGE[1])
 
 
 def _levels(v):
-    return isinstance(v, list) and len(v) > 0 and all(_is_int(x) and x in LEVELS for x in v) \
+    return isinstance(v, list) and len(v) > 0 and all(is_int(x) and x in LEVELS for x in v) \
         and len(set(v)) == len(v)
 
 
@@ -128,10 +122,10 @@ _LEAVES = {
     "max_steps": (_pos_int, "an int > 0"),
     "chunk_size": (_pos_int, "an int > 0"),
     "pool_steps": (_pos_int, "an int > 0"),
-    "seed": (_is_int, "an int"),
+    "seed": (is_int, "an int"),
     "houses.count": (_pos_int, "an int > 0"),
     "split": (lambda v: v is None or v in splits.SPLITS, "one of " + "|".join(splits.SPLITS) + " or null"),
-    "houses.seed": (lambda v: v is None or _is_int(v), "an int (or null: the split's)"),
+    "houses.seed": (lambda v: v is None or is_int(v), "an int (or null: the split's)"),
     "houses.min_rooms": (_pos_int, "an int > 0"),
     "houses.max_rooms": (_pos_int, "an int > 0"),
     "houses.layout": (lambda v: v in ("lattice", "corridor"), "one of lattice|corridor"),
@@ -177,35 +171,6 @@ def method_names() -> tuple[str, ...]:
     return tuple(k.value for k in table.keys)
 
 
-def _nested_nums(v):
-    if isinstance(v, list):
-        return len(v) > 0 and all(_nested_nums(x) for x in v)
-    return _is_num(v) or isinstance(v, bool)
-
-
-def _field_check(annotation: str):
-    """(check, description) from a field's annotation: the kinds of value YAML can give it."""
-    a = annotation.replace(" ", "")
-    if a.startswith("Bool[Array,\"\"]") or a.startswith("Bool[Array,''"):
-        return (lambda v: isinstance(v, bool)), "a bool"
-    if a.startswith(("Float[Array,\"\"]", "Float[Array,''", "Int[Array,\"\"]", "Int[Array,''")):
-        return _is_num, "a number"
-    if a.startswith(("Bool[", "Float[", "Int[")):
-        return _nested_nums, "a (nested) list of numbers / bools"
-    if a == "int":
-        return _is_int, "an int"
-    if a == "float":
-        return _is_num, "a number"
-    if a == "bool":
-        return (lambda v: isinstance(v, bool)), "a bool"
-    if a.startswith("tuple[") and a.endswith("]"):
-        parts = a[len("tuple["):-1].split(",")
-        if "..." not in parts:
-            return (lambda v: isinstance(v, list) and len(v) == len(parts) and all(_is_num(x) for x in v)), \
-                f"a list of {len(parts)} numbers"
-    return (lambda v: True), annotation  # an annotation we do not model: the dataclass checks it
-
-
 def _fail(where: str, msg: str):
     raise ValueError(f"{where}: {msg}")
 
@@ -226,15 +191,7 @@ def _validate(d, schema, where: str, prefix: str = ""):
             _fail(where, f"unknown key {key!r}")
         sub = schema[k]
         if key in _DATACLASS_SECTIONS:
-            if not isinstance(v, dict):
-                _fail(where, f"{key} must be a mapping of field: value, got {v!r}")
-            fields = _fields(key)
-            for fk, fv in v.items():
-                if fk not in fields:
-                    _fail(where, f"unknown key '{key}.{fk}' (not a field of {_DATACLASS_SECTIONS[key][1]})")
-                check, want = _field_check(fields[fk])
-                if not check(fv):
-                    _fail(where, f"{key}.{fk} must be {want}, got {fv!r}")
+            check_section(key, v, _fields(key), _DATACLASS_SECTIONS[key][1], where)
         elif sub is _FREE:
             if not isinstance(v, dict):
                 _fail(where, f"{key} must be a mapping, got {v!r}")
@@ -257,31 +214,6 @@ def _fill(d: dict, defaults: dict) -> dict:
             out[k] = _fill({}, dv)
         else:
             out[k] = copy.deepcopy(dv)
-    return out
-
-
-def apply_overrides(d: dict, overrides=()) -> dict:
-    """A copy of `d` with each "dotted.key=value" set (value parsed by yaml.safe_load); intermediate
-    mappings are created as needed. Keys are validated later, by `validate`."""
-    out = copy.deepcopy(d)
-    for item in overrides:
-        key, sep, text = str(item).partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"override {item!r}: expected key=value, e.g. episodes=8")
-        try:
-            value = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError as e:
-            raise ValueError(f"override {item!r}: value is not valid YAML ({yaml_error_line(e)})") from e
-        node = out
-        parts = key.strip().split(".")
-        for i, p in enumerate(parts[:-1]):
-            nxt = node.get(p)
-            if nxt is None:
-                nxt = node[p] = {}
-            elif not isinstance(nxt, dict):
-                raise ValueError(f"override {item!r}: {'.'.join(parts[:i + 1])} is not a mapping")
-            node = nxt
-        node[parts[-1]] = value
     return out
 
 
@@ -338,15 +270,6 @@ def load(path, overrides=()) -> dict:
         raw = {}
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: a config must be a YAML mapping (key: value), got {type(raw).__name__}")
-    raw = apply_overrides(raw, overrides)
+    raw = apply_overrides(raw, overrides, example="episodes=8")
     raw.setdefault("name", path.stem)
     return validate(raw, source(path, overrides))
-
-
-def yaml_error_line(e: yaml.YAMLError) -> str:
-    """A YAML error as one line: its problem and where (PyYAML writes them on several lines)."""
-    mark = getattr(e, "problem_mark", None)
-    problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-    context = getattr(e, "context", None)
-    at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-    return f"{problem}{at}" + (f" ({context})" if context else "")

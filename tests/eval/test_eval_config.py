@@ -1,5 +1,6 @@
 import pytest
 
+from omninav_jax import overrides
 from omninav_jax.eval import config
 
 
@@ -99,8 +100,8 @@ def test_sections_and_methods_read_from_source_match_the_imported_ones():
         imported = {f.name: str(f.type) for f in dataclasses.fields(getattr(importlib.import_module(mod), cls))}
         read = config._fields(section)
         assert list(read) == list(imported), section
-        assert {k: config._field_check(v)[1] for k, v in read.items()} == \
-            {k: config._field_check(v)[1] for k, v in imported.items()}, section
+        assert {k: overrides.field_check(v)[1] for k, v in read.items()} == \
+            {k: overrides.field_check(v)[1] for k, v in imported.items()}, section
     assert config.method_names() == tuple(methods.METHODS)
 
 
