@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import numbers
 from pathlib import Path
 
+from ..overrides import apply_overrides, check_section
+
 FORMATS = ("tum", "scannet", "npz")
+EXAMPLE = "memory.max_instances=128"  # a well-formed override, shown by the error of a malformed one
 BACKENDS = ("grammar", "openai")
 TOP = 5
 
@@ -56,7 +58,8 @@ def map_parser() -> argparse.ArgumentParser:
 
 
 def check_map_args(a) -> None:
-    """The checks that need nothing loaded: the sequence exists, the format is known, K >= 1."""
+    """The checks that need nothing loaded: the sequence exists, the format is known, K >= 1, the
+    overrides are key=value with YAML values (their keys and types: `memory_settings`)."""
     if not Path(a.sequence).exists():
         raise ValueError(f"{a.sequence}: no such sequence folder or file")
     if a.format is not None and a.format not in FORMATS:
@@ -65,83 +68,63 @@ def check_map_args(a) -> None:
         raise ValueError(f"--every {a.every}: must be >= 1")
     if a.out is not None and Path(a.out).exists() and not Path(a.out).is_dir():
         raise ValueError(f"--out {a.out}: exists and is not a folder")
-    for item in a.overrides:
-        if "=" not in item or not item.partition("=")[0].strip():
-            raise ValueError(f"override {item!r}: expected key=value, e.g. memory.max_instances=128")
+    apply_overrides({}, a.overrides, example=EXAMPLE)       # the key=value shape and the YAML values
 
 
-def _is_num(v):
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+def _annotations(cls) -> dict[str, str]:
+    """Field name -> annotation source text of a dataclass (strings: `from __future__ import annotations`)."""
+    return {f.name: str(f.type) for f in dataclasses.fields(cls)}
 
 
-def _config_value(field: dataclasses.Field, v, item: str):
-    t = str(field.type).replace(" ", "")
-    if t == "int" and not (isinstance(v, numbers.Integral) and not isinstance(v, bool)):
-        raise ValueError(f"override {item!r}: memory.{field.name} must be an int, got {v!r}")
-    if t == "float" and not _is_num(v):
-        raise ValueError(f"override {item!r}: memory.{field.name} must be a number, got {v!r}")
-    if t == "str" and not isinstance(v, str):
-        raise ValueError(f"override {item!r}: memory.{field.name} must be a string, got {v!r}")
-    if t.startswith("tuple["):
-        k = len(t[len("tuple["):-1].split(","))
-        if not (isinstance(v, list) and len(v) == k and all(_is_num(x) for x in v)):
-            raise ValueError(f"override {item!r}: memory.{field.name} must be a list of {k} numbers, got {v!r}")
+def _sections(tree: dict, where: str):
+    """(memory, params.memory) mappings of parsed overrides; any other key is a ValueError."""
+    memory, params = tree.get("memory", {}), tree.get("params", {})
+    others = [k for k in tree if k not in ("memory", "params")]
+    others += [f"params.{k}" for k in params if k != "memory"] if isinstance(params, dict) else ["params"]
+    if others:
+        raise ValueError(f"{where}: unknown key {others[0]!r}; omninav map takes memory.<MemoryConfig field>=V "
+                         "and params.memory.<MemoryParams field>=V")
+    return memory, params.get("memory", {})
+
+
+def _config_value(annotation: str, v):
+    """A checked MemoryConfig value as the field holds it: a tuple for a tuple field, a float for a float."""
+    if annotation.startswith("tuple["):
         return tuple(float(x) for x in v)
-    return float(v) if t == "float" else v
+    return float(v) if annotation == "float" else v
 
 
-def _params_value(name: str, default, v, item: str):
+def _params_value(name: str, default, v, where: str):
+    """A checked MemoryParams value as an array of its default's dtype and shape."""
+    import jax.numpy as jnp
     import numpy as np
 
-    d = np.asarray(default)
-    if d.dtype == bool:
-        ok = isinstance(v, bool) if d.ndim == 0 else (
-            isinstance(v, list) and len(v) == d.shape[0] and all(isinstance(x, bool) for x in v))
-        what = "a bool" if d.ndim == 0 else f"a list of {d.shape[0]} bools"
-    else:
-        ok = _is_num(v) if d.ndim == 0 else (
-            isinstance(v, list) and len(v) == d.shape[0] and all(_is_num(x) for x in v))
-        what = "a number" if d.ndim == 0 else f"a list of {d.shape[0]} numbers"
-    if not ok:
-        raise ValueError(f"override {item!r}: params.memory.{name} must be {what}, got {v!r}")
-    return np.asarray(v, d.dtype)
+    try:
+        a = np.asarray(v, np.asarray(default).dtype)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != np.shape(default):
+        raise ValueError(f"{where}: params.memory.{name} must have shape {list(np.shape(default))}, got {v!r}")
+    return jnp.asarray(a)
 
 
 def memory_settings(overrides=()):
-    """(MemoryConfig, MemoryParams) with "memory.<field>=V" / "params.memory.<field>=V" overrides (values
-    parsed as YAML) applied and checked: an unknown key, a wrong type or a value out of range is a one-line
-    ValueError naming the override."""
-    import jax.numpy as jnp
-    import yaml
-
+    """(MemoryConfig, MemoryParams) with "memory.<field>=V" / "params.memory.<field>=V" overrides (the
+    grammar of `overrides.apply_overrides`, values YAML) applied and checked against the fields'
+    annotations (`overrides.check_section`): an unknown key, a wrong type or a value out of range is a
+    one-line ValueError naming the override."""
     from ..memory.params import MemoryConfig, MemoryParams
 
-    cfg_fields = {f.name: f for f in dataclasses.fields(MemoryConfig)}
-    par_fields = set(MemoryParams.__dataclass_fields__)
+    cfg_fields, par_fields = _annotations(MemoryConfig), _annotations(MemoryParams)
     defaults = MemoryParams()
     cfg, par = {}, {}
     for item in overrides:
-        key, sep, text = str(item).partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"override {item!r}: expected key=value, e.g. memory.max_instances=128")
-        try:
-            v = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError as e:
-            raise ValueError(f"override {item!r}: value is not valid YAML ({str(e).splitlines()[0]})") from None
-        if key.startswith("memory.") and key[len("memory."):] in cfg_fields:
-            f = cfg_fields[key[len("memory."):]]
-            cfg[f.name] = _config_value(f, v, item)
-        elif key.startswith("params.memory.") and key[len("params.memory."):] in par_fields:
-            name = key[len("params.memory."):]
-            par[name] = jnp.asarray(_params_value(name, getattr(defaults, name), v, item))
-        elif key.startswith("memory."):
-            raise ValueError(f"override {item!r}: unknown key {key!r} (not a field of MemoryConfig)")
-        elif key.startswith("params.memory."):
-            raise ValueError(f"override {item!r}: unknown key {key!r} (not a field of MemoryParams)")
-        else:
-            raise ValueError(f"override {item!r}: unknown key {key!r}; omninav map takes memory.<MemoryConfig "
-                             "field>=V and params.memory.<MemoryParams field>=V")
+        where = f"override {item!r}"
+        memory, params = _sections(apply_overrides({}, [item], example=EXAMPLE), where)
+        check_section("memory", memory, cfg_fields, "MemoryConfig", where)
+        check_section("params.memory", params, par_fields, "MemoryParams", where)
+        cfg.update({k: _config_value(cfg_fields[k], v) for k, v in memory.items()})
+        par.update({k: _params_value(k, getattr(defaults, k), v, where) for k, v in params.items()})
     try:
         config = MemoryConfig(**cfg)
     except ValueError as e:
