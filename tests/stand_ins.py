@@ -1,15 +1,52 @@
 """Stand-ins shared by tests that need consistent but not meaningful inputs."""
+import copy
 import os
 
 from omninav_jax.text.embedding import hash_encode as fake_encode  # noqa: F401  (no sentence model load)
 
 # A tiny experiment (16 x 12 depth, 20 steps, small memory) for tests of the runner, sweeps and sharding.
-# notebooks/ablations_objectnav.ipynb's small size is this world with pool_steps=7 (tests/eval/test_run_resume),
-# so its kernel can load that compiled pool from the persistent cache.
+# notebooks/ablations_objectnav.ipynb's small size is this world with pool_steps=7 (TINY_RUN below), so its
+# kernel can load that compiled pool from the persistent cache.
 TINY_CONFIG = {"name": "tiny", "task": "objectnav", "methods": ["omninav", "nearest_frontier"], "episodes": 2, "max_steps": 20,
        "chunk_size": 2, "seed": 3, "houses": {"count": 2, "seed": 5, "min_rooms": 2, "max_rooms": 2},
        "world": {"head": [16, 12]}, "progress": False, "wandb": {"mode": "offline"},
        "memory": {"max_instances": 16, "max_voxels": 2048, "max_points": 64, "max_regions": 8, "voxel_size": 0.1}}
+
+# The tiny run of tests/eval/test_run_resume.py and test_pool_equals_episode.py: 2 episodes x 2 methods on
+# an episode pool of 2 slots refilled every 7 steps (episodes end mid-call; rows start in slots another left).
+TINY_RUN = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
+
+
+def quiet(*_):
+    """A `log` that prints nothing."""
+
+
+def tiny_run_config(tmp_path, name, **kw) -> dict:
+    """TINY_RUN validated, writing to tmp_path/name, with `kw` set."""
+    from omninav_jax.eval import config
+
+    return config.validate(dict(copy.deepcopy(TINY_RUN), out=str(tmp_path / name), **kw))
+
+
+def stand_in_caption_table():
+    """The caption table of `fake_encode`'s embeddings (consistent, no sentence model load), for
+    `eval.run.caption_table`."""
+    from omninav_jax.sim import perception
+
+    return perception.CaptionTable.build(fake_encode)
+
+
+def tiny_full_run(tmp_path_factory):
+    """The uninterrupted tiny run with stand-in captions, for a module-scoped fixture to yield from:
+    yields (config, run's result)."""
+    import pytest
+
+    from omninav_jax.eval import run
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(run, "caption_table", stand_in_caption_table)
+        cfg = tiny_run_config(tmp_path_factory.mktemp("run"), "full")
+        yield cfg, run.run(cfg, log=quiet)
 
 
 def cpu_devices_env(n: int) -> dict:

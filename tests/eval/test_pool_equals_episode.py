@@ -20,32 +20,22 @@ import jax
 import numpy as np
 import pytest
 
-from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
-from omninav_jax.sim import perception as per
-from stand_ins import TINY_CONFIG, cpu_devices_env, fake_encode
+from stand_ins import TINY_RUN as RAW, cpu_devices_env, quiet, stand_in_caption_table, tiny_full_run
+from stand_ins import tiny_run_config as config
 
-RAW = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
 ROOT = Path(__file__).resolve().parents[2]
-quiet = lambda *_: None
-
-
-def config(tmp_path, name, **kw):
-    return cfg_mod.validate(dict(copy.deepcopy(RAW), out=str(tmp_path / name), **kw))
 
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
     """The uninterrupted run, as test_run_resume's `full` (consistent stand-in caption embeddings)."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
-        cfg = config(tmp_path_factory.mktemp("run"), "full")
-        yield cfg, run_mod.run(cfg, log=quiet)
+    yield from tiny_full_run(tmp_path_factory)
 
 
 @pytest.fixture
 def stand_in_captions(monkeypatch):
-    monkeypatch.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
+    monkeypatch.setattr(run_mod, "caption_table", stand_in_caption_table)
 
 
 def test_pool_records_equal_whole_episode_records(tmp_path, stand_in_captions):
@@ -83,11 +73,10 @@ SHARDED = textwrap.dedent("""
     import json, sys
     import jax, numpy as np
     sys.path.insert(0, "tests")
-    from stand_ins import fake_encode
+    from stand_ins import stand_in_caption_table
     from omninav_jax.eval import config as cfg_mod, run as run_mod
-    from omninav_jax.sim import perception as per
     cfg = cfg_mod.validate(json.loads(sys.argv[1]))
-    run_mod.caption_table = lambda: per.CaptionTable.build(fake_encode)
+    run_mod.caption_table = stand_in_caption_table
     exp, pool = run_mod._program(cfg, cfg["chunk_size"])
     res = run_mod.run(cfg, log=lambda *_: None)["results"]
     devices = sorted(d.id for d in pool.slots.done.sharding.device_set)

@@ -30,33 +30,23 @@ import pytest
 import yaml
 
 from omninav_jax import cli
-from omninav_jax.eval import config as cfg_mod
 from omninav_jax.eval import run as run_mod
 from omninav_jax.eval import sweep
-from omninav_jax.sim import perception as per
-from stand_ins import TINY_CONFIG, fake_encode
+from stand_ins import TINY_RUN as RAW, quiet, stand_in_caption_table, tiny_full_run
+from stand_ins import tiny_run_config as config
 
-RAW = dict(copy.deepcopy(TINY_CONFIG), pool_steps=7)
 ROOT = Path(__file__).resolve().parents[2]
-quiet = lambda *_: None
-
-
-def config(tmp_path, name, **kw):
-    return cfg_mod.validate(dict(copy.deepcopy(RAW), out=str(tmp_path / name), **kw))
 
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
     """The uninterrupted run (consistent stand-in caption embeddings, no model load)."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
-        cfg = config(tmp_path_factory.mktemp("run"), "full")
-        yield cfg, run_mod.run(cfg, log=quiet)
+    yield from tiny_full_run(tmp_path_factory)
 
 
 @pytest.fixture
 def stand_in_captions(monkeypatch):
-    monkeypatch.setattr(run_mod, "caption_table", lambda: per.CaptionTable.build(fake_encode))
+    monkeypatch.setattr(run_mod, "caption_table", stand_in_caption_table)
 
 
 def test_resume_after_interruption_gives_the_same_table(full, tmp_path, stand_in_captions):
@@ -214,9 +204,8 @@ KILLABLE = textwrap.dedent("""
     import json, sys, time
     sys.path.insert(0, "tests")
     from omninav_jax.eval import config as cfg_mod, run as run_mod, store
-    from omninav_jax.sim import perception as per
-    from stand_ins import fake_encode
-    run_mod.caption_table = lambda: per.CaptionTable.build(fake_encode)
+    from stand_ins import stand_in_caption_table
+    run_mod.caption_table = stand_in_caption_table
     write = store.ResultStore.write
     def held(self, i, results):
         path = write(self, i, results)
