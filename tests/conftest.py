@@ -37,18 +37,20 @@ settings.load_profile("ci")
 # is on disk when it asks: test_pool_equals_episode after test_run_resume (the tiny pool), the notebooks after
 # test_rollout (dynamic_memory's relocation episode) and test_run_resume (ablations' tiny pool). Cold-cache
 # seconds on 2 workers: run_resume ~200, golden ~220, pool = episode ~240, rollout ~120, notebooks ~150,
-# world ~110, pickplace ~90, instances ~75, progress_map ~60, manipulate ~60; the data files (world
-# round trip ~80, detectors ~55 (MiniLM), map end to end ~60) from a loaded machine. The other files follow in
-# xdist's order.
+# world ~110, instances ~75, progress_map ~60, manipulate ~60; the data files (world round trip ~80,
+# detectors ~55 (MiniLM), map end to end ~60) from a loaded machine. A fresh clone's whole suite beside a
+# helper's tests (2026-12-24, --durations): golden 1,120 s (then nav + pick: 204 + 342 s idle, pick now in
+# test_pickplace_sampled), pool = episode 884, run_resume 545, pickplace_sampled 355, notebooks 330,
+# rollout ~390, the hand-picked pick episode 206 (now gone: golden's pick rows are the sampled test's).
+# The other files follow in xdist's order.
 HEAVY_FIRST = (
-    "tests/eval/test_pickplace_sampled.py",           # ~300 s: 3 rows x 250 steps, one program
+    "tests/eval/test_pickplace_sampled.py",           # ~300 s: 3 rows x 250 steps, golden's "pick" program
     "tests/eval/test_run_resume.py",
     "tests/test_golden_episodes.py",
     "tests/eval/test_pool_equals_episode.py",
     "tests/eval/test_rollout.py",
     "tests/test_notebooks.py",
     "tests/sim/test_world.py",
-    "tests/eval/test_pickplace.py",
     "tests/memory/test_instances.py",
     "tests/memory/test_progress_map.py",
     "tests/agent/test_manipulate.py",

@@ -1,5 +1,7 @@
-"""Moving code moves no result: fixed traced episodes of every task (tests/golden.py) give the per-step
-actions and records stored in tests/golden/episodes.npz, bit for bit on the CPU model that wrote it.
+"""Moving code moves no result: fixed traced episodes of every navigation task (tests/golden.py's "nav"
+program) give the per-step actions and records stored in tests/golden/episodes.npz, bit for bit on the CPU
+model that wrote it. The "pick" program's arrays are compared by tests/eval/test_pickplace_sampled.py, which
+checks the same run's rows (one run of the manipulation program in the suite).
 
 On another CPU model or vector level (`golden.cpu_model`: "AMD EPYC (avx2)") XLA and NumPy may emit other
 vector code, and a 1-ulp difference in a start's yaw drifts through an episode (~5e-6 m after 300 steps,
@@ -14,22 +16,25 @@ STORED = np.load(golden.PATH, allow_pickle=False)
 SAME_CPU = str(STORED["_cpu"]) == golden.cpu_model()
 
 
+NAV = sorted(k for k in STORED.files if k.startswith("nav/"))
+
+
 @pytest.fixture(scope="module")
 def now():
-    """The current code's arrays (golden.run_all: both programs compiled and run), once for the module. Not
+    """The current code's navigation arrays (golden.run("nav"): compiled and run), once for the module. Not
     at import: every test worker imports every module to collect it, so each of scripts/test.sh's two
-    workers compiled and ran both programs before its first test (~200 s each on a cold compile cache)."""
-    return golden.run_all()
+    workers compiled and ran the program before its first test (~200 s each on a cold compile cache)."""
+    return golden.run("nav")
 
 
 # arrays the current code records that the stored file predates (new record fields that move nothing):
 # every stored array must still be recorded and equal; only these may be extra
-ADDED_SINCE = {f"{prog}/record/{f}" for prog in ("nav", "pick")      # TaskRecord.end_xy (issue 35), the stop
-               for f in ("end_xy", "stop_reason", "stop_category", "stop_dist")}   # fields (issue 34)
+ADDED_SINCE = {f"nav/record/{f}"                 # TaskRecord.end_xy (issue 35), the stop fields (issue 34)
+               for f in ("end_xy", "stop_reason", "stop_category", "stop_dist")}
 
 
 def test_the_same_arrays_are_recorded(now):
-    stored = set(STORED.files) - {"_cpu"}
+    stored = set(NAV)
     assert stored <= set(now), sorted(stored - set(now))
     assert set(now) - stored == ADDED_SINCE - stored
 
@@ -43,11 +48,6 @@ def test_the_episodes_exercise_every_task_and_ending():
     assert (STORED["pick/step/manip_phase"] >= 0).any()
 
 
-@pytest.mark.parametrize("name", sorted(set(STORED.files) - {"_cpu"}))
+@pytest.mark.parametrize("name", NAV)
 def test_identical_to_the_stored_episodes(now, name):
-    want, got = STORED[name], now[name]
-    assert got.shape == want.shape and got.dtype == want.dtype, (got.shape, want.shape, got.dtype, want.dtype)
-    if SAME_CPU or not np.issubdtype(want.dtype, np.floating):
-        np.testing.assert_array_equal(got, want, err_msg=name)
-    else:
-        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5, err_msg=name)
+    golden.assert_same(name, STORED[name], now[name], SAME_CPU)

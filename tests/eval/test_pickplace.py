@@ -1,33 +1,23 @@
-"""Pick-and-place end to end in the MJX world (paper, Long-Horizon Mobile Manipulation Tasks): OmniNav
-with the manipulation skill (AgentConfig.manipulation) runs a level-1 episode of `tasks.sample` through
-the same rollout as the navigation tasks — perceive → memory → search → verified stop → manipulate.start
-→ manipulate.step until the skill ends — and the Record carries the stage flags and recovery counts that
-`run.results_table` turns into the results table.
+"""Pick-and-place pieces that need no rollout (the end-to-end episodes are tests/eval/
+test_pickplace_sampled.py's, on sampled level-1 episodes): the level-1 sampler's in-view, graspable
+episode; levels 2 and 3 starting out of view, level 3's disturbance on the object's support; the place
+point and the skill's inputs from memory; the navigation agent carrying no manipulation state.
 
-The house: seed 11 of a 2-room generator (a mug on a 0.53 m table; cabinets of 0.72 m, same room, and 0.82 m); the episode: the first sampled level-1 episode asking for a
-hand-sized object on a low top (`level1_episode`; within the arm's reach of ~0.8 m height at <= 0.64 m
-forward), the start facing it.
-
-One compiled program: the episode, jitted unbatched (`xla.sparse_cond` inside the skill then runs its IK / PSO
-branches only on the steps that need them), 64 x 48 head depth (the experiments'; at 32 x 24 a mug 1.5 m
-away covers under the detector's 3 pixels), small memory."""
+The house: seed 11 of a 2-room generator (a mug on a 0.53 m table; cabinets of 0.72 m, same room, and
+0.82 m)."""
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from omninav_jax.agent import methods, pick_place, policy
+from omninav_jax.agent import pick_place, policy
 from omninav_jax.agent import manipulate as M
 from omninav_jax.agent.params import AgentConfig
-from omninav_jax.eval import metrics, tasks
-from omninav_jax.eval.rollout import Rollout
-from omninav_jax.interact import robot, shell_store
+from omninav_jax.eval import tasks
 from omninav_jax.memory.params import MemoryConfig
-from omninav_jax.search import cooccurrence
 from omninav_jax.sim import env as wenv
-from omninav_jax.sim import houses, perception as per, world
-from stand_ins import fake_encode
+from omninav_jax.sim import houses, world
 
 HC = houses.HouseConfig(min_rooms=2, max_rooms=2)
 BANK, _ = houses.generate_batch((11,), HC)
@@ -37,14 +27,6 @@ ENV = wenv.WorldEnv(BANK, wenv.EnvConfig(world=world.WorldConfig(house=HC), head
 # more than 8 things larger than a mug.
 CFG = AgentConfig(memory=MemoryConfig(max_instances=64, max_voxels=8192, max_points=128, max_regions=16,
                                       voxel_size=0.1, max_new_per_frame=16), manipulation=True)
-STEPS = 400
-RO = Rollout(env=ENV, config=CFG,
-             ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()),
-                                arm_home=ENV.arm_home,
-                                chain=robot.chain_for(), shell=shell_store.get_shell()),
-             perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=STEPS,
-             num_steps=2 * STEPS, trace=True)
-RUN = jax.jit(RO.episode)
 
 
 def house():
@@ -66,24 +48,6 @@ def level1_episode():
     raise AssertionError("no hand-sized object on a low top in the test house")
 
 
-@functools.lru_cache(maxsize=None)
-def run(method):
-    ep, _ = level1_episode()
-    rec, tr, ag = RUN(ep, methods.get(method), jax.random.PRNGKey(7))
-    return jax.tree.map(np.asarray, rec), jax.tree.map(np.asarray, tr), ag
-
-
-def _summary(tr):
-    """(step, subtask, mode, skill phase) at every change, for failure messages."""
-    out, last = [], None
-    for i in range(len(tr["mode"])):
-        k = (int(tr["subtask"][i]), int(tr["mode"][i]), int(tr["manip_phase"][i]))
-        if k != last:
-            out.append((i,) + k)
-            last = k
-    return out
-
-
 def test_level1_episode_is_sampled_in_view_and_graspable():
     ep, info = level1_episode()
     h = house()
@@ -100,69 +64,6 @@ def test_level1_episode_is_sampled_in_view_and_graspable():
     assert abs(err) < 0.2 and 0.8 <= np.linalg.norm(d) <= 1.3 + 0.5
     assert tasks.in_line_of_sight(h, np.asarray(ep.start), o)
     assert not np.asarray(ep.schedule.slot >= 0).any()
-
-
-def test_omninav_picks_carries_and_places_end_to_end():
-    """The pick succeeds end to end, the object is carried to a receptacle, and the place skill puts it on
-    the receptacle's top: the Record's `placed` is the ground truth (the object rests on a goal receptacle),
-    and it agrees with subtask 1's success."""
-    rec, tr, ag = run("omninav")
-    ep, info = level1_episode()
-    F = house().furn_mask.shape[0]
-    o = info.goals[0][0] - F
-    summary = _summary(tr)
-    print("trace (step, subtask, mode, skill phase):", summary)
-    print("record:", {k: getattr(rec, k) for k in ("ended", "stopped", "success", "steps", "align_reached",
-                                                     "aligned", "grasp_reached", "grasped", "place_reached",
-                                                     "placed", "anomalies", "resolved")}, "object", rec.obj_pos[o])
-    modes, phases = tr["mode"], tr["manip_phase"]
-    assert np.all(np.isfinite(tr["action"]))
-    # pick: a verified stop started the skill, which ran its phases to DONE with the object in the gripper
-    pick = (tr["subtask"] == 0) & (modes == policy.MANIP)
-    assert pick.any(), summary
-    for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.CLOSE, M.LIFT):
-        assert (phases[pick] == ph).any(), (M.PHASE_NAMES[ph], summary)
-    assert rec.ended[0] and rec.stopped[0] and rec.success[0], "subtask 0 ends with the object in the gripper"
-    assert rec.align_reached and rec.aligned and rec.grasp_reached and rec.grasped
-    end0 = int(np.flatnonzero(tr["ended"] & (tr["subtask"] == 0))[0])
-    assert tr["held"][end0 + 1] == o, "held after the pick"
-    # carried to the receptacle: the gripper stays closed on it while navigating
-    carry = (tr["subtask"] == 1) & (modes <= policy.VERIFY) & (tr["held"] == o)
-    assert carry.any() and np.all(tr["action"][carry, 9] == 1.0)
-    # place: a verified stop at a receptacle started the place skill, which reached the place point. At
-    # RESULTS_VERSION 6 this episode's first place endpoint cannot be reached (the base cycles against the
-    # table while turning to its heading, and the alignment times out); the reachability level of the
-    # recovery re-optimises the base pose and the place succeeds from there (issue 37): every anomaly of
-    # the episode is resolved.
-    place = (tr["subtask"] == 1) & (modes == policy.MANIP)
-    assert place.any(), summary
-    for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.OPEN, M.RETRACT):
-        assert (phases[place] == ph).any(), (M.PHASE_NAMES[ph], summary)
-    assert rec.ended[1] and rec.place_reached
-    assert rec.placed and rec.success[1], "the object rests on the receptacle"
-    rc = np.array(info.goals[1])
-    top = house().furn_hi[rc, 2]
-    assert np.isclose(rec.obj_pos[o, 2], top + house().obj_half[o, 2], atol=1e-4).any()
-    assert rec.anomalies == rec.resolved, "a successful pick and place resolves every anomaly on the way"
-    assert rec.anomalies >= rec.resolved >= 0
-
-
-def test_results_table_carries_the_stage_flags():
-    """run.results_table's pickplace fields come from the Record (validated by metrics.validate)."""
-    from omninav_jax.eval import run as run_mod
-
-    rec, _, _ = run("omninav")
-    ep, info = level1_episode()
-    eps = jax.tree.map(lambda x: np.asarray(x)[None], ep)
-    exp = run_mod.Experiment(config={"seed": 0}, rollout=RO, episodes=eps, infos=[info], methods=["omninav"],
-                             params=None, house_config=HC, bank=BANK)
-    table = run_mod.results_table(exp, jax.tree.map(lambda x: np.asarray(x)[None], rec), np.array([0]), np.array([0]))
-    metrics.validate(table, num_methods=1)
-    for k in policy.STAGES:
-        assert table[k][0] == bool(getattr(rec, k)), k
-    assert table["grasped"][0] and table["success"][0, 0]
-    assert table["placed"][0] == table["success"][0, 1]
-    assert table["anomalies"][0] == rec.anomalies and table["resolved"][0] == rec.resolved
 
 
 def test_levels_2_and_3_start_out_of_view_and_level_3_moves_the_object_on_its_support():

@@ -1,11 +1,17 @@
-"""Pick-and-place on SAMPLED level-1 episodes (issue 37, item 4): `tasks.sample` draws the first
-EPISODES level-1 episodes (seed 0) in small generated houses (2-3 rooms, seeds 11 and 12, the configs'
-0.88 m mast, 64 x 48 depth, rgb off), not one hand-picked; one compiled, vmapped program runs OmniNav on
-each and a baseline (OK-Robot*) on the first. Every row succeeds or ends with a recorded reason
-consistent with its stage flags and recovery counts (metrics' "Pick-and-place reasons"), and OmniNav
-places the object in at least one of the episodes.
+"""Pick-and-place end to end on SAMPLED level-1 episodes (issue 37, item 4; paper, Long-Horizon Mobile
+Manipulation Tasks): `tasks.sample` draws the first level-1 episodes (seed 0) in small generated houses
+(2-3 rooms, seeds 11 and 12, the configs' 0.88 m mast, 64 x 48 depth, rgb off), not one hand-picked; one
+compiled, vmapped, traced program (tests/golden.py's "pick" program, `golden.pick_setup`) runs OmniNav on
+each and a baseline (OK-Robot*) on the first, through the same rollout as the navigation tasks:
+perceive → memory → search → verified stop → manipulate.start → manipulate.step until the skill ends.
+- Every row succeeds or ends with a recorded reason consistent with its stage flags and recovery counts
+  (metrics' "Pick-and-place reasons").
+- OmniNav places the object in episode 0: the skill ran its phases, the object was held and carried with
+  the gripper closed, and it rests on a goal receptacle's top; `run.results_table` carries the stage flags.
+- The run's per-step arrays and records are the stored golden ones (tests/golden/episodes.npz, "pick/*";
+  tests/test_golden_episodes.py compares the navigation program's).
 
-Budget: STEPS per subtask, NUM_STEPS for the whole episode (fewer than 2 x STEPS: a level-1 pick and
+Budget: golden.PICK_STEPS per subtask, golden.PICK_NUM_STEPS for the whole episode (fewer than 2 x STEPS: a level-1 pick and
 place takes ~200 steps when it works, measured 201 on episode 0; a row still carrying the object when the
 scan ends fails with a reason like any other). CI time on 2 shared CPU cores (load ~4 from other jobs),
 XLA at optimisation level 0 (conftest.py), this program not in the compilation cache: 4 min 58 s for the
@@ -16,59 +22,35 @@ What it took (issue 37, traced on these houses): the sampler drew a 0.37 x 0.58 
 grasp point reaches (`tasks.pickplace.GRASP_DEPTH`), and the loaded arm's REACH ended mid-swing above the
 place point, releasing the mug 2.9 cm under the cabinet's top (`ManipConfig.arm_still`).
 """
-import functools
-
 import jax
-import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from omninav_jax.agent import methods, policy
-from omninav_jax.agent.params import AgentConfig
+import golden
+from omninav_jax.agent import manipulate as M
+from omninav_jax.agent import policy
 from omninav_jax.eval import metrics, tasks
-from omninav_jax.eval.rollout import Rollout
-from omninav_jax.interact import robot, shell_store
-from omninav_jax.memory.params import MemoryConfig
-from omninav_jax.search import cooccurrence
-from omninav_jax.sim import env as wenv
-from omninav_jax.sim import houses, perception as per, world
-from stand_ins import fake_encode
 
-EPISODES = 2
-ROWS = tuple((e, "omninav") for e in range(EPISODES)) + ((0, "okrobot_star"),)
-SEEDS = (11, 12)
-STEPS, NUM_STEPS = 200, 250
-HC = houses.HouseConfig(min_rooms=2, max_rooms=3)
-BANK, _ = houses.generate_batch(SEEDS, HC)
-WORLD = world.WorldConfig(house=HC, head_height=0.88)
-HEAD = (64, 48)
-ENV = wenv.WorldEnv(BANK, wenv.EnvConfig(world=WORLD, head=HEAD, rgb=False, starts_per_house=32))
-CAMERA = tasks.ViewCamera.of(WORLD, HEAD)
-CFG = AgentConfig(memory=MemoryConfig(max_instances=64, max_voxels=8192, max_points=128, max_regions=16,
-                                      voxel_size=0.1, max_new_per_frame=16), manipulation=True)
-RO = Rollout(env=ENV, config=CFG,
-             ctx=policy.Context(cooccurrence=jnp.asarray(cooccurrence.default_table()), arm_home=ENV.arm_home,
-                                chain=robot.chain_for(), shell=shell_store.get_shell()),
-             perception=per.PerceptionParams(), captions=per.CaptionTable.build(fake_encode), max_steps=STEPS,
-             num_steps=NUM_STEPS)
+S = golden.pick_setup()
+ROWS, EPISODES, BANK, CAMERA = golden.PICK_ROWS, golden.PICK_EPISODES, S.bank, S.camera
+STORED = np.load(golden.PATH, allow_pickle=False)
+SAME_CPU = str(STORED["_cpu"]) == golden.cpu_model()
+PICK = sorted(k for k in STORED.files if k.startswith("pick/"))
 
 
 def episodes():
     """The first EPISODES level-1 episodes sampled (seed 0) over the bank: (Episode [E], infos)."""
-    return tasks.sample("pickplace", BANK, np.asarray(ENV.starts), EPISODES, 0, levels=(1,), config=HC, camera=CAMERA)
+    return S.episodes, S.infos
 
 
-@functools.lru_cache(maxsize=None)
 def run():
-    """Every row of ROWS: Record [rows] as NumPy."""
-    eps, _ = episodes()
-    e_idx = np.array([e for e, _ in ROWS])
-    names = tuple(dict.fromkeys(m for _, m in ROWS))
-    params = methods.stack(names)
-    rows_ep = jax.tree.map(lambda x: x[e_idx], eps)
-    rows_p = jax.tree.map(lambda x: x[np.array([names.index(m) for _, m in ROWS])], params)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(e_idx))      # common random numbers per episode
-    rec = jax.jit(jax.vmap(RO.episode))(rows_ep, rows_p, keys)
-    return jax.tree.map(np.asarray, rec)
+    """Every row of ROWS: Record [rows] as NumPy (golden.outputs("pick"), computed once)."""
+    return golden.outputs("pick")[0]
+
+
+def trace():
+    """Every row's per-step outputs (golden.STEP_KEYS) [rows, T, ...]."""
+    return golden.outputs("pick")[1]
 
 
 def _row(rec, i):
@@ -148,3 +130,76 @@ def test_omninav_places_in_a_sampled_level_1_episode():
     rec = run()
     ok = [bool(rec.placed[i]) for i, (_, m) in enumerate(ROWS) if m == "omninav"]
     assert any(ok), _describe(rec)
+
+
+def _summary(tr):
+    """(step, subtask, mode, skill phase) at every change of one row's trace, for failure messages."""
+    out, last = [], None
+    for i in range(len(tr["mode"])):
+        k = (int(tr["subtask"][i]), int(tr["mode"][i]), int(tr["manip_phase"][i]))
+        if k != last:
+            out.append((i,) + k)
+            last = k
+    return out
+
+
+def test_omninav_picks_carries_and_places_episode_0_end_to_end():
+    """Row 0 (episode 0, OmniNav): the pick's verified stop starts the skill, which runs its phases to the
+    object in the gripper; the gripper stays closed on it while navigating to a receptacle; the place skill
+    runs its phases and the object rests on the receptacle's top (the Record's `placed` is the ground truth,
+    and agrees with subtask 1's success); every anomaly on the way is resolved."""
+    rec, tr = _row(run(), 0), jax.tree.map(lambda x: x[0], trace())
+    assert ROWS[0] == (0, "omninav")
+    info = S.infos[0]
+    h = jax.tree.map(lambda x: np.asarray(x[int(S.episodes.house[0])]), BANK)
+    o = info.goals[0][0] - h.furn_mask.shape[0]
+    summary = _summary(tr)
+    modes, phases = tr["mode"], tr["manip_phase"]
+    assert np.all(np.isfinite(tr["action"]))
+    pick = (tr["subtask"] == 0) & (modes == policy.MANIP)
+    assert pick.any(), summary
+    for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.CLOSE, M.LIFT):
+        assert (phases[pick] == ph).any(), (M.PHASE_NAMES[ph], summary)
+    assert rec.ended[0] and rec.stopped[0] and rec.success[0], "subtask 0 ends with the object in the gripper"
+    assert rec.align_reached and rec.aligned and rec.grasp_reached and rec.grasped
+    end0 = int(np.flatnonzero(tr["ended"] & (tr["subtask"] == 0))[0])
+    assert tr["held"][end0 + 1] == o, "held after the pick"
+    carry = (tr["subtask"] == 1) & (modes <= policy.VERIFY) & (tr["held"] == o)
+    assert carry.any() and np.all(tr["action"][carry, 9] == 1.0), "the gripper stays closed while carrying"
+    place = (tr["subtask"] == 1) & (modes == policy.MANIP)
+    assert place.any(), summary
+    for ph in (M.ALIGN, M.REACH_PRE, M.REACH, M.OPEN, M.RETRACT):
+        assert (phases[place] == ph).any(), (M.PHASE_NAMES[ph], summary)
+    assert rec.ended[1] and rec.place_reached
+    assert rec.placed and rec.success[1], "the object rests on the receptacle"
+    rc = np.array(info.goals[1])
+    assert np.isclose(rec.obj_pos[o, 2], h.furn_hi[rc, 2] + h.obj_half[o, 2], atol=1e-4).any()
+    assert rec.anomalies == rec.resolved >= 0, "a successful pick and place resolves every anomaly on the way"
+
+
+def test_results_table_carries_the_stage_flags():
+    """run.results_table's pickplace fields come from the Record (validated by metrics.validate)."""
+    from omninav_jax.eval import run as run_mod
+
+    rec = run()
+    exp = run_mod.Experiment(config={"seed": 0}, rollout=S.rollout, episodes=S.episodes, infos=S.infos,
+                             methods=list(S.names), params=None, house_config=S.house_config, bank=BANK,
+                             camera=CAMERA)
+    table = run_mod.results_table(exp, rec, S.e_idx, S.p_idx)
+    metrics.validate(table, num_methods=len(S.names))
+    for i in range(len(ROWS)):
+        for k in policy.STAGES:
+            assert table[k][i] == bool(getattr(rec, k)[i]), (i, k)
+        assert table["placed"][i] == table["success"][i, 1]
+        assert table["anomalies"][i] == rec.anomalies[i] and table["resolved"][i] == rec.resolved[i]
+    assert table["grasped"][0] and table["success"][0, 0]
+
+
+def test_the_same_arrays_are_recorded():
+    now = golden.run("pick")
+    assert set(PICK) == set(now), sorted(set(PICK) ^ set(now))
+
+
+@pytest.mark.parametrize("name", PICK)
+def test_identical_to_the_stored_episodes(name):
+    golden.assert_same(name, STORED[name], golden.run("pick")[name], SAME_CPU)

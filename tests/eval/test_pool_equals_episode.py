@@ -3,10 +3,11 @@
 rows are laid out:
 - the episode pool gives every row the record of the whole-episode program (`Rollout.episode`: one start,
   num_steps steps, one finish), every field of every row's Record;
-- a pool of 1 slot (chunks of 1 row) gives the table of the pool of 2, bit for bit;
-- with 4 (forced host) devices the pool's slots are split over all of them and the table equals the
-  single-device one (a subprocess: XLA fixes the device count at start-up).
-Its own file, so these three other programs (the whole episode, the 1-slot pool, the 4-device pool) compile
+- with 4 (forced host) devices the pool's 4 slots are split over all of them, one slot a device, and the
+  table equals the single-device one (a subprocess: XLA fixes the device count at start-up).
+(A pool of 1 slot on one device, bit for bit the pool of 2, was a third check until 2026-12-24: ~150 s of
+CI on 2 cores for a layout the 4-device pool runs on each of its devices; CI's 30 minutes decided it.)
+Its own file, so these two other programs (the whole episode, the 4-device pool) compile
 in the other test worker, beside test_run_resume's runs; the 2-slot pool itself comes from the persistent
 compile cache when test_run_resume compiled it first (tests/conftest.py orders the files)."""
 import copy
@@ -21,7 +22,7 @@ import numpy as np
 import pytest
 
 from omninav_jax.eval import run as run_mod
-from stand_ins import TINY_RUN as RAW, cpu_devices_env, quiet, stand_in_caption_table, tiny_full_run
+from stand_ins import TINY_RUN as RAW, cpu_devices_env, stand_in_caption_table, tiny_full_run
 from stand_ins import tiny_run_config as config
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,13 +61,6 @@ def test_pool_records_equal_whole_episode_records(tmp_path, stand_in_captions):
         want = np.asarray(getattr(whole, name))
         have = np.stack([np.asarray(getattr(got[r], name)) for r in rows.tolist()])
         np.testing.assert_allclose(have.astype(float), want.astype(float), rtol=1e-6, atol=1e-6, err_msg=name)
-
-
-def test_batch_of_one_gives_each_episode_bit_for_bit(full, tmp_path, stand_in_captions):
-    """The same rows through a pool of 1 slot (chunks of 1 row) and of 2: every record field equal."""
-    one = run_mod.run(config(tmp_path, "one", chunk_size=1), log=quiet)
-    for k, v in full[1]["results"].items():
-        np.testing.assert_array_equal(one["results"][k], v, err_msg=k)
 
 
 SHARDED = textwrap.dedent("""

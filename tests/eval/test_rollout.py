@@ -7,8 +7,8 @@ compiled, vmapped rollout, on constructed episodes with real outcomes:
   trusts its memory and stops at the old place;
 - every row's stop reasons, stop categories and distances agree with its success / stopped / ended /
   steps, and OmniNav*'s stale stop is a wrong stop at something else than the moved target;
-- determinism: the same rows give the same records; a method's row gives the same record whether the
-  batch holds other methods or only that one;
+- a method's row gives the same record whether the batch holds other methods or only that one (that
+  the same rows give the same records on a re-run is tests/test_golden_episodes.py's, across processes);
 - pictures (eval.viz) of the traced relocation episode: one video frame a step, the trajectory drawn where
   the base went, the relocation event shown.
 
@@ -120,12 +120,6 @@ def test_rows_are_independent_of_batch_company():
               "stop_dist"):
         np.testing.assert_array_equal(getattr(a, f)[0], getattr(b, f)[0], err_msg=f)
         np.testing.assert_array_equal(getattr(b, f)[0], getattr(b, f)[1], err_msg=f)
-
-
-def test_same_rows_same_records():
-    rec, tr, _ = RUN(*rows(*SCENARIOS["in_view"]()))
-    a = jax.tree.map(np.asarray, (rec, tr))
-    jax.tree.map(np.testing.assert_array_equal, a, traced("in_view"))
 
 
 def test_viz_of_the_relocation_episode(tmp_path):

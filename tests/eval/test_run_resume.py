@@ -13,7 +13,7 @@ another row left):
   equal a plain run with that override; a stopped sweep resumes to the same table.
 One module, so every run shares the one compiled pool (`run._program` keys it by the world's config); the
 killed subprocesses load it from the persistent compile cache. The same table from other layouts of the
-pool (1 slot, 4 devices, the whole-episode program) is tests/eval/test_pool_equals_episode.py, in the
+pool (4 devices, the whole-episode program) is tests/eval/test_pool_equals_episode.py, in the
 other test worker."""
 import copy
 import json
