@@ -2,6 +2,7 @@
 paper's 0.30 s per frame for the scene-memory update (its runtime table).
 
     python benchmarks/map_fps.py [--frames N] [--width 640 --height 480] [--out FOLDER]
+                                 [--write-embeddings FILE | --embeddings FILE]
 
 The sequence: an analytic room (`analytic.render`: a floor, four walls, a table, a sofa, a cabinet and
 eight small objects on them) seen by a camera walking a circle and turning, perfect depth, one label per
@@ -11,6 +12,11 @@ first frame), the jitted `memory.update` (one compiled program), and the per-fra
 Stages are timed per frame after a warm-up of 2 frames (the first holds the compile, reported apart);
 `memory.update` is timed with `block_until_ready`. MemoryConfig: 64 instance slots, 256 points each,
 65,536 voxels of 5 cm, 16 detections a frame, a 12 m x 12 m world box.
+
+The GPU machine's image has no MiniLM (and its 83 MB wheel is over what a device call carries): run
+`--write-embeddings FILE` here (it encodes the room's captions with MiniLM and exits), carry FILE, and run
+`--embeddings FILE` there: the encoder then looks the texts up (a text not in the file is an error). The
+timing is the same either way: the encoder caches each text after its first frame.
 """
 from __future__ import annotations
 
@@ -68,11 +74,32 @@ def main(argv=None):
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--out", default=None, help="folder for the NPZ sequence (default: a temporary one)")
+    ap.add_argument("--write-embeddings", default=None, metavar="FILE",
+                    help="encode the room's caption texts with MiniLM into FILE (.npz) and exit")
+    ap.add_argument("--embeddings", default=None, metavar="FILE",
+                    help="read caption embeddings from FILE (written by --write-embeddings) instead of MiniLM")
     a = ap.parse_args(argv)
+    texts = sorted({detectors.embedding_text(vocabulary.category_id(BOXES[i][0]), BOXES[i][0].replace("_", " "))
+                    for i in DETECTED})
+    if a.write_embeddings:
+        e = detectors.CaptionEncoder()(texts)
+        np.savez(a.write_embeddings, texts=np.asarray(texts), embeddings=e)
+        print(f"wrote {a.write_embeddings}: {len(texts)} texts x {e.shape[1]}")
+        return None
+    encode = None
+    if a.embeddings:
+        with np.load(a.embeddings) as z:
+            table = dict(zip(z["texts"].tolist(), z["embeddings"]))
+
+        def encode(batch):
+            missing = [t for t in batch if t not in table]
+            if missing:
+                raise SystemExit(f"{a.embeddings}: no embedding for {missing[0]!r} (rewrite it with --write-embeddings)")
+            return np.stack([table[t] for t in batch])
     intr = frames.Intrinsics(fx=a.width / 2 / np.tan(np.radians(79 / 2)), fy=a.width / 2 / np.tan(np.radians(79 / 2)),
                              cx=a.width / 2, cy=a.height / 2, width=a.width, height=a.height)
     camera = mapping.camera_of(intr, 0.3, 6.0)
-    labels = {i + 1: frames.LabelInfo(BOXES[i][0], f"{BOXES[i][0].replace('_', ' ')}") for i in DETECTED}
+    labels = {i + 1: frames.LabelInfo(BOXES[i][0], BOXES[i][0].replace("_", " ")) for i in DETECTED}
     assert all(vocabulary.category_id(BOXES[i][0]) >= 0 for i in DETECTED)
     config = MemoryConfig(max_instances=64, max_points=256, max_voxels=65536, max_new_per_frame=16,
                           voxel_size=0.05, world_origin=(-6.0, -6.0, -0.5), world_extent=(12.0, 12.0, 3.5))
@@ -83,7 +110,7 @@ def main(argv=None):
         write_npz(path, sequence_frames(a.frames, camera), intr, labels, overwrite=True)
         t_make = time.perf_counter() - t0
         seq = open_sequence(path)
-        det, enc = detectors.LabelDetector(config.max_new_per_frame), detectors.CaptionEncoder()
+        det, enc = detectors.LabelDetector(config.max_new_per_frame), detectors.CaptionEncoder(encode)
         state = memory.init(config)
         key = jax.random.PRNGKey(0)
         times = {k: [] for k in ("read", "detect", "embed", "update")}
