@@ -7,10 +7,13 @@ On another CPU model or vector level (`golden.cpu_model`: "AMD EPYC (avx2)") XLA
 vector code, and a 1-ulp difference in a start's yaw drifts through an episode (~5e-6 m after 300 steps,
 measured between an AVX-512 and an AVX2 host), so floats there are held to 1e-4 relative + 1e-5 absolute,
 and every integer and boolean (modes, subtasks, goals, candidates, stops, success) still exactly."""
+import types
+
 import numpy as np
 import pytest
 
 import golden
+from record_checks import assert_stop_reasons_agree
 
 STORED = np.load(golden.PATH, allow_pickle=False)
 SAME_CPU = str(STORED["_cpu"]) == golden.cpu_model()
@@ -51,3 +54,15 @@ def test_the_episodes_exercise_every_task_and_ending():
 @pytest.mark.parametrize("name", NAV)
 def test_identical_to_the_stored_episodes(now, name):
     golden.assert_same(name, STORED[name], now[name], SAME_CPU)
+
+
+def test_every_navigation_row_ends_for_a_recorded_reason(now):
+    """Every row of the fixed episodes (ObjectNav, InstanceNav, dynamic; two methods each) ends each real
+    subtask with a stop reason that agrees with its record (record_checks)."""
+    fields = ("stop_reason", "success", "stopped", "ended", "steps", "stop_category", "stop_dist")
+    rec = types.SimpleNamespace(**{f: now[f"nav/record/{f}"] for f in fields})
+    n = np.asarray(golden.nav_setup().rows[0].num_subtasks)
+    for t in ("objectnav", "instancenav", "dynamic"):
+        rows = [i for i, (task, _) in enumerate(golden.NAV_ROWS) if task == t]
+        sub = types.SimpleNamespace(**{f: getattr(rec, f)[rows] for f in fields})
+        assert_stop_reasons_agree(sub, n[rows], golden.NAV_STEPS, t)

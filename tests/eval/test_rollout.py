@@ -28,6 +28,7 @@ from omninav_jax.memory.params import MemoryConfig
 from omninav_jax.search import cooccurrence
 from omninav_jax.sim import env as wenv
 from omninav_jax.sim import houses, perception as per, world
+from record_checks import assert_stop_reasons_agree
 from stand_ins import fake_encode
 
 HC = houses.HouseConfig(min_rooms=2, max_rooms=2)
@@ -97,16 +98,7 @@ def test_stop_reasons_and_stop_targets_agree_with_the_record():
     for key in SCENARIOS:
         rec = run(key)
         ep = SCENARIOS[key]()[0][0]
-        real = np.arange(rec.success.shape[1]) < int(ep.num_subtasks)
-        why = rec.stop_reason
-        assert (why[:, ~real] == metrics.STOP_UNKNOWN).all() and (why[:, real] >= 0).all(), key
-        np.testing.assert_array_equal(why == metrics.SUCCESS, rec.success, err_msg=key)
-        np.testing.assert_array_equal(why == metrics.WRONG_STOP, rec.stopped & ~rec.success, err_msg=key)
-        give_up, out = why == metrics.GIVE_UP, why == metrics.OUT_OF_STEPS
-        assert not (give_up & ~(rec.ended & ~rec.stopped & (rec.steps < STEPS))).any(), key
-        assert not (out & ~(~rec.stopped & (~rec.ended | (rec.steps >= STEPS)))).any(), key
-        np.testing.assert_array_equal(rec.stop_category >= 0, rec.stopped, err_msg=key)
-        np.testing.assert_array_equal(np.isfinite(rec.stop_dist), rec.stopped, err_msg=key)
+        assert_stop_reasons_agree(rec, [int(ep.num_subtasks)] * rec.success.shape[0], STEPS, key)
     rec = run("relocation")
     ep = SCENARIOS["relocation"]()[0][0]
     target = tasks.truth_categories(scenarios.house(BANK, int(ep.house)))[np.flatnonzero(np.asarray(ep.goal[1]))[0]]
