@@ -49,9 +49,9 @@ HEAVY_FIRST = (
     "tests/test_golden_episodes.py",
     "tests/eval/test_pool_equals_episode.py",
     "tests/eval/test_rollout.py",
-    "tests/test_notebooks.py",
     "tests/sim/test_world.py",
     "tests/memory/test_instances.py",
+    "tests/test_notebooks.py",        # after test_rollout has compiled dynamic_memory's episode program
     "tests/memory/test_progress_map.py",
     "tests/agent/test_manipulate.py",
     "tests/data/test_world_roundtrip.py",

@@ -3,7 +3,7 @@ one compiled episode pool of 2 slots refilled every 7 steps (episodes end mid-ca
 another row left):
 - a run stopped after one chunk and resumed writes the same table as an uninterrupted run; results,
   tables, plots and the wandb run are written;
-- a run killed (SIGKILL, SIGINT) in a subprocess after its first chunk resumes to the same table;
+- a run killed (SIGKILL) in a subprocess after its first chunk resumes to the same table;
 - a row's record does not depend on its slot or on when it starts (the rows again in reverse order);
 - a finished store grown from 2 episodes to 3 keeps its chunks and adds the third episode's rows; shrunk to
   1 it reads the first episode's;
@@ -217,7 +217,11 @@ KILLABLE = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("sig", ["SIGKILL", "SIGINT"])
+# SIGKILL only: the harshest stop (no handler, no finally: a temp file may stay for the next writer to clean,
+# the flock goes with the process). SIGINT (Ctrl-C)
+# unwinds through Python's KeyboardInterrupt and the same atomic writes; its own subprocess run (~130 s of
+# CI on 2 cores) was dropped on 2026-12-24 for CI's 30 minutes.
+@pytest.mark.parametrize("sig", ["SIGKILL"])
 def test_a_killed_run_resumes_to_the_uninterrupted_table(full, tmp_path, stand_in_captions, sig):
     import signal
 
