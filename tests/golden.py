@@ -152,9 +152,8 @@ def pick_setup():
     p_idx = m.np.array([names.index(n) for _, n in PICK_ROWS])
     rows = (m.jax.tree.map(lambda x: x[e_idx], eps), m.jax.tree.map(lambda x: x[p_idx], params),
             m.jax.vmap(m.jax.random.PRNGKey)(m.jnp.asarray(e_idx)))
-    return types.SimpleNamespace(house_config=hc, world=wc, head=head, config=cfg, bank=bank, env=env,
-                                 rollout=ro, camera=camera, episodes=eps, infos=infos, names=names,
-                                 e_idx=e_idx, p_idx=p_idx, rows=rows)
+    return types.SimpleNamespace(house_config=hc, bank=bank, rollout=ro, camera=camera, episodes=eps, infos=infos,
+                                 names=names, e_idx=e_idx, p_idx=p_idx, rows=rows)
 
 
 SETUPS = {"nav": nav_setup, "pick": pick_setup}

@@ -19,24 +19,12 @@ from pathlib import Path
 
 import jax
 import numpy as np
-import pytest
 
 from omninav_jax.eval import run as run_mod
-from stand_ins import TINY_RUN as RAW, cpu_devices_env, stand_in_caption_table, tiny_full_run
+from stand_ins import TINY_RUN as RAW, cpu_devices_env
 from stand_ins import tiny_run_config as config
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def full(tmp_path_factory):
-    """The uninterrupted run, as test_run_resume's `full` (consistent stand-in caption embeddings)."""
-    yield from tiny_full_run(tmp_path_factory)
-
-
-@pytest.fixture
-def stand_in_captions(monkeypatch):
-    monkeypatch.setattr(run_mod, "caption_table", stand_in_caption_table)
 
 
 def test_pool_records_equal_whole_episode_records(tmp_path, stand_in_captions):

@@ -32,21 +32,10 @@ import yaml
 from omninav_jax import cli
 from omninav_jax.eval import run as run_mod
 from omninav_jax.eval import sweep
-from stand_ins import TINY_RUN as RAW, quiet, stand_in_caption_table, tiny_full_run
+from stand_ins import TINY_RUN as RAW, quiet
 from stand_ins import tiny_run_config as config
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def full(tmp_path_factory):
-    """The uninterrupted run (consistent stand-in caption embeddings, no model load)."""
-    yield from tiny_full_run(tmp_path_factory)
-
-
-@pytest.fixture
-def stand_in_captions(monkeypatch):
-    monkeypatch.setattr(run_mod, "caption_table", stand_in_caption_table)
 
 
 def test_resume_after_interruption_gives_the_same_table(full, tmp_path, stand_in_captions):
