@@ -68,6 +68,22 @@ def sequence_frames(n: int, camera: Camera) -> list[frames.RGBDFrame]:
     return out
 
 
+def lookup_encoder(path):
+    """An encoder (list[str] -> [n, E]) reading the embeddings `--write-embeddings` saved in `path`; a text
+    not in the file (or no such file) stops the benchmark with one line."""
+    if not Path(path).is_file():
+        raise SystemExit(f"{path}: no such embeddings file (write it with --write-embeddings)")
+    with np.load(path) as z:
+        table = dict(zip(z["texts"].tolist(), z["embeddings"]))
+
+    def encode(batch):
+        missing = [t for t in batch if t not in table]
+        if missing:
+            raise SystemExit(f"{path}: no embedding for {missing[0]!r} (rewrite it with --write-embeddings)")
+        return np.stack([table[t] for t in batch])
+    return encode
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=40)
@@ -86,16 +102,7 @@ def main(argv=None):
         np.savez(a.write_embeddings, texts=np.asarray(texts), embeddings=e)
         print(f"wrote {a.write_embeddings}: {len(texts)} texts x {e.shape[1]}")
         return None
-    encode = None
-    if a.embeddings:
-        with np.load(a.embeddings) as z:
-            table = dict(zip(z["texts"].tolist(), z["embeddings"]))
-
-        def encode(batch):
-            missing = [t for t in batch if t not in table]
-            if missing:
-                raise SystemExit(f"{a.embeddings}: no embedding for {missing[0]!r} (rewrite it with --write-embeddings)")
-            return np.stack([table[t] for t in batch])
+    encode = lookup_encoder(a.embeddings) if a.embeddings else None
     intr = frames.Intrinsics(fx=a.width / 2 / np.tan(np.radians(79 / 2)), fy=a.width / 2 / np.tan(np.radians(79 / 2)),
                              cx=a.width / 2, cy=a.height / 2, width=a.width, height=a.height)
     camera = mapping.camera_of(intr, 0.3, 6.0)
