@@ -116,6 +116,31 @@ def sparse_cond(pred, true_fn, false_fn, operands, chunk: int | None = None):
     return f(pred, operands)
 
 
+def batch_empty(tree):
+    """`tree` with, under `vmap`, every zero-size leaf batched (unbatched, `tree` as it is).
+
+    `jnp.where` and other jnp functions return a zero-size result without looking at their operands, so
+    it comes out unbatched however they are batched. As a loop's initial carry such a leaf is unbatched
+    while the body's output is batched, and `vmap`'s rule for `scan` / `while_loop` then batches the whole
+    body a second time (its fixpoint over which carries are batched): for the rollout's step, a fifth of
+    the trace (MJX's Data has zero-size fields). A zero-size leaf holds no values, so batching it changes
+    no result."""
+    leaves, treedef = jax.tree.flatten(tree)
+
+    @custom_vmap
+    def f(xs):
+        return xs
+
+    @f.def_vmap
+    def rule(axis_size, in_batched, xs):
+        grow = [not b and x.size == 0 for x, b in zip(xs, in_batched[0])]
+        out = [jax.numpy.broadcast_to(x, (axis_size,) + x.shape) if g else x for x, g in zip(xs, grow)]
+        # f again: an outer vmap batches them over its axis too
+        return f(out), [b or g for b, g in zip(in_batched[0], grow)]
+
+    return jax.tree.unflatten(treedef, f(leaves))
+
+
 def batch_span(lo, hi):
     """A loop range [lo, hi] (int scalars) that stays one range under `vmap`: unbatched it is (lo, hi);
     batched, the smallest range holding every row's, (min lo, max hi) over the batch, unbatched.

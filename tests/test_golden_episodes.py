@@ -60,9 +60,8 @@ def test_every_navigation_row_ends_for_a_recorded_reason(now):
     """Every row of the fixed episodes (ObjectNav, InstanceNav, dynamic; two methods each) ends each real
     subtask with a stop reason that agrees with its record (record_checks)."""
     fields = ("stop_reason", "success", "stopped", "ended", "steps", "stop_category", "stop_dist")
-    rec = types.SimpleNamespace(**{f: now[f"nav/record/{f}"] for f in fields})
     n = np.asarray(golden.nav_setup().rows[0].num_subtasks)
     for t in ("objectnav", "instancenav", "dynamic"):
         rows = [i for i, (task, _) in enumerate(golden.NAV_ROWS) if task == t]
-        sub = types.SimpleNamespace(**{f: getattr(rec, f)[rows] for f in fields})
-        assert_stop_reasons_agree(sub, n[rows], golden.NAV_STEPS, t)
+        rec = types.SimpleNamespace(**{f: now[f"nav/record/{f}"][rows] for f in fields})
+        assert_stop_reasons_agree(rec, n[rows], golden.NAV_STEPS, t)

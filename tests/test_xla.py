@@ -1,7 +1,8 @@
 """`xla.cpu_fusion_barrier`: values pass through unchanged (jit, vmap, grad), and on the CPU backend the
 compiled program has two fusions where it would have one. `xla.sparse_cond`: every row gets its branch
 (against a row-by-row reference), the true branch runs only on the rows that take it, and a sharded batch
-keeps each row on its device. `xla.batch_span`: the union range over the batch, one loop. The unrolled
+keeps each row on its device. `xla.batch_span`: the union range over the batch, one loop. `xla.batch_empty`:
+a zero-size carry enters a batched loop batched, so the loop's body is batched once. The unrolled
 loops equal the plain ones; benchmarks/loops.py reads trip counts from compiled HLO."""
 import json
 import subprocess
@@ -15,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from omninav_jax.xla import batch_span, cpu_fusion_barrier, fori_unrolled, sparse_cond, while_unrolled
+from omninav_jax.xla import batch_empty, batch_span, cpu_fusion_barrier, fori_unrolled, sparse_cond, while_unrolled
 from stand_ins import cpu_devices_env
 
 
@@ -181,6 +182,48 @@ def test_a_loop_over_a_batch_span_keeps_an_unbatched_trip_count():
     loops = [e for e in jaxpr.eqns if e.primitive.name == "while"]
     assert len(loops) == 1
     assert loops[0].params["cond_jaxpr"].out_avals[0].shape == ()
+
+
+# --- batch_empty -----------------------------------------------------------------------------------
+
+def _scan_carry_shapes(with_batch_empty: bool):
+    """The batched scan's operand shapes (constants and carry) when a row's carry is (a zero-size leaf `jnp.where` made,
+    an unbatched constant, a batched value), and how many times vmap batched the scan's body."""
+    def body(c, _):
+        empty, const, x = c
+        return (empty + x[:0], const, x + 1.0), None
+
+    def row(fresh, x):
+        empty = jnp.where(fresh, jnp.zeros(0), jnp.ones(0))       # zero-size: comes out unbatched
+        carry = (empty, jnp.float32(2.0), x)
+        carry = batch_empty(carry) if with_batch_empty else carry
+        return jax.lax.scan(body, carry, None, length=3)[0]
+
+    from jax._src.interpreters import batching
+    passes = []
+    orig = batching.batch_jaxpr_axes
+    batching.batch_jaxpr_axes = lambda *a, **k: (passes.append(1), orig(*a, **k))[1]
+    try:
+        jaxpr = jax.make_jaxpr(jax.vmap(row))(jnp.ones(4, bool), jnp.zeros((4, 3)))
+    finally:
+        batching.batch_jaxpr_axes = orig
+    scan = [e for e in jaxpr.eqns if e.primitive.name == "scan"][0]
+    return [tuple(v.aval.shape) for v in scan.invars], len(passes), jaxpr
+
+
+def test_batch_empty_batches_only_zero_size_leaves_and_the_body_once():
+    shapes, passes, _ = _scan_carry_shapes(False)
+    assert passes == 2                  # the body's output batched the zero-size carry: a 2nd pass
+    shapes, passes, jaxpr = _scan_carry_shapes(True)
+    # one pass; the scan as before: the zero-size carry batched, the constant (a scan constant) unbatched
+    assert sorted(shapes) == [(), (4, 0), (4, 3)] and passes == 1
+    out = jax.core.eval_jaxpr(jaxpr.jaxpr, jaxpr.consts, jnp.ones(4, bool), jnp.zeros((4, 3)))
+    np.testing.assert_array_equal(np.asarray(out[2]), np.full((4, 3), 3.0))
+    assert out[0].shape == (4, 0) and np.asarray(out[1]).tolist() == [2.0] * 4
+    # unbatched, and under nested vmaps
+    assert [x.shape for x in batch_empty((jnp.zeros(0), jnp.ones(2)))] == [(0,), (2,)]
+    nested = jax.vmap(jax.vmap(lambda f: batch_empty(jnp.where(f, jnp.zeros((0, 2)), 1.0))))(jnp.ones((2, 3), bool))
+    assert nested.shape == (2, 3, 0, 2)
 
 
 @settings(max_examples=20, deadline=None)

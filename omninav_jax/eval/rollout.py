@@ -21,6 +21,7 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .. import xla
 from ..agent import policy
 from ..agent.io import Observation
 from ..agent.params import AgentConfig, AgentParams
@@ -198,7 +199,7 @@ class Rollout:
 
     def episode(self, ep: Episode, params: AgentParams, key) -> Record:
         """A whole episode: `num_steps` steps from the start (with `trace`: (record, traces, agent state))."""
-        slot = self.start(ep, params, key)
+        slot = xla.batch_empty(self.start(ep, params, key))
         slot, tr = jax.lax.scan(lambda s, _: self.step(s, ep, params), slot, None, length=self.num_steps)
         rec = self.finish(slot, ep)
         return (rec, tr, slot.ag) if self.trace else rec
@@ -208,7 +209,7 @@ class Rollout:
         slot runs `steps` steps. Returns (slot, record). A row's record is the same as `episode` gives it,
         however its steps are split into calls."""
         new = self.start(ep, params, key)
-        slot = jax.tree.map(lambda a, b: jnp.where(fresh, a, b), new, slot)
+        slot = xla.batch_empty(jax.tree.map(lambda a, b: jnp.where(fresh, a, b), new, slot))
         slot, _ = jax.lax.scan(lambda s, _: self.step(s, ep, params), slot, None, length=steps)
         return slot, self.finish(slot, ep)
 
