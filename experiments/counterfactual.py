@@ -21,6 +21,13 @@ the prediction below). Per ablation, over the EXPLORE steps of each episode (bef
   first divergence per episode, the first step whose goal differs among the steps OmniNav drives to its
                    frontier goal: with common random numbers the ablation's own rollout is OmniNav's bit
                    for bit up to that step (`--check K` verifies it on K episodes).
+The confirmation (InstanceNav's ablations: use_vlm, use_ee), over the live steps with a candidate: how
+often the best candidate, accept or exploit differ from OmniNav's, and at OmniNav's accept / exploit
+steps the memory's weight α(N_obs) = 1 - exp(-N_obs / N0) of its best candidate (1 - α is the VLM's) and
+whether the VLM had scored that candidate at all; and what the agent acts on: on steps where it was not
+already pursuing a candidate, whether the pursuit (accept or exploit, and which candidate) differs, and on
+VERIFY steps whether the pursued candidate's acceptance differs (the first such step is where the
+ablation's own rollout can first depart).
 Also per step, OmniNav's DA-RPA groups: placed instances (valid, in a valid region) and dependency
 components among them (`region_belief.region_prior`'s labels); groups == instances means use_dpa cannot
 change the prior. Why: the "w/o DA-RPA" and "w/o exploration progress" ablations are near-nulls on the test
@@ -44,7 +51,8 @@ from behaviour import parse_range  # noqa: E402
 from omninav_jax.agent import policy  # noqa: E402
 
 ABLATIONS = "without_dpa,without_progress"
-FIELDS = ("cell", "arg", "region", "arg_region", "goal_age", "post")    # per view (OmniNav, each ablation)
+FIELDS = ("cell", "arg", "region", "arg_region", "goal_age", "post",    # per view (OmniNav, each ablation)
+          "best", "accept", "exploit", "cand_accepted")
 
 
 # ---------------------------------------------------------------- the traced counterfactual episode (JAX)
@@ -74,9 +82,11 @@ def switches(base, names: list[str]) -> dict:
     return {f: np.stack([np.asarray(getattr(p.search, f)) for p in ps]) for f in fields}
 
 
-def decision(sv, dist):
+def decision(sv, dist, cand, tau_confirm):
     """What the counterfactual compares of one SearchView: the committed goal, the argmax before the commit,
-    their regions, the goal's age and the region posterior."""
+    their regions, the goal's age and the region posterior; the confirmation's best candidate, accept,
+    exploit, and whether OmniNav's pursued candidate `cand` (-1: none) is accepted
+    (S_confirm > tau_confirm: what VERIFY reads)."""
     import jax.numpy as jnp
 
     from omninav_jax.search import frontier
@@ -84,7 +94,23 @@ def decision(sv, dist):
     arg = frontier.select(sv.frontier_score, dist)[0]
     at = lambda c: jnp.where(c[0] >= 0, sv.cell_region[jnp.maximum(c[0], 0), jnp.maximum(c[1], 0)], -1)
     return dict(cell=sv.fcell, arg=arg, region=at(sv.fcell), arg_region=at(arg), goal_age=sv.goal_age,
-                post=sv.posterior)
+                post=sv.posterior, best=sv.best, accept=sv.accept, exploit=sv.exploit,
+                cand_accepted=(cand >= 0) & (sv.s_conf[jnp.maximum(cand, 0)] > tau_confirm))
+
+
+def best_evidence(mem, sv, sp):
+    """OmniNav's best candidate: its N_obs, α(N_obs) (the memory's weight in S_confirm) and whether the VLM
+    has scored it (its cached VLM score is this instance's); zeros / False without a candidate."""
+    import jax.numpy as jnp
+
+    from omninav_jax.search import confirm
+
+    inst = mem.objects.instances
+    b = jnp.maximum(sv.best, 0)
+    has = sv.best >= 0
+    n = jnp.where(has, inst.n_obs[b], 0.0)
+    return dict(n_obs_best=n, alpha_best=jnp.where(has, confirm.alpha(n, sp), 0.0),
+                vlm_best=has & (sv.vlm_uid[b] == inst.uid[b]))
 
 
 def dpa_groups(mem, target, params, config, ctx):
@@ -122,12 +148,13 @@ def agent_step(state, obs, instruction, vlm, budget_out, key, params, config, ct
     nd = policy.navigate(state, mem, sv, obs.base, params, config)
     new, action, info = policy._end_navigation(state, mem, nd, sv, instruction.num_subtasks, budget_out, ctx)
     # only the switches are batched: whatever reads none of them (maps, geodesic, frontier mask) is shared
-    alt = jax.vmap(lambda v: decision(search(params.search.replace(**v)), sv.dist))(alts)
-    own = decision(sv, sv.dist)
+    tau = params.search.tau_confirm
+    alt = jax.vmap(lambda v: decision(search(params.search.replace(**v)), sv.dist, nd.cand, tau))(alts)
+    own = decision(sv, sv.dist, nd.cand, tau)
     placed, groups = dpa_groups(mem, qg.target, params, config, ctx)
     out = {k: jnp.concatenate([own[k][None], alt[k]]) for k in FIELDS}
     out.update(mode=nd.mode, exhausted=sv.exhausted, valid=mem.graph.region_valid, placed=placed, groups=groups,
-               base=obs.base, goal=info["goal"], end_mode=info["mode"])
+               base=obs.base, goal=info["goal"], end_mode=info["mode"], **best_evidence(mem, sv, params.search))
     return new, policy._command(action, info), out
 
 
@@ -185,6 +212,12 @@ def first_true(x) -> int:
     return int(i[0]) if i.size else -1
 
 
+def views(tr: dict, k: str, a: int):
+    """(OmniNav's, ablation a's) values of per-view field `k` of a trace ([T, V, ...]: view 0 is OmniNav)."""
+    x = np.asarray(tr[k])
+    return x[:, 0], x[:, a + 1]
+
+
 def compare(tr: dict, a: int, cell_size: float) -> dict:
     """The counts of the module docstring for ablation `a` (view a + 1; view 0 is OmniNav) of one episode's
     trace: live, mode, exhausted [T], goal [T, 2] (OmniNav's driven goal), cell / arg [T, V, 2], region /
@@ -193,7 +226,7 @@ def compare(tr: dict, a: int, cell_size: float) -> dict:
     frontier goal (live, not VERIFY, goal == cell: EXPLORE, or APPROACH without an approach cell), the step
     where the ablation's own rollout can first depart; `first_arg` the first EXPLORE step whose argmax differs."""
     ex = np.asarray(tr["live"]) & (np.asarray(tr["mode"]) == policy.EXPLORE)
-    pick = lambda k: (np.asarray(tr[k])[:, 0], np.asarray(tr[k])[:, a + 1])   # noqa: E731
+    pick = lambda k: views(tr, k, a)                                           # noqa: E731
     (c0, c1), (g0, g1), (r0, r1) = pick("cell"), pick("arg"), pick("region")
     (age0, age1), (p0, p1) = pick("goal_age"), pick("post")
     redo = ex & ~np.asarray(tr["exhausted"]) & (age0 == 0)
@@ -210,6 +243,61 @@ def compare(tr: dict, a: int, cell_size: float) -> dict:
                 dist=cell_size * np.linalg.norm((c0 - c1)[both].astype(float), axis=-1),
                 tv=tv[ex & np.isfinite(tv)], moved=int((ex & moved).sum()),
                 first=first_true(steer & np.any(c0 != c1, -1)), first_arg=first_true(adiff))
+
+
+def compare_confirm(tr: dict, a: int) -> dict:
+    """The confirmation's decision for ablation `a` against OmniNav's: over the live steps with a candidate
+    (OmniNav's best >= 0), steps where the best candidate, accept or exploit differ; OmniNav's accept /
+    exploit steps, α(N_obs) and N_obs of its best candidate there, and how often the VLM had scored it;
+    the first live step where any of the three differs (-1: none). What the agent acts on: the steps free
+    to take up a candidate and those where the pursuit differs, the VERIFY steps and those where the
+    pursued candidate's acceptance differs, and the first step of either (`first_act`)."""
+    live = np.asarray(tr["live"])
+    pick = lambda k: views(tr, k, a)                                           # noqa: E731
+    (b0, b1), (ac0, ac1), (ex0, ex1) = pick("best"), pick("accept"), pick("exploit")
+    cand = live & (b0 >= 0)
+    any_diff = live & ((b0 != b1) | (ac0 != ac1) | (ex0 != ex1))
+    dec = cand & (ac0 | ex0)
+    # what the agent acts on: a new pursuit is taken only when it was not pursuing (`_pursue`'s keep needs
+    # the mode before the step, the previous step's end mode, in APPROACH / VERIFY), and VERIFY reads
+    # whether the pursued candidate is accepted
+    prev = np.concatenate([[policy.EXPLORE], np.asarray(tr["end_mode"])[:-1]])
+    free = live & ~np.isin(prev, (policy.APPROACH, policy.VERIFY))
+    go0, go1 = ac0 | ex0, ac1 | ex1
+    act_go = free & ((go0 != go1) | (go0 & go1 & (b0 != b1)))
+    ca0, ca1 = pick("cand_accepted")
+    verify = live & (np.asarray(tr["mode"]) == policy.VERIFY)
+    act_verify = verify & (ca0 != ca1)
+    return dict(cand=int(cand.sum()), best_diff=int((cand & (b0 != b1)).sum()),
+                free=int(free.sum()), act_go=int(act_go.sum()), verify=int(verify.sum()),
+                act_verify=int(act_verify.sum()), first_act=first_true(act_go | act_verify),
+                accept_diff=int((live & (ac0 != ac1)).sum()), exploit_diff=int((live & (ex0 != ex1)).sum()),
+                accept=int((live & ac0).sum()), exploit=int((live & ex0).sum()),
+                alpha=np.asarray(tr["alpha_best"])[dec], n_obs=np.asarray(tr["n_obs_best"])[dec],
+                vlm=int((dec & np.asarray(tr["vlm_best"])).sum()), decisions=int(dec.sum()),
+                first=first_true(any_diff))
+
+
+def confirm_table(per_ep: list[dict], names: list[str]) -> str:
+    """Per ablation, over every episode's `compare_confirm` dicts (per_ep[e][name])."""
+    head = ("| ablation | episodes | steps with a candidate | best differs | accept differs | exploit differs | "
+            "OmniNav accept / exploit steps | α(N_obs) of its best there, median / p10 | N_obs median | "
+            "VLM had scored it | episodes diverged | first divergence median | steps free to pursue | "
+            "pursuit differs there | VERIFY steps | acceptance of the pursued candidate differs | "
+            "episodes whose action differs | first such step median |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for n in names:
+        c = [e[n] for e in per_ep]
+        s = lambda k: sum(x[k] for x in c)                   # noqa: E731
+        al, no = np.concatenate([x["alpha"] for x in c]), np.concatenate([x["n_obs"] for x in c])
+        f = np.asarray([x["first"] for x in c if x["first"] >= 0])
+        fa = np.asarray([x["first_act"] for x in c if x["first_act"] >= 0])
+        lines.append(f"| {n} | {len(c)} | {s('cand')} | {_frac(s('best_diff'), s('cand'))} | {s('accept_diff')} | "
+                     f"{s('exploit_diff')} | {s('accept')} / {s('exploit')} | {_q(al, 0.5, 3)} / {_q(al, 0.1, 3)} | "
+                     f"{_q(no, 0.5, 0)} | {_frac(s('vlm'), s('decisions'))} | {len(f)}/{len(c)} | {_q(f, 0.5, 0)} | "
+                     f"{s('free')} | {s('act_go')} | {s('verify')} | {s('act_verify')} | {len(fa)}/{len(c)} | "
+                     f"{_q(fa, 0.5, 0)} |")
+    return "\n".join(lines)
 
 
 def groups(tr: dict) -> dict:
@@ -340,10 +428,11 @@ def main(argv=None) -> int:
     alts = switches(base, names)
     exp = run_mod.build(config, variants=[("omninav", base)])         # row r = episode r
     cs = float(exp.rollout.config.memory.cell_size)
-    per_ep, gs, trs, log, saved = [], [], [], [], []
+    per_ep, conf, gs, trs, log, saved = [], [], [], [], [], []
     for r, tr, succ, steps in traced(exp, eps, alts, a.batch):
         c = {n: compare(tr, k, cs) for k, n in enumerate(names)}
         per_ep.append(c)
+        conf.append({n: compare_confirm(tr, k) for k, n in enumerate(names)})
         saved.append(tr)
         gs.append(groups(tr))
         if len(trs) < min(a.check, a.batch, len(eps)):
@@ -359,7 +448,8 @@ def main(argv=None) -> int:
               f"date {datetime.date.today().isoformat()}; machine: CPU, 2 cores ({platform.processor() or 'cpu'}); "
               f"jax {jax.__version__}; lambda {float(base.search.lam)}, "
               f"commit_steps {float(base.search.commit_steps)}; "
-              f"wall {time.time() - t0:.0f} s", "", table(per_ep, names), "", age_line(per_ep, names), group_line(gs)]
+              f"wall {time.time() - t0:.0f} s", "", table(per_ep, names), "", age_line(per_ep, names), group_line(gs),
+              "", "confirmation (every live step with a candidate):", "", confirm_table(conf, names)]
     report += check
     report += ["", "per episode:"] + log
     if a.save:

@@ -136,3 +136,33 @@ def test_refuses_a_test_config_in_one_line(tmp_path):
     (tmp_path / "results.md").write_text("written\n")      # even once its table is written
     with pytest.raises(ValueError, match="split test"):
         cf.main([str(ROOT / "configs/objectnav.yaml"), f"out={tmp_path}"])
+
+
+def test_compare_confirm_counts_a_constructed_trace():
+    """6 steps (the last after the end), views (OmniNav, without_vlm); OmniNav has a candidate from step 1,
+    exploits at 2 (approaching from then on, VERIFY at 4), accepts at 4; the ablation picks another best
+    at 3 and accepts one step late, and rejects the pursued candidate at 4. Only steps 0-2 are free to
+    pursue (the end mode before them is EXPLORE), where the decisions agree: the action first differs at
+    step 4 (VERIFY)."""
+    E, V = policy.EXPLORE, policy.VERIFY
+    live = np.array([1, 1, 1, 1, 1, 0], bool)
+    best = np.array([[-1, -1], [3, 3], [3, 3], [3, 5], [3, 3], [3, 3]])
+    accept = np.array([[0, 0], [0, 0], [0, 0], [0, 0], [1, 0], [1, 1]], bool)
+    exploit = np.array([[0, 0], [0, 0], [1, 1], [0, 0], [0, 1], [0, 0]], bool)
+    mode = np.array([E, E, A, A, V, V])
+    cand_accepted = np.array([[0, 0], [0, 0], [0, 0], [0, 0], [1, 0], [1, 1]], bool)
+    tr = dict(live=live, best=best, accept=accept, exploit=exploit, mode=mode, end_mode=mode.copy(),
+              cand_accepted=cand_accepted,
+              alpha_best=np.array([0, 0.2, 0.5, 0.6, 0.9, 0.9]), n_obs_best=np.array([0, 1, 3, 4, 11, 11.0]),
+              vlm_best=np.array([0, 0, 1, 1, 0, 1], bool))
+    c = cf.compare_confirm(tr, 0)
+    assert (c["cand"], c["best_diff"], c["accept_diff"], c["exploit_diff"]) == (4, 1, 1, 1)
+    assert (c["accept"], c["exploit"], c["decisions"], c["vlm"], c["first"]) == (1, 1, 2, 1, 3)
+    assert (c["free"], c["act_go"], c["verify"], c["act_verify"], c["first_act"]) == (3, 0, 1, 1, 4)
+    np.testing.assert_array_equal(c["alpha"], [0.5, 0.9])
+    np.testing.assert_array_equal(c["n_obs"], [3, 11])
+    text = cf.confirm_table([{"without_vlm": c}], ["without_vlm"])
+    assert ("| without_vlm | 1 | 4 | 0.250 (1/4) | 1 | 1 | 1 / 1 | 0.700 / 0.540 | 7 | 0.500 (1/2) | 1/1 | 3 "
+            "| 3 | 0 | 1 | 1 | 1/1 | 4 |") in text
+    tr["exploit"][1] = [0, 1]                  # the ablation would pursue at step 1, a free step
+    assert cf.compare_confirm(tr, 0)["act_go"] == 1 and cf.compare_confirm(tr, 0)["first_act"] == 1
