@@ -99,6 +99,42 @@ def _sweep_parser():
     return ap
 
 
+def _paper_parser():
+    from .eval import paper
+
+    ap = argparse.ArgumentParser(prog=f"{PROG} paper", description=paper.__doc__.split("\n\n")[0],
+                                 epilog="studies: " + "; ".join(f"{s.name}: {s.what}" for s in paper.STUDIES))
+    ap.add_argument("--out", default="outputs/paper", help="folder of the studies' stores, one folder each "
+                                                          "(default outputs/paper)")
+    ap.add_argument("--configs", default="configs", help="folder of the config files (default configs)")
+    ap.add_argument("--only", default=None, metavar="NAME,...", help="run only these studies")
+    ap.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                    help="stop about SECONDS after the command began, keeping every finished row (a "
+                         "resume runs the rest)")
+    ap.add_argument("--status", action="store_true", help="print the status table and run nothing")
+    _overrides(ap, "key=value overrides applied to every study (episodes=8, chunk_size=256)")
+    _allow_outside(ap)
+    startup.add_options(ap)
+    return ap
+
+
+def _paper(argv) -> int:
+    from .eval import paper, store
+
+    a = _paper_parser().parse_intermixed_args(argv)
+    only = None if a.only is None else [n.strip() for n in a.only.split(",") if n.strip()]
+    store.resolve_out(a.out, a.allow_outside)
+    out = Path(a.out)
+    planned = paper.plan(Path(a.configs), out, a.overrides, only)
+    startup.start(a)                        # (counting a store's rows reads it with the package imported)
+    if a.status:
+        startup.say(paper.status_table(planned, {p.study.name: paper.rows_done(p) for p in planned}))
+        return 0
+    paper.check(planned)
+    paper.run(planned, out, time_limit=a.time_limit, log=startup.say)
+    return 0
+
+
 def _episodes_parser():
     ap = argparse.ArgumentParser(prog=f"{PROG} episodes",
                                  description="Write a config's episodes as a habitat-style episodes.json.gz "
@@ -252,6 +288,7 @@ def _top_parser():
     for name, what in (("run", "run an experiment config: tables, plots, wandb (resumable)"),
                        ("viz", "top-down video + summary PNG of one episode of a config"),
                        ("sweep", "a grid over config keys, params points batched into one program"),
+                       ("paper", "every study behind the paper's tables, one store each (resumable)"),
                        ("episodes", "export a config's episodes as a habitat-style episodes.json.gz"),
                        ("map", "build the scene memory of a recorded posed RGB-D sequence: map.npz + pictures"),
                        ("query", "rank a map file's instances for a query (\"the red mug on the table\")")):
@@ -260,7 +297,7 @@ def _top_parser():
 
 
 # commands with their own parser (so `run --help` and key=value overrides anywhere pass through)
-_OWN = {"run": _run, "viz": _viz, "sweep": _sweep, "episodes": _episodes, "map": _map, "query": _query}
+_OWN = {"run": _run, "viz": _viz, "sweep": _sweep, "paper": _paper, "episodes": _episodes, "map": _map, "query": _query}
 
 
 def _dispatch(argv) -> int:

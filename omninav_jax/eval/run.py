@@ -354,6 +354,12 @@ def _program(config: dict, chunk: int, variants=None, tag: str = "", log=None):
     return exp, _POOLS[pkey]
 
 
+def store_key(config: dict, names: list[str], variant_key: dict | None = None) -> dict:
+    """What a run's store is keyed on (its hash, `store.config_hash`): the config, or for a sweep's run
+    (`variant_key` given) the config with its row names as methods and the grid."""
+    return config if variant_key is None else {**config, "methods": list(names), "variants": variant_key}
+
+
 def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = None, variants=None,
         variant_key: dict | None = None, report_out: bool = True, time_limit: float | None = None,
         stop=None) -> dict:
@@ -381,7 +387,7 @@ def run(config: dict, fresh: bool = False, log=print, max_chunks: int | None = N
     t_end = None if time_limit is None else time.perf_counter() + time_limit
     out = Path(config["out"])
     names = list(config["methods"]) if variants is None else [n for n, _ in variants]
-    key = config if variant_key is None else {**config, "methods": names, "variants": variant_key}
+    key = store_key(config, names, variant_key)
     lead = jax.process_index() == 0
     st = store.ResultStore(out, key, fresh=fresh) if lead else None     # before building: a wrong `out` fails fast
     try:

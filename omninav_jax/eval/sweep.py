@@ -75,6 +75,28 @@ def _label(point: dict) -> str:
     return ",".join(f"{k.split('.')[-1]}={v}" for k, v in point.items())
 
 
+def runs(config: dict, grid: dict) -> list[tuple[dict, list[tuple[str, str, dict]], dict]]:
+    """The grid's runs, one per point of its static (non-`params.*`) keys: (config, [(row name, method,
+    grid point)] for every method x params point of the run, the run's `variant_key`). A run's rows are
+    its names in this order; its store key is `run.store_key(config, names, variant_key)`."""
+    from . import config as cfg_mod
+
+    batched = {k: v for k, v in grid.items() if k.startswith("params.")}
+    static = {k: v for k, v in grid.items() if k not in batched}
+    out = []
+    for spoint in points(static):
+        cfg = cfg_mod.apply_overrides(config, point_overrides(spoint))
+        if spoint:
+            cfg["out"] = str(Path(config["out"]) / _label(spoint).replace("=", "-").replace(",", "_"))
+        rows = []
+        for m in cfg["methods"]:
+            for bpoint in points(batched):
+                label = _label({**spoint, **bpoint})
+                rows.append((f"{m}[{label}]" if label else m, m, {**spoint, **bpoint}))
+        out.append((cfg, rows, {"grid": grid, "static": spoint}))
+    return out
+
+
 def sweep(config: dict, grid: dict, fresh: bool = False, log=print, max_chunks=None,
           time_limit: float | None = None) -> dict | None:
     """Run every grid point; returns the merged results / tables, or None if `max_chunks` or `time_limit`
@@ -84,22 +106,16 @@ def sweep(config: dict, grid: dict, fresh: bool = False, log=print, max_chunks=N
     from ..agent import methods as agent_methods
     from . import config as cfg_mod, logging as wb, report, run as run_mod
 
-    batched = {k: v for k, v in grid.items() if k.startswith("params.")}
-    static = {k: v for k, v in grid.items() if k not in batched}
     merged, names, where = [], [], []      # where: (method, grid point) of each name
-    for spoint in points(static):
-        cfg = cfg_mod.apply_overrides(config, point_overrides(spoint))
-        if spoint:
-            cfg["out"] = str(Path(config["out"]) / _label(spoint).replace("=", "-").replace(",", "_"))
+    for cfg, rows, variant_key in runs(config, grid):
         variants = []
-        for m in cfg["methods"]:
-            for bpoint in points(batched):
-                c = cfg_mod.apply_overrides(cfg, point_overrides(bpoint))
-                label = _label({**spoint, **bpoint})
-                variants.append((f"{m}[{label}]" if label else m, agent_methods.get(m, run_mod.base_params(c))))
-                where.append((m, {**spoint, **bpoint}))
+        for name, m, point in rows:
+            c = cfg_mod.apply_overrides(cfg, point_overrides({k: v for k, v in point.items()
+                                                             if k.startswith("params.")}))
+            variants.append((name, agent_methods.get(m, run_mod.base_params(c))))
+            where.append((m, point))
         out = run_mod.run(cfg, fresh=fresh, log=log, max_chunks=max_chunks, time_limit=time_limit, variants=variants,
-                          variant_key={"grid": grid, "static": spoint}, report_out=False)
+                          variant_key=variant_key, report_out=False)
         if out is None:
             return None
         res = dict(out["results"])

@@ -119,6 +119,48 @@ def test_grid_points_are_rows_of_one_program_and_resume(full, tmp_path, stand_in
         np.testing.assert_array_equal(res[k][res["method"] == 1], full[1]["results"][k][::2], err_msg=k)
 
 
+def test_paper_runs_each_study_once_and_resumes(full, tmp_path, stand_in_captions):
+    """`omninav paper` (eval/paper.py) over two studies of the tiny config, a run and a lambda sweep: a call
+    with no time left runs nothing and says so; `only` runs the first alone; the next call skips it (its
+    chunks untouched) and runs the sweep; a third runs nothing. Each study's rows are the plain run's /
+    sweep's. A store keyed on another config is refused before anything runs."""
+    from omninav_jax.eval import paper, store
+
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "tiny.yaml").write_text(yaml.safe_dump(RAW))
+    studies = (paper.Study("nav", "tiny.yaml", "the run"),
+               paper.Study("lam", "tiny.yaml", "the curve", overrides=("methods=[omninav]",),
+                           grid=("params.search.lam=0.0,0.5",)))
+    out = tmp_path / "paper"
+
+    def plan(only=None, overrides=()):
+        return paper.plan(tmp_path / "configs", out, overrides, only, studies=studies)
+
+    assert [p.rows for p in plan()] == [4, 4]
+    assert paper.run(plan(), out, time_limit=0, log=quiet) is False
+    md = (out / "paper.md").read_text()
+    assert "| nav | 0 | 4 | not started | - |" in md and "| lam | 0 | 4 | not started | - |" in md
+    assert paper.run(plan(["nav"]), out, log=quiet) is True
+    nav = {p.name: p.stat().st_mtime_ns for p in (out / "nav").glob("chunk_*.npz")}
+    assert paper.rows_done(plan()[1]) == 0 and len(nav) == 2
+    assert paper.run(plan(), out, log=quiet) is True
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "nav").glob("chunk_*.npz")} == nav
+    md = (out / "paper.md").read_text()
+    assert f"| nav | 4 | 4 | complete | {out / 'nav' / 'results.md'} |" in md
+    assert f"| lam | 4 | 4 | complete | {out / 'lam' / 'results.md'} |" in md and (out / "lam" / "curves.png").is_file()
+    for k, v in full[1]["results"].items():
+        np.testing.assert_array_equal(store.ResultStore(out / "nav").load()[k], v, err_msg=k)
+    lam = store.ResultStore(out / "lam").load()
+    for k in ("success", "steps", "path_length", "d0"):      # lam = 0.5 (the default): the omninav rows
+        np.testing.assert_array_equal(lam[k][lam["method"] == 1], full[1]["results"][k][::2], err_msg=k)
+    chunks = sorted(out.glob("*/chunk_*.npz"))
+    assert paper.run(plan(), out, log=quiet) is True and sorted(out.glob("*/chunk_*.npz")) == chunks
+    with pytest.raises(store.StoreError, match="another config"):
+        paper.rows_done(plan(overrides=["max_steps=19"])[0])
+    with pytest.raises(ValueError, match="no study objectnav"):
+        plan(["objectnav"])
+
+
 def test_more_episodes_extend_a_finished_store_and_fewer_read_its_first(full, tmp_path, stand_in_captions):
     """A finished 2-episode store, grown to 3: the stored chunks are kept as they are (bytes, inodes), the
     third episode's rows come as one new chunk, and the first rows equal the 2-episode run's. Episode i of
