@@ -265,10 +265,10 @@ PANEL = 0.6   # the summary's side panel (title, outcome, legend) as a fraction 
 
 
 def outcome_lines(lg: Logged) -> list[str]:
-    """One line per subtask of the episode's record: its target and how it ended, the task layer's
-    `stop_reason` (metrics.STOP_REASONS) in words."""
+    """One line per subtask of the episode's record (its real subtasks, up to the last one it began): its
+    target and how it ended, the task layer's `stop_reason` (metrics.STOP_REASONS) in words."""
     from ..text import vocabulary
-    from .metrics import STOP_REASONS
+    from .metrics import STOP_REASONS, STOP_UNKNOWN
 
     words = {"success": "success", "wrong_stop": "stopped, not at the goal", "give_up": "gave up",
              "out_of_steps": "out of steps"}
@@ -278,8 +278,10 @@ def outcome_lines(lg: Logged) -> list[str]:
     for s, k in enumerate(np.asarray(lg.target_category)):
         if s > 0 and not bool(np.asarray(rec["ended"])[s - 1]):
             break
-        name = vocabulary.CATEGORIES[int(k)] if 0 <= int(k) < len(vocabulary.CATEGORIES) else "?"
         code = int(np.asarray(rec["stop_reason"])[s])
+        if s > 0 and code == STOP_UNKNOWN:       # a padding subtask: the episode has no more
+            break
+        name = vocabulary.CATEGORIES[int(k)] if 0 <= int(k) < len(vocabulary.CATEGORIES) else "?"
         how = words[STOP_REASONS[code]] if 0 <= code < len(STOP_REASONS) else "unknown"
         out.append(f"subtask {s + 1}: {name.replace('_', ' ')}: {how} ({int(np.asarray(rec['steps'])[s])} steps)")
     return out
