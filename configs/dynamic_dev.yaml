@@ -17,4 +17,5 @@ memory: {voxel_size: 0.1, max_instances: 256, max_voxels: 32768, world_origin: [
          world_extent: [30.0, 30.0, 3.5]}
 params:
   agent: {stuck_steps: 6, backoff_steps: 2}
-  search: {commit_steps: 8}
+  # lam 1.0: configs/dynamic.yaml's (chosen on the ObjectNav dev houses by the lambda study)
+  search: {commit_steps: 8, lam: 1.0}

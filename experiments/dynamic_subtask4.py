@@ -1,0 +1,199 @@
+"""Why the dynamic task's relocated target is seldom found: `python experiments/dynamic_subtask4.py CONFIG
+[--episodes 0-15] [--methods omninav] [--batch 8] [--out FILE] [key=value ...]` (dev configs only).
+
+Re-runs episodes of a dynamic config with the package's own rollout (`Rollout.start` / `Rollout.step`, the
+rows `omninav run` computes: the config's seed, common random numbers per episode) in blocks of steps,
+keeping per step a few numbers reduced on the device (the maps stay there), until every row has ended.
+The 4th target moves onto a surface in another room when subtask 2 begins (`tasks/dynamic.py`); per row:
+  before move   a valid memory instance of its category within NEAR (1 m) of its old place on the step
+                subtask 2 begins (it had been mapped where it stood)
+  stale         such an instance still valid when subtask 4 begins (the persistence filter kept it)
+  at new        a valid instance of its category within NEAR of its new place when subtask 4 begins
+                (mapped after the move, during subtasks 2-3)
+  room seen     the share of the new room's map cells (cell centre inside the room) that the progress map
+                holds as OBSERVED or EXPLORED when subtask 4 begins; `room explored` EXPLORED alone
+  frontiers     frontier cells when subtask 4 begins (0: nowhere left to explore)
+  in view       steps of subtask 4 with the target's pixels in the head image (`goal_px`); `detected`
+                steps the detector reported it (`goal_detected`)
+  end           how subtask 4 ended (metrics.STOP_REASONS), and its steps
+The table groups rows by how subtask 4 ended. Why: on the test houses 78% of OmniNav's subtask-4 attempts
+give up (results/README.md, dynamic); this measures, on dev episodes, whether the target's new room had
+been seen already, whether memory still held the old instance, and whether the target ever came into view.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from behaviour import parse_range  # noqa: E402
+from counterfactual import refuse_test  # noqa: E402
+
+NEAR = 1.0          # m: an instance "at" a place
+BLOCK = 50          # steps per device call between checks that every row ended
+FIELDS = ("before move", "stale", "at new", "room seen", "room explored", "frontiers", "in view", "detected",
+          "steps")
+
+
+def step_summary(out: dict, old_xy, new_xy, room_cells, category):
+    """The per-step numbers of one row (JAX, under vmap and scan) from `Rollout.step`'s trace `out`:
+    subtask, n_old / n_new (valid instances of `category` within NEAR of old_xy / new_xy), seen /
+    explored (cells of `room_cells` [gx, gy] at >= OBSERVED / EXPLORED), frontiers, goal_px and
+    goal_detected of subtask 4."""
+    import jax.numpy as jnp
+
+    from omninav_jax.memory import progress_map as pm
+
+    valid = out["inst_valid"] & (out["inst_category"] == category)
+    near = lambda xy: jnp.sum(valid & (jnp.linalg.norm(out["inst_xy"] - xy, axis=-1) < NEAR))
+    state = out["progress"]
+    return dict(subtask=out["subtask"], n_old=near(old_xy), n_new=near(new_xy),
+                seen=jnp.sum(room_cells & (state >= pm.OBSERVED)), explored=jnp.sum(room_cells & (state == pm.EXPLORED)),
+                frontiers=jnp.sum(out["frontier"]), goal_px=out["goal_px"][3], goal_detected=out["goal_detected"][3])
+
+
+def row_stats(s: dict, room_size: int, reason: int, steps: int) -> dict:
+    """The module docstring's numbers for one row from its per-step summaries `s` ({name: [T]}) over the
+    steps it ran, the new room's cell count, subtask 4's stop reason code and steps. A row whose episode
+    ended before subtask 4 began gives None."""
+    from omninav_jax.eval import metrics
+
+    sub = np.asarray(s["subtask"])
+    first = lambda k: np.flatnonzero(sub >= k)
+    moved, s4 = first(1), first(3)
+    if not s4.size:
+        return None
+    t4 = int(s4[0])
+    in4 = sub == 3
+    return {"before move": bool(moved.size and s["n_old"][moved[0]] > 0), "stale": bool(s["n_old"][t4] > 0),
+            "at new": bool(s["n_new"][t4] > 0), "room seen": float(s["seen"][t4]) / max(room_size, 1),
+            "room explored": float(s["explored"][t4]) / max(room_size, 1), "frontiers": int(s["frontiers"][t4]),
+            "in view": int(np.sum(in4 & (np.asarray(s["goal_px"]) > 0))),
+            "detected": int(np.sum(in4 & np.asarray(s["goal_detected"]))), "steps": int(steps),
+            "end": metrics.STOP_REASONS[reason] if 0 <= reason < len(metrics.STOP_REASONS) else "unknown"}
+
+
+def table(stats: list[dict]) -> str:
+    """Means (shares for the yes/no columns) per method and by how subtask 4 ended."""
+    head = "| method | subtask 4 ended | n | " + " | ".join(FIELDS) + " | in view at all |"
+    lines = [head, "|" + "---|" * (len(FIELDS) + 4)]
+    for m in dict.fromkeys(s["method"] for s in stats):
+        for g in ("all", "success", "wrong_stop", "give_up", "out_of_steps"):
+            sel = [s for s in stats if s["method"] == m and (g == "all" or s["end"] == g)]
+            if not sel:
+                continue
+            cell = lambda k: np.mean([float(s[k]) for s in sel])
+            cells = [f"{cell(k):.2f}" if k in ("before move", "stale", "at new", "room seen", "room explored")
+                     else f"{cell(k):.1f}" for k in FIELDS]
+            seen = np.mean([s["in view"] > 0 for s in sel])
+            lines.append(f"| {m} | {g} | {len(sel)} | " + " | ".join(cells) + f" | {seen:.2f} |")
+    return "\n".join(lines)
+
+
+def room_cells(exp, e: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(old xy, new xy, [gx, gy] cells of the new room, the 4th target's vocabulary category) of episode e."""
+    from omninav_jax.eval import tasks, viz
+
+    import jax
+
+    ep = exp.host_episodes
+    house = jax.tree.map(lambda x: x[int(ep.house[e])], exp.host_bank)
+    slot = int(ep.schedule.slot[e][0])
+    old, new = house.obj_pos[slot, :2], ep.schedule.new_pos[e][0, :2]
+    mem = exp.rollout.config.memory
+    gx, gy = mem.grid_shape
+    ij = np.stack(np.meshgrid(np.arange(gx), np.arange(gy), indexing="ij"), -1).reshape(-1, 2)
+    xy = np.asarray(mem.world_origin[:2]) + (ij + 0.5) * mem.cell_size
+    room = tasks.room_of(house, new[None])[0]
+    cells = (tasks.room_of(house, xy) == room).reshape(gx, gy) if room >= 0 else np.zeros((gx, gy), bool)
+    return old, new, cells, int(viz.subtask_targets(exp.episodes.query)[e][3])
+
+
+def run_rows(exp, rows: np.ndarray, batch: int, log=print):
+    """Yield (row, per-step summaries {name: [T]}, Record as host arrays) for `rows`, `batch` at a time
+    (the last batch padded with its last row, so one program compiles), each batch stepped until every
+    row of it has ended."""
+    import jax
+    import jax.numpy as jnp
+
+    ro = dataclasses.replace(exp.rollout, trace=True)
+    start = jax.jit(jax.vmap(ro.start))
+
+    def block(slot, ep, pr, aux):
+        def body(s, _):
+            s, out = ro.step(s, ep, pr)
+            return s, step_summary(out, *aux)
+        return jax.lax.scan(body, slot, None, length=BLOCK)
+
+    block = jax.jit(jax.vmap(block))
+    finish = jax.jit(jax.vmap(ro.finish))
+    for i in range(0, len(rows), batch):
+        idx = rows[i:i + batch]
+        idx = np.concatenate([idx, np.repeat(idx[-1:], batch - len(idx))])
+        ep, pr, keys, e_idx, _ = exp.rows(idx)
+        per = [room_cells(exp, int(e)) for e in e_idx]
+        aux = tuple(jnp.asarray(np.stack([p[k] for p in per])) for k in range(4))
+        slot, parts = start(ep, pr, keys), []
+        while True:
+            slot, s = block(slot, ep, pr, aux)
+            parts.append(jax.tree.map(np.asarray, s))
+            t = int(np.asarray(slot.t).min())
+            if bool(np.asarray(slot.done).all()) or t >= ro.num_steps:
+                break
+        log(f"rows {idx.tolist()}: {len(parts) * BLOCK} steps")
+        rec = jax.tree.map(np.asarray, finish(slot, ep))
+        summ = {k: np.concatenate([p[k] for p in parts], 1) for k in parts[0]}
+        for j, r in enumerate(rows[i:i + batch]):
+            yield int(r), {k: v[j] for k, v in summ.items()}, jax.tree.map(lambda x: x[j], rec), int(per[j][2].sum())
+
+
+def main(argv=None) -> int:
+    from omninav_jax.eval import config as cfg_mod, run as run_mod
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("config")
+    ap.add_argument("overrides", nargs="*", help="key=value config overrides")
+    ap.add_argument("--episodes", default="0-15", help="episode ids: 0-15 or 1,4,9-12")
+    ap.add_argument("--methods", default="omninav", help="comma-separated subset of the config's methods")
+    ap.add_argument("--batch", type=int, default=8, help="rows stepped at once")
+    ap.add_argument("--out", default=None, help="also write the table and per-row lines to FILE")
+    a = ap.parse_intermixed_args(argv)
+    config = cfg_mod.load(a.config, a.overrides)
+    refuse_test(config)
+    if config["task"] != "dynamic":
+        raise ValueError(f"{a.config}: task {config['task']}: this script reads the dynamic task's relocation")
+    eps = parse_range(a.episodes)
+    config["episodes"] = max(config["episodes"], int(eps.max()) + 1)   # episode i is the same for any count
+    exp = run_mod.build(config)
+    methods = [m for m in a.methods.split(",") if m]
+    unknown = sorted(set(methods) - set(exp.methods))
+    if unknown:
+        raise ValueError(f"methods {unknown} are not in the config's {exp.methods}")
+    M = len(exp.methods)
+    rows = np.asarray([e * M + exp.methods.index(m) for e in eps for m in methods])
+    stats, lines = [], []
+    for r, s, rec, room_size in run_rows(exp, rows, a.batch):
+        st = row_stats(s, room_size, int(rec.stop_reason[3]), int(rec.steps[3]))
+        if st is None:
+            continue
+        st.update(method=exp.methods[r % M], episode=r // M)
+        stats.append(st)
+        line = (f"episode {st['episode']} {st['method']}: {st['end']} after {st['steps']} steps; mapped before "
+                f"the move {st['before move']}, stale {st['stale']}, at new {st['at new']}, room seen "
+                f"{st['room seen']:.2f}, frontiers {st['frontiers']}, in view {st['in view']} steps")
+        lines.append(line)
+        print(line, flush=True)
+    text = f"\n{config['name']}: episodes {a.episodes}, subtask 4 (the relocated target)\n\n{table(stats)}\n"
+    print(text)
+    if a.out:
+        Path(a.out).write_text("\n".join(lines) + "\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
