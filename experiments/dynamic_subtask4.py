@@ -16,6 +16,12 @@ The 4th target moves onto a surface in another room when subtask 2 begins (`task
   in view       steps of subtask 4 with the target's pixels in the head image (`goal_px`); `detected`
                 steps the detector reported it (`goal_detected`)
   end           how subtask 4 ended (metrics.STOP_REASONS), and its steps
+  exhausted     no reachable frontier when subtask 4 begins (the search's own flag); `free dist` the cells
+                from the robot to the planning map outside its own disk (> inflate: trapped in the inflation)
+  reach         on the final map (one more step of the ended row): frontier cells, and how many of them
+                the robot could reach on the planning map, on the traversable map without inflation, and
+                on the planning map without the spurious obstacle cells (occupied, but more than a cell
+                from every true footprint), and how many such cells there are (`reachable_frontiers`)
 The table groups rows by how subtask 4 ended. Why: on the test houses 78% of OmniNav's subtask-4 attempts
 give up (results/README.md, dynamic); this measures, on dev episodes, whether the target's new room had
 been seen already, whether memory still held the old instance, and whether the target ever came into view.
@@ -36,25 +42,87 @@ from counterfactual import refuse_test  # noqa: E402
 
 NEAR = 1.0          # m: an instance "at" a place
 BLOCK = 50          # steps per device call between checks that every row ended
-FIELDS = ("before move", "stale", "at new", "room seen", "room explored", "frontiers", "in view", "detected",
-          "steps")
+FIELDS = ("before move", "stale", "at new", "room seen", "room explored", "frontiers", "exhausted", "free dist",
+          "in view", "detected", "steps", "frontiers at end", "reach plan", "reach trav", "spurious", "reach clean")
+SHARES = ("before move", "stale", "at new", "room seen", "room explored", "exhausted")
 
 
-def step_summary(out: dict, old_xy, new_xy, room_cells, category):
+def step_summary(out: dict, old_xy, new_xy, room_cells, category, grid=None):
     """The per-step numbers of one row (JAX, under vmap and scan) from `Rollout.step`'s trace `out`:
     subtask, n_old / n_new (valid instances of `category` within NEAR of old_xy / new_xy), seen /
     explored (cells of `room_cells` [gx, gy] at >= OBSERVED / EXPLORED), frontiers, goal_px and
-    goal_detected of subtask 4."""
+    goal_detected of subtask 4, exhausted (no reachable frontier); with `grid` = (origin xy, cell size,
+    inflate cells) also free_dist, cells from the robot's cell to the nearest cell of the planning map
+    outside its own disk (`search.grid.planning_map`: traversable and >= inflate cells from any obstacle;
+    more than inflate cells means nothing outside the disk can be reached: trapped)."""
     import jax.numpy as jnp
 
     from omninav_jax.memory import progress_map as pm
+    from omninav_jax.search import grid as grid_mod
 
     valid = out["inst_valid"] & (out["inst_category"] == category)
     near = lambda xy: jnp.sum(valid & (jnp.linalg.norm(out["inst_xy"] - xy, axis=-1) < NEAR))
     state = out["progress"]
-    return dict(subtask=out["subtask"], n_old=near(old_xy), n_new=near(new_xy),
-                seen=jnp.sum(room_cells & (state >= pm.OBSERVED)), explored=jnp.sum(room_cells & (state == pm.EXPLORED)),
-                frontiers=jnp.sum(out["frontier"]), goal_px=out["goal_px"][3], goal_detected=out["goal_detected"][3])
+    res = dict(subtask=out["subtask"], n_old=near(old_xy), n_new=near(new_xy),
+               seen=jnp.sum(room_cells & (state >= pm.OBSERVED)), explored=jnp.sum(room_cells & (state == pm.EXPLORED)),
+               frontiers=jnp.sum(out["frontier"]), goal_px=out["goal_px"][3], goal_detected=out["goal_detected"][3])
+    if "exhausted" in out:
+        res["exhausted"] = out["exhausted"]
+    if grid is not None:
+        origin, cs, inflate = grid
+        occ = out["occupied"]
+        free = (state >= pm.OBSERVED) & ~occ & ~grid_mod.dilate(occ, inflate)
+        rc = jnp.floor((out["base"][:2] - jnp.asarray(origin, jnp.float32)) / cs).astype(jnp.int32)
+        ii, jj = jnp.meshgrid(jnp.arange(state.shape[0]), jnp.arange(state.shape[1]), indexing="ij")
+        d2 = jnp.where(free, (ii - rc[0]) ** 2 + (jj - rc[1]) ** 2, jnp.iinfo(jnp.int32).max)
+        res["free_dist"] = jnp.sqrt(jnp.min(d2).astype(jnp.float32))
+    return res
+
+
+def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None) -> dict:
+    """Frontier cells of a final map that the robot could reach (host NumPy, scipy's 8-connected labels;
+    the geodesic also forbids cutting corners, so this is an upper bound): `reach plan` on the planning
+    map (`search.grid.planning_map`: traversable, obstacles inflated by `inflate` cells, the robot's disk
+    kept), `reach trav` on the traversable map without inflation. With `true_occ` [gx, gy] (the house's
+    wall / furniture / object footprints on the same grid), also `spurious`, the map's occupied cells
+    more than one cell from any true footprint, and `reach clean`, the planning map with those cells
+    taken as free floor. progress, occupied, frontier [gx, gy]; base [3]; grid = (origin xy, cell size,
+    inflate). Frontiers reachable only without inflation lie behind passages the inflation closes;
+    reachable only on the clean map, behind obstacles the sensor saw where there are none."""
+    from scipy import ndimage
+
+    origin, cs, inflate = grid
+    occ = np.asarray(occupied, bool)
+    seen = np.asarray(progress) >= 1
+    rc = np.clip(np.floor((np.asarray(base[:2]) - np.asarray(origin)) / cs).astype(int), 0, np.array(occ.shape) - 1)
+    ii, jj = np.meshgrid(np.arange(occ.shape[0]), np.arange(occ.shape[1]), indexing="ij")
+    disk = (ii - rc[0]) ** 2 + (jj - rc[1]) ** 2 <= inflate ** 2
+    inflated = lambda o: ndimage.maximum_filter(o, size=2 * inflate + 1) if inflate > 0 else o
+    maps = {"plan": (seen & ~occ & ~inflated(occ)) | (disk & ~occ), "trav": seen & ~occ}
+    out = {}
+    if true_occ is not None:
+        spurious = occ & ~ndimage.maximum_filter(np.asarray(true_occ, bool), size=3)
+        real = occ & ~spurious
+        maps["clean"] = (seen & ~real & ~inflated(real)) | (disk & ~real)
+        out["spurious"] = int(spurious.sum())
+    for name, free in maps.items():
+        free = free.copy()
+        free[rc[0], rc[1]] = True                              # the source counts as traversable
+        lab, _ = ndimage.label(free, structure=np.ones((3, 3), int))
+        out[f"reach {name}"] = int(np.sum(np.asarray(frontier, bool) & (lab == lab[rc[0], rc[1]])))
+    return out
+
+
+def true_obstacles(exp, e: int) -> np.ndarray:
+    """[gx, gy] the house's wall, furniture and object footprints (objects where they start) on the
+    memory's grid, episode e."""
+    import jax
+
+    from omninav_jax.sim import houses
+
+    house = jax.tree.map(lambda x: x[int(exp.host_episodes.house[e])], exp.host_bank)
+    mc = exp.rollout.config.memory
+    return houses.occupancy_grid(house, mc.cell_size, tuple(mc.world_origin[:2]), mc.grid_shape)
 
 
 def row_stats(s: dict, room_size: int, reason: int, steps: int) -> dict:
@@ -75,7 +143,9 @@ def row_stats(s: dict, room_size: int, reason: int, steps: int) -> dict:
             "room explored": float(s["explored"][t4]) / max(room_size, 1), "frontiers": int(s["frontiers"][t4]),
             "in view": int(np.sum(in4 & (np.asarray(s["goal_px"]) > 0))),
             "detected": int(np.sum(in4 & np.asarray(s["goal_detected"]))), "steps": int(steps),
-            "end": metrics.STOP_REASONS[reason] if 0 <= reason < len(metrics.STOP_REASONS) else "unknown"}
+            "end": metrics.STOP_REASONS[reason] if 0 <= reason < len(metrics.STOP_REASONS) else "unknown",
+            **({"exhausted": bool(s["exhausted"][t4])} if "exhausted" in s else {}),
+            **({"free dist": float(s["free_dist"][t4])} if "free_dist" in s else {})}
 
 
 def table(stats: list[dict]) -> str:
@@ -87,9 +157,8 @@ def table(stats: list[dict]) -> str:
             sel = [s for s in stats if s["method"] == m and (g == "all" or s["end"] == g)]
             if not sel:
                 continue
-            cell = lambda k: np.mean([float(s[k]) for s in sel])
-            cells = [f"{cell(k):.2f}" if k in ("before move", "stale", "at new", "room seen", "room explored")
-                     else f"{cell(k):.1f}" for k in FIELDS]
+            cell = lambda k: np.mean([float(s.get(k, np.nan)) for s in sel])
+            cells = [f"{cell(k):.2f}" if k in SHARES else f"{cell(k):.1f}" for k in FIELDS]
             seen = np.mean([s["in view"] > 0 for s in sel])
             lines.append(f"| {m} | {g} | {len(sel)} | " + " | ".join(cells) + f" | {seen:.2f} |")
     return "\n".join(lines)
@@ -115,23 +184,28 @@ def room_cells(exp, e: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
 
 
 def run_rows(exp, rows: np.ndarray, batch: int, log=print):
-    """Yield (row, per-step summaries {name: [T]}, Record as host arrays) for `rows`, `batch` at a time
-    (the last batch padded with its last row, so one program compiles), each batch stepped until every
-    row of it has ended."""
+    """Yield (row, per-step summaries {name: [T]}, Record as host arrays, the new room's cell count, the
+    final map's `reachable_frontiers`, frontier count and the search's own `exhausted` then: with
+    `reach plan` an upper bound, exhausted False and reach plan 0 cannot both hold) for `rows`, `batch` at a time (the last batch
+    padded with its last row, so one program compiles), each batch stepped until every row of it ended."""
     import jax
     import jax.numpy as jnp
 
     ro = dataclasses.replace(exp.rollout, trace=True)
+    mc = ro.config.memory
+    grid = (tuple(mc.world_origin[:2]), float(mc.cell_size), int(ro.config.search.inflate_cells))
     start = jax.jit(jax.vmap(ro.start))
 
     def block(slot, ep, pr, aux):
         def body(s, _):
             s, out = ro.step(s, ep, pr)
-            return s, step_summary(out, *aux)
+            return s, step_summary(out, *aux, grid=grid)
         return jax.lax.scan(body, slot, None, length=BLOCK)
 
     block = jax.jit(jax.vmap(block))
     finish = jax.jit(jax.vmap(ro.finish))
+    last = jax.jit(jax.vmap(lambda sl, e, p: {k: v for k, v in ro.step(sl, e, p)[1].items()
+                                              if k in ("progress", "occupied", "frontier", "base", "exhausted")}))
     for i in range(0, len(rows), batch):
         idx = rows[i:i + batch]
         idx = np.concatenate([idx, np.repeat(idx[-1:], batch - len(idx))])
@@ -147,13 +221,18 @@ def run_rows(exp, rows: np.ndarray, batch: int, log=print):
                 break
         log(f"rows {idx.tolist()}: {len(parts) * BLOCK} steps")
         rec = jax.tree.map(np.asarray, finish(slot, ep))
+        maps = jax.tree.map(np.asarray, last(slot, ep, pr))      # one more step of the ended rows: their final map
         summ = {k: np.concatenate([p[k] for p in parts], 1) for k in parts[0]}
         for j, r in enumerate(rows[i:i + batch]):
-            yield int(r), {k: v[j] for k, v in summ.items()}, jax.tree.map(lambda x: x[j], rec), int(per[j][2].sum())
+            reach = reachable_frontiers(*(maps[k][j] for k in ("progress", "occupied", "frontier", "base")), grid,
+                                        true_obstacles(exp, int(e_idx[j])))
+            yield (int(r), {k: v[j] for k, v in summ.items()}, jax.tree.map(lambda x: x[j], rec), int(per[j][2].sum()),
+                   {**reach, "frontiers at end": int(maps["frontier"][j].sum()),
+                    "exhausted at end": bool(maps["exhausted"][j])})
 
 
 def main(argv=None) -> int:
-    from omninav_jax.eval import config as cfg_mod, run as run_mod
+    from omninav_jax.eval import config as cfg_mod, metrics, run as run_mod
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config")
@@ -177,15 +256,20 @@ def main(argv=None) -> int:
     M = len(exp.methods)
     rows = np.asarray([e * M + exp.methods.index(m) for e in eps for m in methods])
     stats, lines = [], []
-    for r, s, rec, room_size in run_rows(exp, rows, a.batch):
+    for r, s, rec, room_size, reach in run_rows(exp, rows, a.batch):
         st = row_stats(s, room_size, int(rec.stop_reason[3]), int(rec.steps[3]))
         if st is None:
             continue
-        st.update(method=exp.methods[r % M], episode=r // M)
+        st.update(method=exp.methods[r % M], episode=r // M, **reach)
         stats.append(st)
         line = (f"episode {st['episode']} {st['method']}: {st['end']} after {st['steps']} steps; mapped before "
                 f"the move {st['before move']}, stale {st['stale']}, at new {st['at new']}, room seen "
-                f"{st['room seen']:.2f}, frontiers {st['frontiers']}, in view {st['in view']} steps")
+                f"{st['room seen']:.2f}, frontiers {st['frontiers']} (none reachable: {st['exhausted']}; free "
+                f"cells {st['free dist']:.1f} cells away), in view {st['in view']} steps; subtask 3 "
+                f"{metrics.STOP_REASONS[int(rec.stop_reason[2])]}; final map: {st['frontiers at end']} frontier cells, "
+                f"{st['reach plan']} reachable on the planning map, {st['reach trav']} without inflation, "
+                f"{st['reach clean']} without the {st['spurious']} spurious obstacle cells (the search: none "
+                f"reachable {st['exhausted at end']})")
         lines.append(line)
         print(line, flush=True)
     text = f"\n{config['name']}: episodes {a.episodes}, subtask 4 (the relocated target)\n\n{table(stats)}\n"
