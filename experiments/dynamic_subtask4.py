@@ -57,6 +57,7 @@ def step_summary(out: dict, old_xy, new_xy, room_cells, category, grid=None):
     more than inflate cells means nothing outside the disk can be reached: trapped)."""
     import jax.numpy as jnp
 
+    from omninav_jax import geometry
     from omninav_jax.memory import progress_map as pm
     from omninav_jax.search import grid as grid_mod
 
@@ -72,7 +73,7 @@ def step_summary(out: dict, old_xy, new_xy, room_cells, category, grid=None):
         origin, cs, inflate = grid
         occ = out["occupied"]
         free = (state >= pm.OBSERVED) & ~occ & ~grid_mod.dilate(occ, inflate)
-        rc = jnp.floor((out["base"][:2] - jnp.asarray(origin, jnp.float32)) / cs).astype(jnp.int32)
+        rc = geometry.world_to_cell(out["base"][:2], jnp.asarray(origin, jnp.float32), cs)
         ii, jj = jnp.meshgrid(jnp.arange(state.shape[0]), jnp.arange(state.shape[1]), indexing="ij")
         d2 = jnp.where(free, (ii - rc[0]) ** 2 + (jj - rc[1]) ** 2, jnp.iinfo(jnp.int32).max)
         res["free_dist"] = jnp.sqrt(jnp.min(d2).astype(jnp.float32))
@@ -91,19 +92,20 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
     reachable only on the clean map, behind obstacles the sensor saw where there are none."""
     from scipy import ndimage
 
+    from omninav_jax import geometry
+    from omninav_jax.search import grid as grid_mod
+
     origin, cs, inflate = grid
     occ = np.asarray(occupied, bool)
     seen = np.asarray(progress) >= 1
-    rc = np.clip(np.floor((np.asarray(base[:2]) - np.asarray(origin)) / cs).astype(int), 0, np.array(occ.shape) - 1)
-    ii, jj = np.meshgrid(np.arange(occ.shape[0]), np.arange(occ.shape[1]), indexing="ij")
-    disk = (ii - rc[0]) ** 2 + (jj - rc[1]) ** 2 <= inflate ** 2
-    inflated = lambda o: ndimage.maximum_filter(o, size=2 * inflate + 1) if inflate > 0 else o
-    maps = {"plan": (seen & ~occ & ~inflated(occ)) | (disk & ~occ), "trav": seen & ~occ}
+    rc = np.clip(np.asarray(geometry.world_to_cell(np.asarray(base[:2], np.float32), np.asarray(origin, np.float32),
+                                                   cs)), 0, np.array(occ.shape) - 1)
+    plan = lambda obstacles: np.asarray(grid_mod.planning_map(seen & ~obstacles, obstacles, rc, inflate))
+    maps = {"plan": plan(occ), "trav": seen & ~occ}
     out = {}
     if true_occ is not None:
         spurious = occ & ~ndimage.maximum_filter(np.asarray(true_occ, bool), size=3)
-        real = occ & ~spurious
-        maps["clean"] = (seen & ~real & ~inflated(real)) | (disk & ~real)
+        maps["clean"] = plan(occ & ~spurious)
         out["spurious"] = int(spurious.sum())
     for name, free in maps.items():
         free = free.copy()
@@ -164,7 +166,7 @@ def table(stats: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def room_cells(exp, e: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def relocation(exp, e: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(old xy, new xy, [gx, gy] cells of the new room, the 4th target's vocabulary category) of episode e."""
     from omninav_jax.eval import tasks, viz
 
@@ -210,7 +212,7 @@ def run_rows(exp, rows: np.ndarray, batch: int, log=print):
         idx = rows[i:i + batch]
         idx = np.concatenate([idx, np.repeat(idx[-1:], batch - len(idx))])
         ep, pr, keys, e_idx, _ = exp.rows(idx)
-        per = [room_cells(exp, int(e)) for e in e_idx]
+        per = [relocation(exp, int(e)) for e in e_idx]
         aux = tuple(jnp.asarray(np.stack([p[k] for p in per])) for k in range(4))
         slot, parts = start(ep, pr, keys), []
         while True:

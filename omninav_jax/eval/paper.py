@@ -85,7 +85,7 @@ def _plan_one(s: Study, configs: Path, out: Path, overrides) -> Planned:
     if not s.grid:
         return Planned(s, config, None, ((config, list(config["methods"]), None),), where)
     grid = sweep.parse_grid(s.grid)
-    runs = tuple((c, [name for name, _, _ in rows], vk) for c, rows, vk in sweep.runs(config, grid))
+    runs = tuple((c, [row[0] for row in rows], vk) for c, rows, vk in sweep.runs(config, grid))
     return Planned(s, config, grid, runs, where)
 
 
@@ -95,7 +95,7 @@ def check(planned: list[Planned]) -> None:
     from . import run as run_mod
 
     for p in planned:
-        points = sweep.points({k: v for k, v in (p.grid or {}).items() if k.startswith("params.")})
+        points = sweep.points(sweep.params_part(p.grid or {}))
         for c, _, _ in p.runs:
             for point in points:
                 run_mod.check(cfg_mod.apply_overrides(c, sweep.point_overrides(point)), where=p.where)

@@ -75,13 +75,18 @@ def _label(point: dict) -> str:
     return ",".join(f"{k.split('.')[-1]}={v}" for k, v in point.items())
 
 
-def runs(config: dict, grid: dict) -> list[tuple[dict, list[tuple[str, str, dict]], dict]]:
+def params_part(grid: dict) -> dict:
+    """The grid's `params.*` keys: their points are rows of one program (the others are runs of their own)."""
+    return {k: v for k, v in grid.items() if k.startswith("params.")}
+
+
+def runs(config: dict, grid: dict) -> list[tuple[dict, list[tuple[str, str, dict, dict]], dict]]:
     """The grid's runs, one per point of its static (non-`params.*`) keys: (config, [(row name, method,
-    grid point)] for every method x params point of the run, the run's `variant_key`). A run's rows are
-    its names in this order; its store key is `run.store_key(config, names, variant_key)`."""
+    grid point, its params point)] for every method x params point of the run, the run's `variant_key`).
+    A run's rows are its names in this order; its store key is `run.store_key(config, names, variant_key)`."""
     from . import config as cfg_mod
 
-    batched = {k: v for k, v in grid.items() if k.startswith("params.")}
+    batched = params_part(grid)
     static = {k: v for k, v in grid.items() if k not in batched}
     out = []
     for spoint in points(static):
@@ -92,7 +97,7 @@ def runs(config: dict, grid: dict) -> list[tuple[dict, list[tuple[str, str, dict
         for m in cfg["methods"]:
             for bpoint in points(batched):
                 label = _label({**spoint, **bpoint})
-                rows.append((f"{m}[{label}]" if label else m, m, {**spoint, **bpoint}))
+                rows.append((f"{m}[{label}]" if label else m, m, {**spoint, **bpoint}, bpoint))
         out.append((cfg, rows, {"grid": grid, "static": spoint}))
     return out
 
@@ -109,9 +114,8 @@ def sweep(config: dict, grid: dict, fresh: bool = False, log=print, max_chunks=N
     merged, names, where = [], [], []      # where: (method, grid point) of each name
     for cfg, rows, variant_key in runs(config, grid):
         variants = []
-        for name, m, point in rows:
-            c = cfg_mod.apply_overrides(cfg, point_overrides({k: v for k, v in point.items()
-                                                             if k.startswith("params.")}))
+        for name, m, point, bpoint in rows:
+            c = cfg_mod.apply_overrides(cfg, point_overrides(bpoint))
             variants.append((name, agent_methods.get(m, run_mod.base_params(c))))
             where.append((m, point))
         out = run_mod.run(cfg, fresh=fresh, log=log, max_chunks=max_chunks, time_limit=time_limit, variants=variants,
