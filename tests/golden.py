@@ -37,9 +37,11 @@ PICK_STEPS, PICK_NUM_STEPS = 200, 250
 
 def cpu_model() -> str:
     """The CPU the file was written on, with its vector level: floats are compared bit for bit only where
-    both match. The model name alone is not enough: "AMD EPYC" names hosts with and without AVX-512, and
-    NumPy's float32 trigonometry (a start's yaw) differs in the last bit between its AVX-512 and AVX2 code
-    (seen 2026-12-24: 1 ulp in a sampled start, ~1e-6 m in the pick episodes' bases after 300 steps)."""
+    both match. The model name alone is not enough: "AMD EPYC" names hosts with and without AVX-512. Two
+    host dependences were found and removed (2026-12-25): NumPy's AVX-512 arctan2 (a start's yaw moved by an
+    ulp; the samplers now use `tasks.geometry.atan2`) and the reachability shell built per machine under
+    whichever XLA flags ran first (now shipped: `interact.shell_store`). Since then the AVX2 host's files
+    are reproduced bit for bit on an AVX-512 AMD EPYC (nav, pick and the sampled episodes)."""
     info = {}                                     # the first CPU's "model name" and "flags"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -4,9 +4,10 @@ model that wrote it. The "pick" program's arrays are compared by tests/eval/test
 checks the same run's rows (one run of the manipulation program in the suite).
 
 On another CPU model or vector level (`golden.cpu_model`: "AMD EPYC (avx2)") XLA and NumPy may emit other
-vector code, and a 1-ulp difference in a start's yaw drifts through an episode (~5e-6 m after 300 steps,
-measured between an AVX-512 and an AVX2 host), so floats there are held to 1e-4 relative + 1e-5 absolute,
-and every integer and boolean (modes, subtasks, goals, candidates, stops, success) still exactly."""
+vector code, so floats there are held to 1e-4 relative + 1e-5 absolute, and every integer and boolean
+(modes, subtasks, goals, candidates, stops, success) still exactly. Measured: an AVX-512 AMD EPYC gives the
+AVX2 host's arrays bit for bit, since the samplers' angles and the reachability shell stopped depending on
+the host (golden.cpu_model's docstring); before that, a 1-ulp start yaw and a per-machine shell moved them."""
 import types
 
 import numpy as np

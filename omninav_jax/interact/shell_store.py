@@ -1,9 +1,19 @@
 """The reachability shell's file and cache: built once per model and settings (ψ on the grid → W → the
 fit), saved as a plain npz (no pickle) named and keyed by `shell_key`, checked field by field on load.
 
-`get_shell()` is the entry point: this robot's shell from the cache (`$OMNINAV_CACHE/shells`, default
-~/.cache/omninav_jax/shells), built (~16 s) where missing. The key hashes the MJCF bytes, so editing the
-model invalidates every cached shell.
+`get_shell()` is the entry point: this robot's shell as shipped beside its MJCF (`PACKAGED_DIR`), else from
+the cache (`$OMNINAV_CACHE/shells`, default ~/.cache/omninav_jax/shells), built (~16 s) where missing. The
+key hashes the MJCF bytes, so editing the model invalidates every stored shell, the shipped one included
+(rebuild it with `XLA_FLAGS=--xla_backend_optimization_level=0 omninav shell build --out omninav_jax/robot
+--no-plot`, the test suite's XLA setting, in a change that says it moves results).
+
+Why a shipped file: a build is reproducible only under the same XLA settings. The fit's 300 Adam steps
+amplify float reduction order, which XLA's CPU backend picks by its flags: builds on one CPU at optimisation
+level 0 (the test suite's), at the default level, and without XLA's YNNPACK kernels gave E_out entries that
+differ in the third digit (ψ equal bit for bit), and a pick episode's base alignment parted from step 13.
+The cache kept whichever build ran first on a machine (a test, a run, a GPU job), so the same code planned
+with different shells on different machines. The shipped file is the level-0 build the test suite has always
+made: the stored golden episodes (tests/golden/) are unchanged by it (2026-12-25).
 """
 from __future__ import annotations
 
@@ -11,6 +21,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import platform
 import time
 import zipfile
 from pathlib import Path
@@ -23,6 +34,7 @@ from .reachability import ShellConfig
 from .shell import Shell
 
 FORMAT_VERSION = 2
+PACKAGED_DIR = robot.MODEL_PATH.parent        # the shipped shell of the default model and settings
 
 
 def shell_key(cfg: ShellConfig, model_path=None) -> str:
@@ -52,10 +64,18 @@ def build_shell(cfg: ShellConfig = ShellConfig(), out_dir=None, model_path=None,
     in_w = sc["psi"] >= cfg.psi_th                           # Eq. high_reachability
     shell, met = shell_fit.fit_shell(sc["points"], in_w, cfg.fit_steps, cfg.fit_sharpness)
     info = dict(met, problems=sc["problems"], ik_seconds=sc["ik_seconds"], solved_per_round=sc["solved_per_round"],
-                build_seconds=time.perf_counter() - t0)
+                build_seconds=time.perf_counter() - t0, built_with=_build_host())
     path = shell_path(cfg, out_dir, model_path)
     save_shell(path, shell, sc["points"], sc["psi"], cfg, info, model_path)
     return shell, info, path
+
+
+def _build_host() -> str:
+    """Where a shell was built (its bits depend on it): JAX version, backend, CPU, XLA_FLAGS."""
+    import jax
+
+    return (f"jax {jax.__version__} on {jax.default_backend()}, {platform.machine()} {platform.processor()}, "
+            f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
 
 
 def save_shell(path, shell: Shell, points, psi, cfg: ShellConfig, info: dict, model_path=None) -> None:
@@ -115,7 +135,11 @@ def load_shell(path, expect_key: str | None = None) -> tuple[Shell, dict]:
 
 
 def get_shell(cfg: ShellConfig = ShellConfig(), cache_dir=None, model_path=None, progress=None) -> Shell:
-    """The shell for this model and settings: loaded from the cache, or built and cached."""
+    """The shell for this model and settings: the shipped file (`PACKAGED_DIR`) where one matches the key, else
+    loaded from the cache (`cache_dir`, default `default_cache_dir()`), else built and cached."""
+    shipped = shell_path(cfg, PACKAGED_DIR, model_path)
+    if shipped.is_file():
+        return load_shell(shipped, expect_key=shell_key(cfg, model_path))[0]
     path = shell_path(cfg, cache_dir, model_path)
     if path.is_file():
         return load_shell(path, expect_key=shell_key(cfg, model_path))[0]

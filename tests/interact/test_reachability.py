@@ -218,3 +218,42 @@ def test_cli_builds_a_shell(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr()
     assert "precision" in out.out and "IK restart" in out.err
     assert list(tmp_path.glob("shell-*.npz")) and list(tmp_path.glob("shell-*.png"))
+
+
+def test_the_default_shell_is_shipped_and_every_machine_loads_it(tmp_path):
+    """get_shell() of the default model and settings reads the file shipped beside the MJCF (a shell built per
+    machine differs per machine: shell_store's docstring), builds nothing and writes nothing to the cache;
+    the file is this MJCF's (key and model hash), a good fit, and in the package data."""
+    import fnmatch
+    import tomllib
+
+    cfg = R.ShellConfig()
+    shipped = shell_store.shell_path(cfg, shell_store.PACKAGED_DIR)
+    assert shipped.is_file(), ("rebuild it: XLA_FLAGS=--xla_backend_optimization_level=0 omninav shell build "
+                               f"--out {shell_store.PACKAGED_DIR} --no-plot")
+    s1, extra = shell_store.load_shell(shipped, expect_key=shell_store.shell_key(cfg))
+    assert extra["meta"]["model_sha256"] == robot.model_hash()
+    assert extra["meta"]["info"]["precision"] > 0.85 and extra["meta"]["info"]["recall"] > 0.95
+    s2 = shell_store.get_shell(cfg, tmp_path / "cache")
+    for f in ("c_out", "E_out", "c_in", "E_in"):
+        np.testing.assert_array_equal(np.asarray(getattr(s2, f)), np.asarray(getattr(s1, f)))
+    assert not (tmp_path / "cache").exists()
+    data = tomllib.loads((shell_store.PACKAGED_DIR.parents[1] / "pyproject.toml").read_text())
+    patterns = data["tool"]["setuptools"]["package-data"]["omninav_jax.robot"]
+    assert any(fnmatch.fnmatch(shipped.name, p) for p in patterns), patterns
+
+
+def test_the_shipped_shell_is_what_the_code_builds(tmp_path):
+    """The key does not hash the build code: a fresh build of the default settings (the suite's XLA flags)
+    must still give the shipped file's W and, to the spread between XLA settings (third digit), its
+    ellipsoids, else a change to IK, ψ or the fit left the shipped file stale."""
+    cfg = R.ShellConfig()
+    s1, extra = shell_store.load_shell(shell_store.shell_path(cfg, shell_store.PACKAGED_DIR))
+    s2, info, path = shell_store.build_shell(cfg, tmp_path)
+    _, fresh = shell_store.load_shell(path)
+    w1, w2 = extra["psi"] >= cfg.psi_th, fresh["psi"] >= cfg.psi_th
+    assert np.mean(w1 != w2) <= 0.005, int((w1 != w2).sum())
+    for f in ("c_out", "E_out", "c_in", "E_in"):
+        a, b = np.asarray(getattr(s1, f)), np.asarray(getattr(s2, f))
+        assert np.linalg.norm(a - b) <= 2e-2 * np.linalg.norm(a), (f, a, b)
+    assert info["recall"] == pytest.approx(extra["meta"]["info"]["recall"], abs=0.02)

@@ -1,7 +1,8 @@
 """House geometry the task samplers and the metrics share, on the host in NumPy (float64 where the inputs
 are): truth instances' footprints and categories, the free grid and geodesic d0, rooms, start cells, and
 what the head camera sees. Episodes are sampled from these, so they keep NumPy's dtypes and call order:
-the same seed gives the same episodes bit for bit (tests/golden/episodes.npz)."""
+the same seed gives the same episodes bit for bit (tests/golden/episodes.npz), on every x86 host: angles come
+from `atan2`, not NumPy's arctan2 (see there)."""
 from __future__ import annotations
 
 import dataclasses
@@ -25,6 +26,36 @@ SURFACES = ("table", "desk", "counter", "shelf", "nightstand", "dresser", "cabin
 
 
 # ------------------------------------------------------------------------------------ house facts
+
+def atan2(y, x) -> np.ndarray:
+    """np.arctan2 (same dtype rule: float32 in, float32 out) by the C library's scalar atan2f / atan2, the
+    same bits on every host. NumPy takes its AVX-512 loops where the CPU has them, and they differ from the C
+    library in the last bit: float32 for 40% of inputs, float64 for 7.8% (100,000-200,000 uniform points, an
+    AVX-512 AMD EPYC, NumPy 2.5, 2026-12-25), while its AVX2 and scalar paths equal the C library: a start's
+    yaw moved by one ulp between machines, and a closed-loop episode drifted from it."""
+    y, x = np.broadcast_arrays(np.asarray(y), np.asarray(x))
+    dt = np.result_type(y.dtype, x.dtype, np.float16)
+    f = _C_ATAN2F if dt == np.float32 else math.atan2 if dt == np.float64 else None
+    if f is None:
+        return np.arctan2(y, x)
+    return np.array([f(float(b), float(a)) for b, a in zip(y.ravel(), x.ravel())], dt).reshape(y.shape)
+
+
+def _c_atan2f():
+    """The C library's float32 atan2f (ctypes), or NumPy's where no C math library is found."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("m")
+    if name is None:
+        return lambda b, a: float(np.arctan2(np.float32(b), np.float32(a)))
+    f = ctypes.CDLL(name).atan2f
+    f.restype, f.argtypes = ctypes.c_float, [ctypes.c_float, ctypes.c_float]
+    return f
+
+
+_C_ATAN2F = _c_atan2f()
+
 
 def on_host(house: House) -> House:
     """The house with NumPy leaves (the house itself when they all are: the samplers ask thousands of
@@ -442,7 +473,7 @@ def mappable(house, o: int, config: HouseConfig = HouseConfig(), free=None, came
     if not len(xy):
         return 0.0
     v = h.obj_pos[o, :2] - xy
-    yaw = np.arctan2(v[:, 1], v[:, 0])
+    yaw = atan2(v[:, 1], v[:, 0])
     big = view_pixels(house, xy, o, camera) >= MIN_VIEW_PIXELS
     seen = [b and in_line_of_sight(house, np.array([x, y, a]), o, camera) for (x, y), a, b in zip(xy, yaw, big)]
     return float(np.mean(seen))
@@ -478,7 +509,7 @@ def facing_start(rng, starts, house, goal, dmin=1.2, dmax=2.5, see_object: int |
 
     def pose(i, j):
         c = centre[j] - starts[i]
-        return np.array([starts[i][0], starts[i][1], np.arctan2(c[1], c[0])], np.float32)
+        return np.array([starts[i][0], starts[i][1], atan2(c[1], c[0])], np.float32)
 
     if see_object is not None:
         ok = [(i, j) for i, j in ok if in_line_of_sight(house, pose(i, j), see_object, camera)
