@@ -29,9 +29,12 @@ STEP_KEYS = ("action", "base", "subtask", "mode", "goal", "waypoint", "cand", "s
 NAV_ROWS = (("objectnav", "omninav"), ("objectnav", "without_dpa"), ("instancenav", "omninav"),
             ("instancenav", "without_vlm"), ("dynamic", "omninav"), ("dynamic", "omninav_star"))
 NAV_STEPS = 90
-# (level-1 episode, method) rows of the pick program: OmniNav on both episodes, OK-Robot* on the first
+# (episode, method) rows of the pick program: episodes 0, 1 are the first two level-1 episodes sampled,
+# 2 and 3 the first level-2 and level-3 ones (a second draw); OmniNav on each, every ablation on episode 0
 PICK_EPISODES, PICK_SEEDS = 2, (11, 12)
-PICK_ROWS = ((0, "omninav"), (1, "omninav"), (0, "okrobot_star"))
+PICK_LEVELS = (1, 1, 2, 3)                       # the level of each episode index
+PICK_ROWS = ((0, "omninav"), (1, "omninav"), (0, "okrobot_star"), (2, "omninav"), (3, "omninav"),
+             (0, "without_base_alignment"), (0, "without_recovery"))
 PICK_STEPS, PICK_NUM_STEPS = 200, 250
 
 
@@ -135,7 +138,9 @@ def nav_setup():
 def pick_setup():
     """The manipulation program's world and rows (tests/eval/test_pickplace_sampled.py checks them): the
     first PICK_EPISODES level-1 pick-and-place episodes sampled (seed 0) in generated 2-3 room houses
-    (seeds PICK_SEEDS), the configs' 0.88 m mast at 64 x 48, 16 detections a frame; rows PICK_ROWS with
+    (seeds PICK_SEEDS), then the first level-2 and level-3 episodes of a second draw (seed 0, levels (2, 3);
+    the level-1 draw stays the one the first rows were stored with), the configs' 0.88 m mast at 64 x 48,
+    16 detections a frame; rows PICK_ROWS with
     common random numbers per episode (key = PRNGKey(episode)). PICK_STEPS per subtask and
     PICK_NUM_STEPS for the whole episode (a level-1 pick and place takes ~200 steps when it works)."""
     m = _imports()
@@ -146,8 +151,12 @@ def pick_setup():
     bank, env, ro = _rollout(hc, PICK_SEEDS, wc, head, cfg, PICK_STEPS, PICK_NUM_STEPS,
                              dict(chain=m.robot.chain_for(), shell=m.shell_store.get_shell()))
     camera = m.tasks.ViewCamera.of(wc, head)
-    eps, infos = m.tasks.sample("pickplace", bank, m.np.asarray(env.starts), PICK_EPISODES, 0, levels=(1,),
-                                config=hc, camera=camera)
+    eps1, infos1 = m.tasks.sample("pickplace", bank, m.np.asarray(env.starts), PICK_EPISODES, 0, levels=(1,),
+                                  config=hc, camera=camera)
+    eps23, infos23 = m.tasks.sample("pickplace", bank, m.np.asarray(env.starts), 2, 0, levels=(2, 3), config=hc,
+                                    camera=camera)
+    eps = m.jax.tree.map(lambda a, b: m.np.concatenate([m.np.asarray(a), m.np.asarray(b)]), eps1, eps23)
+    infos = list(infos1) + list(infos23)
     e_idx = m.np.array([e for e, _ in PICK_ROWS])
     names = tuple(dict.fromkeys(n for _, n in PICK_ROWS))
     params = m.methods.stack(names)

@@ -46,8 +46,8 @@ def test_the_same_arrays_are_recorded(now):
 def test_the_episodes_exercise_every_task_and_ending():
     """The fixed set is worth comparing: agents moved, subtasks ended by stops, the manipulation skill ran."""
     for prog in ("nav", "pick"):
-        steps = STORED[f"{prog}/step/base"]
-        assert np.all(np.abs(steps[:, -1, :2] - steps[:, 0, :2]).sum(-1) > 0.1), prog
+        steps = STORED[f"{prog}/step/base"]      # every row travelled (path length: a row may end near its start)
+        assert np.all(np.linalg.norm(np.diff(steps[:, :, :2], axis=1), axis=-1).sum(-1) > 0.1), prog
     assert STORED["nav/record/stopped"].any() and STORED["nav/record/ended"][:, 1:].any()
     assert (STORED["pick/step/manip_phase"] >= 0).any()
 

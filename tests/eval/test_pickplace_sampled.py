@@ -1,22 +1,28 @@
-"""Pick-and-place end to end on SAMPLED level-1 episodes (issue 37, item 4; paper, Long-Horizon Mobile
-Manipulation Tasks): `tasks.sample` draws the first level-1 episodes (seed 0) in small generated houses
-(2-3 rooms, seeds 11 and 12, the configs' 0.88 m mast, 64 x 48 depth, rgb off), not one hand-picked; one
-compiled, vmapped, traced program (tests/golden.py's "pick" program, `golden.pick_setup`) runs OmniNav on
-each and a baseline (OK-Robot*) on the first, through the same rollout as the navigation tasks:
+"""Pick-and-place end to end on SAMPLED episodes of levels 1-3 (issue 37, item 4; paper, Long-Horizon Mobile
+Manipulation Tasks): `tasks.sample` draws the first two level-1 episodes (seed 0) and the first level-2 and
+level-3 ones of a second draw, in small generated houses (2-3 rooms, seeds 11 and 12, the configs' 0.88 m
+mast, 64 x 48 depth, rgb off), not hand-picked; one compiled, vmapped, traced program (tests/golden.py's
+"pick" program, `golden.pick_setup`) runs OmniNav on each and every ablation (OK-Robot*, w/o base
+alignment, w/o recovery) on the first, through the same rollout as the navigation tasks:
 perceive → memory → search → verified stop → manipulate.start → manipulate.step until the skill ends.
 - Every row succeeds or ends with a recorded reason consistent with its stage flags and recovery counts
   (metrics' "Pick-and-place reasons").
-- OmniNav places the object in episode 0: the skill ran its phases, the object was held and carried with
-  the gripper closed, and it rests on a goal receptacle's top; `run.results_table` carries the stage flags.
+- OmniNav places the object in a level-1 episode (0): the skill ran its phases, the object was held and
+  carried with the gripper closed, and it rests on a goal receptacle's top; `run.results_table` carries the
+  stage flags. The level-3 row honours its disturbance schedule.
 - The run's per-step arrays and records are the stored golden ones (tests/golden/episodes.npz, "pick/*";
-  tests/test_golden_episodes.py compares the navigation program's).
+  tests/test_golden_episodes.py compares the navigation program's). Adding the last four rows moved none of
+  the first three's arrays (bit for bit, 2026-12-25).
 
 Budget: golden.PICK_STEPS per subtask, golden.PICK_NUM_STEPS for the whole episode (fewer than 2 x STEPS: a level-1 pick and
-place takes ~200 steps when it works, measured 201 on episode 0; a row still carrying the object when the
+place takes ~200 steps when it works, measured 202 on episode 0; a row still carrying the object when the
 scan ends fails with a reason like any other). CI time on 2 shared CPU cores (load ~4 from other jobs),
 XLA at optimisation level 0 (conftest.py), this program not in the compilation cache: 4 min 58 s for the
-module. Measured there: episode 0 OmniNav success (steps 80 + 122), episode 1 OmniNav receptacle_not_found
-(picked, still carrying at the scan's end), episode 0 OK-Robot* out_of_steps (picked, its place started).
+module with 3 rows; 7 rows, compile cache warm, beside a full suite: 4 min 40 s. Measured (a test, not a
+result: these houses are no split's): episode 0 OmniNav and w/o recovery success (80 + 122 steps, no
+anomaly, so recovery never acted), episode 1 OmniNav receptacle_not_found, episode 0 OK-Robot* and w/o
+base alignment out_of_steps (the same rows: without an anomaly OK-Robot* is w/o base alignment), level 2
+OmniNav out_of_steps carrying the object, level 3 OmniNav not_found (never within 1.5 m of the target).
 
 What it took (issue 37, traced on these houses): the sampler drew a 0.37 x 0.58 m plant whose centre no
 grasp point reaches (`tasks.pickplace.GRASP_DEPTH`), and the loaded arm's REACH ended mid-swing above the
@@ -63,7 +69,7 @@ def _describe(rec):
         r = _row(rec, i)
         why = metrics.PP_REASONS[int(r.pp_reason)] if r.pp_reason >= 0 else "?"
         stages = "".join(k[0].upper() if bool(getattr(r, k)) else "." for k in policy.STAGES)
-        out.append(f"ep {e} {m:14s} {why:22s} stages {stages} anomalies {float(r.anomalies):.0f} resolved "
+        out.append(f"ep {e} (level {golden.PICK_LEVELS[e]}) {m:22s} {why:22s} stages {stages} anomalies {float(r.anomalies):.0f} resolved "
                    f"{float(r.resolved):.0f} steps {r.steps[:2].tolist()} cause {int(r.pp_cause)} started "
                    f"{r.pp_started.tolist()} replanned {bool(r.pp_replanned)} fatal {bool(r.pp_fatal)}")
     return "\n".join(out)
@@ -103,19 +109,49 @@ def _consistent(r, method):
         assert an == 0 or r.pp_fatal
 
 
-def test_the_episodes_are_sampled_level_1_in_view_and_graspable():
+def test_the_episodes_are_sampled_at_their_levels_and_graspable():
+    """Level 1: the target in line of sight and view from the start; levels 2 and 3: the start in another
+    room; level 3 alone schedules the target's move (tasks.pickplace.DISTURB_WITHIN); every target graspable."""
     eps, infos = episodes()
     h = jax.tree.map(np.asarray, BANK)
     F = h.furn_mask.shape[1]
-    assert [i.level for i in infos] == [1] * EPISODES
+    assert [i.level for i in infos] == list(golden.PICK_LEVELS)
     for k, info in enumerate(infos):
         o = info.goals[0][0] - F
         house = jax.tree.map(lambda x: x[int(eps.house[k])], h)
         start = np.asarray(eps.start[k])
-        assert tasks.in_line_of_sight(house, start, o, CAMERA)
-        assert tasks.view_pixels(house, start[None, :2], o, CAMERA)[0] >= tasks.MIN_VIEW_PIXELS
+        slot = np.asarray(eps.schedule.slot[k])
+        if info.level == 1:
+            assert tasks.in_line_of_sight(house, start, o, CAMERA)
+            assert tasks.view_pixels(house, start[None, :2], o, CAMERA)[0] >= tasks.MIN_VIEW_PIXELS
+        else:
+            assert tasks.room_of(house, start[None, :2])[0] != house.obj_room[o]
         assert tasks.pickplace.grasp_depth(house.obj_half[o]) <= tasks.pickplace.GRASP_DEPTH
-        assert not np.asarray(eps.schedule.slot[k] >= 0).any()
+        assert (slot >= 0).any() == (info.level == 3)
+        if info.level == 3:
+            assert set(slot[slot >= 0]) == {o}
+            assert np.isclose(np.asarray(eps.schedule.within[k])[slot >= 0], tasks.pickplace.DISTURB_WITHIN).all()
+
+
+def test_the_level_3_target_moves_when_the_robot_comes_close():
+    """The OmniNav row of the level-3 episode honours its schedule: once the base came within DISTURB_WITHIN of
+    the target, the world moved it to the scheduled place (unless the robot had it in the gripper by then);
+    a row that never came that close finds it where it started (measured: this one, out of steps in
+    another room, came no closer than 2.85 m; tests/sim/test_events.py fires the trigger itself)."""
+    rec, tr = run(), trace()
+    (i,) = [i for i, (e, m) in enumerate(ROWS) if golden.PICK_LEVELS[e] == 3 and m == "omninav"]
+    e = ROWS[i][0]
+    h = jax.tree.map(lambda x: np.asarray(x[int(S.episodes.house[e])]), BANK)
+    o = S.infos[e].goals[0][0] - h.furn_mask.shape[0]
+    ev = int(np.flatnonzero(np.asarray(S.episodes.schedule.slot[e]) == o)[0])
+    new = np.asarray(S.episodes.schedule.new_pos[e])[ev]
+    near = np.linalg.norm(tr["base"][i, :, :2] - h.obj_pos[o, :2], axis=-1) <= tasks.pickplace.DISTURB_WITHIN
+    print(f"\nlevel-3 row {i}: first within {tasks.pickplace.DISTURB_WITHIN} m at step "
+          f"{int(np.argmax(near)) if near.any() else None}; end {rec.obj_pos[i, o].tolist()}, new {new.tolist()}")
+    if not near.any():
+        np.testing.assert_array_equal(rec.obj_pos[i, o], h.obj_pos[o])
+    elif (tr["held"][i] != o).all():
+        np.testing.assert_allclose(rec.obj_pos[i, o, :2], new[:2], atol=1e-3)
 
 
 def test_every_row_succeeds_or_fails_for_a_recorded_reason():
@@ -128,7 +164,7 @@ def test_every_row_succeeds_or_fails_for_a_recorded_reason():
 
 def test_omninav_places_in_a_sampled_level_1_episode():
     rec = run()
-    ok = [bool(rec.placed[i]) for i, (_, m) in enumerate(ROWS) if m == "omninav"]
+    ok = [bool(rec.placed[i]) for i, (e, m) in enumerate(ROWS) if m == "omninav" and golden.PICK_LEVELS[e] == 1]
     assert any(ok), _describe(rec)
 
 
