@@ -127,6 +127,11 @@ class MemoryParams:
       rays still make their cells OBSERVED). Default inf: the paper states no range. An EXPLORED cell is
       negative evidence (Eq. ee_posterior), so explore_range = the agent's fuse_range makes it hold only
       where a target would have been detected.
+      obstacle_range (m, camera z): a ray's endpoint marks its cell occupied (obstacle band) only this
+      near; farther rays still make their cells OBSERVED. Default inf: the paper states no range. Why a
+      range: depth noise grows as d² (sim.camera, 5 mm + 0.4% d²: 0.1 m std at 5 m), so far endpoints of
+      walls and furniture land in free space, and an occupied cell is never cleared; ROS's costmap_2d
+      marks obstacles within its `obstacle_range` (2.5 m by default) for the same reason.
     """
 
     epsilon: Float[Array, ""] = _f32(0.01)
@@ -153,6 +158,7 @@ class MemoryParams:
     obstacle_max_height: Float[Array, ""] = _f32(1.5)
     r_max: Float[Array, ""] = _f32(2.5)
     explore_range: Float[Array, ""] = _f32(float("inf"))
+    obstacle_range: Float[Array, ""] = _f32(float("inf"))
 
     @property
     def phi_e_pos(self):
@@ -183,6 +189,7 @@ class MemoryParams:
         need((v["central_fov_deg"] > 0) & (v["central_fov_deg"] <= 180), "central_fov_deg in (0, 180]")
         need(v["obstacle_max_height"] > v["obstacle_min_height"], "obstacle band must have positive height")
         need(v["explore_range"] > 0, "explore_range must be > 0 (inf: no limit)")
+        need(v["obstacle_range"] > 0, "obstacle_range must be > 0 (inf: no limit)")
         for k in ("min_points", "min_detection_points", "on_tol", "near_dist"):
             need(v[k] >= 0, f"{k} must be >= 0")
         for k in ("tau_region", "r_max"):

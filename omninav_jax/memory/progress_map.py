@@ -237,7 +237,8 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     masks NaN / inf / <= 0 / out-of-range depths; a pixel whose world point or camera centre is not finite,
     or lies more than 2^22 cells from the grid's corner, counts as invalid too); pose camera-to-world. A pixel is central when
     |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's);
-    its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf).
+    its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf). An endpoint in the
+    obstacle band raises its cell's height when depth <= params.obstacle_range (default inf).
     max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
     longer than it are truncated and set `overflow` (module docstring).
 
@@ -291,7 +292,7 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
 
     z = pts[..., 2]
     band = (valid & (z >= params.obstacle_min_height) & (z <= params.obstacle_max_height)
-            & geometry.cells_in_bounds(end, shape))
+            & (frame.depth <= params.obstacle_range) & geometry.cells_in_bounds(end, shape))
     hupd = (jnp.full(shape[0] * shape[1], HEIGHT_NONE, jnp.float32)
             .at[jnp.where(band, lin_end, 0).ravel()].max(jnp.where(band, z, HEIGHT_NONE).ravel()))
     height = jnp.maximum(pm.height, hupd.reshape(shape))

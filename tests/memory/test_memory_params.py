@@ -33,6 +33,7 @@ def test_param_leaves_are_float32_arrays_and_vmap():
 @pytest.mark.parametrize("kw, msg", [(dict(tau_death=1.0), "tau_death"), (dict(check_period=0.0), "check_period"),
                                      (dict(phi_s_neg=0.0), "phi_s_neg"), (dict(obstacle_max_height=0.0), "obstacle"),
                                      (dict(explore_range=jnp.float32(0.0)), "explore_range"),
+                                     (dict(obstacle_range=jnp.float32(0.0)), "obstacle_range"),
                                      (dict(min_points=-1.0), "min_points"), (dict(tau_region=0.0), "tau_region"),
                                      (dict(r_max=0.0), "r_max"), (dict(near_dist=-0.5), "near_dist")])
 def test_bad_params(kw, msg):

@@ -72,7 +72,7 @@ def _ref_integrate(m: pm.ProgressMap, raw_depth, frame: DepthFrame, params=PARAM
                          float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy),
                          float(params.central_fov_deg), float(params.obstacle_min_height),
                          float(params.obstacle_max_height), CFG.world_origin[:2], CFG.cell_size, GRID,
-                         explore_range=float(params.explore_range))
+                         explore_range=float(params.explore_range), obstacle_range=float(params.obstacle_range))
 
 
 def _assert_within(m: pm.ProgressMap, r):
@@ -225,7 +225,7 @@ def _packed_crossings_property(seed, extra):
 def test_integrate_matches_reference(seed):
     rng = np.random.default_rng(seed)
     m = pm.init(CFG)
-    params = PARAMS if seed % 2 else PARAMS.replace(explore_range=jnp.float32(2.0))
+    params = PARAMS if seed % 2 else PARAMS.replace(explore_range=jnp.float32(2.0), obstacle_range=jnp.float32(1.5))
     for _ in range(2):                        # two frames: the second starts from a non-empty map
         depth = _random_depth(rng)
         frame = _frame(depth, rng.uniform(-2.6, 2.6), rng.uniform(-2.6, 2.6), rng.uniform(-np.pi, np.pi),
@@ -352,6 +352,26 @@ def test_explored_cells_are_central_endpoint_cells(seed, fov, reach):
     assert got == expect
     if fov == 10.0:      # only the two centre columns (±2.5°) are central
         assert len(expect) <= 2 * CAM.height
+
+
+@settings(max_examples=15)
+@given(seed=st.integers(0, 2**32 - 1), reach=st.sampled_from([3.0, 1.5, 0.5]))
+def test_obstacle_range_marks_only_near_band_endpoints(seed, reach):
+    """With obstacle_range r the occupied cells are those of in-band endpoints at depth <= r, a subset of
+    the cells without a range; coverage (state) does not depend on r."""
+    rng = np.random.default_rng(seed)
+    frame = _random_frame(rng)
+    near = _integrate(pm.init(CFG), frame, PARAMS.replace(obstacle_range=jnp.float32(reach)))
+    every = _integrate(pm.init(CFG), frame, PARAMS)
+    np.testing.assert_array_equal(np.asarray(near.state), np.asarray(every.state))
+    occ_near, occ_all = (np.asarray(pm.occupied(m, PARAMS)) for m in (near, every))
+    assert not (occ_near & ~occ_all).any()
+    pts = np.asarray(geometry.transform(frame.pose, geometry.backproject(CAM, frame.depth)))
+    band = (np.asarray(frame.valid) & (pts[..., 2] >= float(PARAMS.obstacle_min_height))
+            & (pts[..., 2] <= float(PARAMS.obstacle_max_height)) & (np.asarray(frame.depth) <= np.float32(reach)))
+    ends = np.floor((pts[..., :2] - np.array(CFG.world_origin[:2], np.float32)) / CFG.cell_size).astype(int)
+    expect = {tuple(c) for c in ends[band] if 0 <= c[0] < GRID[0] and 0 <= c[1] < GRID[1]}
+    assert set(map(tuple, np.argwhere(occ_near).tolist())) == expect
 
 
 @settings(max_examples=10)

@@ -123,7 +123,8 @@ def point_cell_bounds(p, eps):
 
 
 def integrate(state, height, depth, valid, rot, trans, fx, fy, cx, cy, central_fov_deg, zmin, zmax,
-              origin_xy, cell_size, grid_shape, eps=1e-4, eps_z=1e-4, explore_range=math.inf):
+              origin_xy, cell_size, grid_shape, eps=1e-4, eps_z=1e-4, explore_range=math.inf,
+              obstacle_range=math.inf):
     """One frame into copies of (state [gx, gy] int, height [gx, gy] float). Returns a dict with the exact
     `state`, `height` and the bounds `state_lo`, `state_hi`, `height_lo`, `height_hi` (see module doc).
 
@@ -180,6 +181,8 @@ def integrate(state, height, depth, valid, rot, trans, fx, fy, cx, cy, central_f
                     raise_state("state_hi", c, EXPLORED)
 
             zw = float(p[2])
+            if z_cam > obstacle_range:                   # too far to mark an obstacle
+                continue
             if zmin <= zw <= zmax:
                 raise_height("height", end, zw)
             if zmin + eps_z <= zw <= zmax - eps_z and end_sure is not None:
