@@ -15,7 +15,8 @@ The 4th target moves onto a surface in another room when subtask 2 begins (`task
   frontiers     frontier cells when subtask 4 begins (0: nowhere left to explore)
   in view       steps of subtask 4 with the target's pixels in the head image (`goal_px`); `detected`
                 steps the detector reported it (`goal_detected`)
-  end           how subtask 4 ended (metrics.STOP_REASONS), and its steps
+  end           how subtask 4 ended (metrics.STOP_REASONS), and its steps; `won` / `give-ups` the row's
+                subtasks (of 4) that succeeded / ended in a give-up
   exhausted     no reachable frontier when subtask 4 begins (the search's own flag); `free dist` the cells
                 from the robot to the planning map outside its own disk (> inflate: trapped in the inflation)
   reach         on the final map (one more step of the ended row): frontier cells, and how many of them
@@ -43,7 +44,8 @@ from counterfactual import refuse_test  # noqa: E402
 NEAR = 1.0          # m: an instance "at" a place
 BLOCK = 50          # steps per device call between checks that every row ended
 FIELDS = ("before move", "stale", "at new", "room seen", "room explored", "frontiers", "exhausted", "free dist",
-          "in view", "detected", "steps", "frontiers at end", "reach plan", "reach trav", "spurious", "reach clean")
+          "in view", "detected", "steps", "frontiers at end", "reach plan", "reach trav", "spurious", "spurious >3",
+          "reach clean", "won", "give-ups")
 SHARES = ("before move", "stale", "at new", "room seen", "room explored", "exhausted")
 
 
@@ -86,7 +88,7 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
     map (`search.grid.planning_map`: traversable, obstacles inflated by `inflate` cells, the robot's disk
     kept), `reach trav` on the traversable map without inflation. With `true_occ` [gx, gy] (the house's
     wall / furniture / object footprints on the same grid), also `spurious`, the map's occupied cells
-    more than one cell from any true footprint, and `reach clean`, the planning map with those cells
+    more than one cell from any true footprint (`spurious >3`: more than three, 0.3 m), and `reach clean`, the planning map with those cells
     taken as free floor. progress, occupied, frontier [gx, gy]; base [3]; grid = (origin xy, cell size,
     inflate). Frontiers reachable only without inflation lie behind passages the inflation closes;
     reachable only on the clean map, behind obstacles the sensor saw where there are none."""
@@ -107,6 +109,7 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
         spurious = occ & ~ndimage.maximum_filter(np.asarray(true_occ, bool), size=3)
         maps["clean"] = plan(occ & ~spurious)
         out["spurious"] = int(spurious.sum())
+        out["spurious >3"] = int((occ & ~ndimage.maximum_filter(np.asarray(true_occ, bool), size=7)).sum())
     for name, free in maps.items():
         free = free.copy()
         free[rc[0], rc[1]] = True                              # the source counts as traversable
@@ -263,6 +266,8 @@ def main(argv=None) -> int:
         if st is None:
             continue
         st.update(method=exp.methods[r % M], episode=r // M, **reach)
+        st["won"] = int(np.sum(np.asarray(rec.success)[:4]))
+        st["give-ups"] = int(np.sum(np.asarray(rec.stop_reason)[:4] == metrics.STOP_REASONS.index("give_up")))
         stats.append(st)
         line = (f"episode {st['episode']} {st['method']}: {st['end']} after {st['steps']} steps; mapped before "
                 f"the move {st['before move']}, stale {st['stale']}, at new {st['at new']}, room seen "
@@ -270,8 +275,9 @@ def main(argv=None) -> int:
                 f"cells {st['free dist']:.1f} cells away), in view {st['in view']} steps; subtask 3 "
                 f"{metrics.STOP_REASONS[int(rec.stop_reason[2])]}; final map: {st['frontiers at end']} frontier cells, "
                 f"{st['reach plan']} reachable on the planning map, {st['reach trav']} without inflation, "
-                f"{st['reach clean']} without the {st['spurious']} spurious obstacle cells (the search: none "
-                f"reachable {st['exhausted at end']})")
+                f"{st['reach clean']} without the {st['spurious']} spurious obstacle cells ({st['spurious >3']} more than "
+                f"0.3 m from a true one; the search: none reachable {st['exhausted at end']}); subtasks won "
+                f"{st['won']} of 4, given up {st['give-ups']}")
         lines.append(line)
         print(line, flush=True)
     text = f"\n{config['name']}: episodes {a.episodes}, subtask 4 (the relocated target)\n\n{table(stats)}\n"

@@ -101,13 +101,14 @@ def test_reachable_frontiers_tells_the_inflation_from_a_wall():
 
 def test_spurious_obstacles_are_those_far_from_every_true_footprint():
     # an open 12 x 7 floor with one true box at (2, 0); the map also holds a noise cell at (6, 3) that,
-    # inflated by 3, cuts the floor from wall to wall; frontier cells (10, 1..5)
+    # inflated by 3, cuts the floor from wall to wall, and one at (4, 1), two cells from the box (spurious,
+    # not more than three away); frontier cells (10, 1..5)
     occ = np.zeros((12, 7), bool)
-    occ[2, 0] = occ[6, 3] = True
+    occ[2, 0] = occ[6, 3] = occ[4, 1] = True
     true = np.zeros((12, 7), bool)
     true[2, 1] = True                                          # the box, one cell off: not spurious
     progress = np.full((12, 7), pm.OBSERVED, np.int8)
     frontier = np.zeros((12, 7), bool)
     frontier[10, 1:6] = True
     got = d4.reachable_frontiers(progress, occ, frontier, np.array([0.5, 3.5, 0.0]), ((0.0, 0.0), 1.0, 3), true)
-    assert got == {"spurious": 1, "reach plan": 0, "reach trav": 5, "reach clean": 5}
+    assert got == {"spurious": 2, "spurious >3": 1, "reach plan": 0, "reach trav": 5, "reach clean": 5}
