@@ -391,10 +391,12 @@ def view_quality(vis, occ, params: PerceptionParams):
 def swatch_distance() -> np.ndarray:
     """[C, C] ΔE00 between the world's rendered colour swatches (house_rules.SRGB, in lexicon.COLOURS
     order): what a model reading the image confuses is how the colours look in it."""
-    rgb = np.array([house_rules.SRGB[c] for c in lexicon.COLOURS], np.float32)
-    with jax.ensure_compile_time_eval():
-        lab = colour.srgb_to_lab(rgb)
-        return np.asarray(colour.ciede2000(lab[:, None], lab[None, :]), np.float32)
+    return colour.delta_e_table(swatch_rgb())
+
+
+def swatch_rgb() -> np.ndarray:
+    """[C, 3] sRGB in [0, 1] of the world's rendered colour swatches (house_rules.SRGB), lexicon.COLOURS order."""
+    return np.array([house_rules.SRGB[c] for c in lexicon.COLOURS], np.float32)
 
 
 def colour_confusion(params: PerceptionParams):

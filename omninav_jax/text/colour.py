@@ -18,6 +18,9 @@ HIGHEST here rather than `xla.matmul`.
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -80,14 +83,73 @@ def ciede2000(lab1, lab2):
 
 def palette_lab() -> np.ndarray:
     """[num colours, 3] Lab of the lexicon's colour words, in lexicon.COLOURS order."""
-    rgb = np.array([CSS_RGB[c] for c in lexicon.COLOURS], np.float32) / 255.0
+    return _lab(palette_rgb())
+
+
+def palette_rgb() -> np.ndarray:
+    """[num colours, 3] sRGB in [0, 1] of the lexicon's colour words (CSS_RGB), in lexicon.COLOURS order."""
+    return np.array([CSS_RGB[c] for c in lexicon.COLOURS], np.float32) / 255.0
+
+
+def _lab(rgb) -> np.ndarray:
     with jax.ensure_compile_time_eval():        # a constant, also when first asked for inside a jit trace
         return np.asarray(srgb_to_lab(rgb))
+
+
+def delta_e_eager(rgb) -> np.ndarray:
+    """[C, C] ΔE00 between the sRGB colours `rgb` [C, 3] in [0, 1], computed now, op by op (eagerly, also
+    inside a jit trace), on the default backend. Each op is compiled on its own the first time (~120 small
+    XLA compiles, ~6 s of a first trace on a 2-core CPU): why `delta_e_table` ships its CPU tables. The
+    last bits depend on how the ops were compiled (jit-fused as one program, or at another XLA CPU
+    optimisation level, a pair moved by up to 1e-3), so a shipped table is these values for one backend
+    and one XLA_FLAGS."""
+    lab = _lab(rgb)
+    with jax.ensure_compile_time_eval():
+        return np.asarray(ciede2000(lab[:, None], lab[None, :]), np.float32)
+
+
+TABLES = Path(__file__).with_name("delta_e_tables.npz")   # `python scripts/delta_e_tables.py` writes it
+# The XLA_FLAGS settings the CPU tables are shipped for: none (a user's run) and the test suite's
+# (tests/conftest.py); other settings and other backends compute theirs (`delta_e_eager`).
+SHIPPED_FLAGS = ("", "--xla_backend_optimization_level=0")
+
+
+def table_key(rgb, platform: str | None = None, xla_flags: str | None = None) -> str:
+    """The name of the table for the colours `rgb` computed on `platform` (default: JAX's default backend)
+    under `xla_flags` (default: the XLA_FLAGS environment variable): a digest of all three."""
+    platform = jax.default_backend() if platform is None else platform
+    flags = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
+    what = np.ascontiguousarray(rgb, np.float32).tobytes() + repr((platform, sorted(flags.split()))).encode()
+    return "de_" + hashlib.sha256(what).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped() -> dict:
+    if not TABLES.exists():
+        return {}
+    with np.load(TABLES) as z:
+        return {k: z[k] for k in z.files}
+
+
+def delta_e_table(rgb) -> np.ndarray:
+    """[C, C] ΔE00 between the sRGB colours `rgb` [C, 3] in [0, 1] (symmetric, 0 on the diagonal): the
+    table shipped for exactly these colours, this backend and these XLA_FLAGS when there is one
+    (`delta_e_eager`'s values, written by `python scripts/delta_e_tables.py`), else `delta_e_eager` now.
+    The same numbers either way on the CPU that wrote the file; the file saves a first trace its eager
+    compiles."""
+    rgb = np.asarray(rgb, np.float32)
+    found = _shipped().get(table_key(rgb))
+    return found.copy() if found is not None else delta_e_eager(rgb)
 
 
 @functools.lru_cache(maxsize=1)
 def palette_distance() -> np.ndarray:
     """[C, C] ΔE00 between the lexicon's colour words (symmetric, 0 on the diagonal)."""
-    lab = palette_lab()
-    with jax.ensure_compile_time_eval():
-        return np.asarray(ciede2000(lab[:, None], lab[None, :]), np.float32)
+    return delta_e_table(palette_rgb())
+
+
+def write_tables(tables: dict, path: Path = TABLES):
+    """Write {table_key: [C, C] table} to `path` whole (a temporary file renamed)."""
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez(tmp, **tables)
+    tmp.replace(path)

@@ -324,3 +324,28 @@ def test_decision_ignores_non_finite_scores():
     assert float(confirm.alpha(jnp.float32(np.inf), p)) == 1.0
     assert float(confirm.search_progress(-5, 3)) == 0.0 and float(confirm.search_progress(7, -1)) == 1.0
     assert float(confirm.search_progress(np.nan, 2.0)) == 0.0
+
+
+def test_shipped_delta_e_tables_are_the_eager_values():
+    """The two ΔE00 tables the kernels read (the lexicon's words, the world's swatches) are shipped for
+    today's colours on the CPU under every XLA_FLAGS setting of SHIPPED_FLAGS (the suite runs under one of
+    them), and hold `delta_e_eager`'s values (bit for bit on the CPU that wrote them; within the spread of
+    XLA's compile settings elsewhere); a palette, backend or setting without a table is computed."""
+    from omninav_jax.sim import perception
+    from omninav_jax.text import colour
+
+    shipped = colour._shipped()
+    assert len(shipped) == 2 * len(colour.SHIPPED_FLAGS)
+    for rgb in (colour.palette_rgb(), perception.swatch_rgb()):
+        for flags in colour.SHIPPED_FLAGS:
+            assert colour.table_key(rgb, "cpu", flags) in shipped, "run python scripts/delta_e_tables.py"
+        here = shipped[colour.table_key(rgb)]
+        np.testing.assert_allclose(here, colour.delta_e_eager(rgb), rtol=0, atol=2e-3)
+        np.testing.assert_array_equal(colour.delta_e_table(rgb), here)
+    assert colour.table_key(colour.palette_rgb(), "gpu", "") not in shipped
+    other = colour.palette_rgb()[:3] * 0.5
+    assert colour.table_key(other) not in shipped
+    np.testing.assert_array_equal(colour.delta_e_table(other), colour.delta_e_eager(other))
+    ref_de = [[ref.ciede2000(tuple(map(float, a)), tuple(map(float, b))) for b in colour._lab(other)]
+              for a in colour._lab(other)]
+    np.testing.assert_allclose(colour.delta_e_table(other), ref_de, atol=5e-3)
