@@ -88,8 +88,8 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
     map (`search.grid.planning_map`: traversable, obstacles inflated by `inflate` cells, the robot's disk
     kept), `reach trav` on the traversable map without inflation. With `true_occ` [gx, gy] (the house's
     wall / furniture / object footprints on the same grid), also `spurious`, the map's occupied cells
-    more than one cell from any true footprint (`spurious >3`: more than three, 0.3 m), and `reach clean`, the planning map with those cells
-    taken as free floor. progress, occupied, frontier [gx, gy]; base [3]; grid = (origin xy, cell size,
+    more than one cell from any true footprint (`spurious >3`: more than three, 0.3 m), and `reach clean`,
+    the planning map with those cells taken as free floor. progress, occupied, frontier [gx, gy]; base [3]; grid = (origin xy, cell size,
     inflate). Frontiers reachable only without inflation lie behind passages the inflation closes;
     reachable only on the clean map, behind obstacles the sensor saw where there are none."""
     from scipy import ndimage
@@ -106,10 +106,11 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
     maps = {"plan": plan(occ), "trav": seen & ~occ}
     out = {}
     if true_occ is not None:
-        spurious = occ & ~ndimage.maximum_filter(np.asarray(true_occ, bool), size=3)
+        near = lambda cells: ndimage.maximum_filter(np.asarray(true_occ, bool), size=2 * cells + 1)
+        spurious = occ & ~near(1)
         maps["clean"] = plan(occ & ~spurious)
         out["spurious"] = int(spurious.sum())
-        out["spurious >3"] = int((occ & ~ndimage.maximum_filter(np.asarray(true_occ, bool), size=7)).sum())
+        out["spurious >3"] = int((occ & ~near(3)).sum())
     for name, free in maps.items():
         free = free.copy()
         free[rc[0], rc[1]] = True                              # the source counts as traversable
@@ -267,7 +268,7 @@ def main(argv=None) -> int:
             continue
         st.update(method=exp.methods[r % M], episode=r // M, **reach)
         st["won"] = int(np.sum(np.asarray(rec.success)[:4]))
-        st["give-ups"] = int(np.sum(np.asarray(rec.stop_reason)[:4] == metrics.STOP_REASONS.index("give_up")))
+        st["give-ups"] = int(np.sum(np.asarray(rec.stop_reason)[:4] == metrics.GIVE_UP))
         stats.append(st)
         line = (f"episode {st['episode']} {st['method']}: {st['end']} after {st['steps']} steps; mapped before "
                 f"the move {st['before move']}, stale {st['stale']}, at new {st['at new']}, room seen "

@@ -98,8 +98,9 @@ def _lab(rgb) -> np.ndarray:
 
 def delta_e_eager(rgb) -> np.ndarray:
     """[C, C] ΔE00 between the sRGB colours `rgb` [C, 3] in [0, 1], computed now, op by op (eagerly, also
-    inside a jit trace), on the default backend. Each op is compiled on its own the first time (~120 small
-    XLA compiles, ~6 s of a first trace on a 2-core CPU): why `delta_e_table` ships its CPU tables. The
+    inside a jit trace), on the default backend. Each op is compiled on its own the first time (126 small
+    XLA compiles for the two tables; a first trace of the tiny pool took 18.0 s with them, 15.2 s
+    without, on a 2-core CPU: BENCHMARKS.md): why `delta_e_table` ships its CPU tables. The
     last bits depend on how the ops were compiled (jit-fused as one program, or at another XLA CPU
     optimisation level, a pair moved by up to 1e-3), so a shipped table is these values for one backend
     and one XLA_FLAGS."""
