@@ -218,6 +218,17 @@ def test_grid_points_become_overrides_that_read_back():
     assert raw == {"world": {"head": [32, 24]}, "params": {"search": {"lam": 0}}}
 
 
+def test_grid_non_finite_values_read_back():
+    """JSON cannot write inf: the override is YAML's .inf, so `obstacle_range=.inf,2` sweeps inf, not a string."""
+    pts = sweep.points(sweep.parse_grid(["params.memory.obstacle_range=.inf,2", "x=[-.inf,.nan]"]))
+    raw = cfg_mod.apply_overrides({}, sweep.point_overrides(pts[0]))
+    assert raw["params"]["memory"]["obstacle_range"] == float("inf")
+    lo, nan = raw["x"]
+    assert lo == float("-inf") and nan != nan
+    raw = cfg_mod.apply_overrides({}, sweep.point_overrides(pts[1]))
+    assert raw["params"]["memory"]["obstacle_range"] == 2
+
+
 def test_compile_cache_folder_order(tmp_path):
     home = Path.home() / ".cache" / "omninav_jax" / "jax"
     assert startup.compile_cache_dir(None, False, {}) == home

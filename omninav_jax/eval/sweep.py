@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import yaml
@@ -52,8 +53,18 @@ def parse_grid(items) -> dict[str, list]:
 
 
 def point_overrides(point: dict) -> list[str]:
-    """A grid point {key: value} as `key=value` overrides (JSON values, which YAML reads back as given)."""
-    return [f"{k}={json.dumps(v)}" for k, v in point.items()]
+    """A grid point {key: value} as `key=value` overrides (JSON values, which YAML reads back as given;
+    inf / -inf / nan as YAML's .inf / -.inf / .nan, which JSON cannot write)."""
+    return [f"{k}={_yaml_value(v)}" for k, v in point.items()]
+
+
+def _yaml_value(v) -> str:
+    """`v` as YAML flow text that reads back as `v`."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return ".nan" if math.isnan(v) else (".inf" if v > 0 else "-.inf")
+    if isinstance(v, list):
+        return "[" + ", ".join(_yaml_value(x) for x in v) + "]"
+    return json.dumps(v)
 
 
 def points(grid: dict) -> list[dict]:
