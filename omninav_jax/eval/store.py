@@ -40,6 +40,7 @@ import hashlib
 import importlib.metadata
 import io
 import json
+import math
 import os
 import re
 import socket
@@ -89,10 +90,22 @@ def config_hash(config: dict, drop=NON_RESULT_KEYS + ROW_COUNT_KEYS) -> str:
     if RESULTS_VERSION:
         d["_results_version"] = RESULTS_VERSION
     try:
-        text = json.dumps(d, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+        text = json.dumps(_finite(d), sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
     except (TypeError, ValueError) as e:
         raise StoreError(f"config is not plain JSON data (str, number, bool, null, list, dict): {e}") from e
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _finite(x):
+    """`x` with every inf / -inf / nan float as the string "float:inf" / "float:-inf" / "float:nan": a
+    config may hold them (obstacle_range .inf), strict JSON cannot."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return f"float:{x}"
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
 
 
 def versions() -> dict:

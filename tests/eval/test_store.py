@@ -48,6 +48,15 @@ def test_config_hash_ignores_presentation_keys_and_the_episode_count_only():
         config_hash({**CFG, "seed": object()})
 
 
+def test_config_hash_takes_non_finite_floats():
+    """A config may hold inf (obstacle_range .inf): it hashes, apart from any finite value and from -inf."""
+    def with_range(r):
+        return {**CFG, "params": {"memory": {"obstacle_range": r}}}
+    hs = {config_hash(with_range(r)) for r in (float("inf"), float("-inf"), 3.0, 1e308)}
+    assert len(hs) == 4
+    assert config_hash(with_range(float("inf"))) == config_hash(with_range(float("inf")))
+
+
 def test_chunks_record_the_device_their_rows_ran_on(tmp_path, monkeypatch):
     """Each chunk names the device of its rows (a GPU result names its card); made_on counts rows by device
     and results.md states it (report.made_on_line)."""
