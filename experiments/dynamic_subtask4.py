@@ -45,7 +45,7 @@ NEAR = 1.0          # m: an instance "at" a place
 BLOCK = 50          # steps per device call between checks that every row ended
 FIELDS = ("before move", "stale", "at new", "room seen", "room explored", "frontiers", "exhausted", "free dist",
           "in view", "detected", "steps", "frontiers at end", "reach plan", "reach trav", "spurious", "spurious >3",
-          "reach clean", "won", "give-ups")
+          "false free", "reach clean", "won", "give-ups")
 SHARES = ("before move", "stale", "at new", "room seen", "room explored", "exhausted")
 
 
@@ -88,7 +88,9 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
     map (`search.grid.planning_map`: traversable, obstacles inflated by `inflate` cells, the robot's disk
     kept), `reach trav` on the traversable map without inflation. With `true_occ` [gx, gy] (the house's
     wall / furniture / object footprints on the same grid), also `spurious`, the map's occupied cells
-    more than one cell from any true footprint (`spurious >3`: more than three, 0.3 m), and `reach clean`,
+    more than one cell from any true footprint (`spurious >3`: more than three, 0.3 m), `false free`, the
+    traversable cells (seen, not occupied) inside a true footprint (a wall seen only beyond
+    `obstacle_range` is one), and `reach clean`,
     the planning map with those cells taken as free floor. progress, occupied, frontier [gx, gy]; base [3]; grid = (origin xy, cell size,
     inflate). Frontiers reachable only without inflation lie behind passages the inflation closes;
     reachable only on the clean map, behind obstacles the sensor saw where there are none."""
@@ -111,6 +113,7 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
         maps["clean"] = plan(occ & ~spurious)
         out["spurious"] = int(spurious.sum())
         out["spurious >3"] = int((occ & ~near(3)).sum())
+        out["false free"] = int((seen & ~occ & np.asarray(true_occ, bool)).sum())
     for name, free in maps.items():
         free = free.copy()
         free[rc[0], rc[1]] = True                              # the source counts as traversable
@@ -277,7 +280,8 @@ def main(argv=None) -> int:
                 f"{metrics.STOP_REASONS[int(rec.stop_reason[2])]}; final map: {st['frontiers at end']} frontier cells, "
                 f"{st['reach plan']} reachable on the planning map, {st['reach trav']} without inflation, "
                 f"{st['reach clean']} without the {st['spurious']} spurious obstacle cells ({st['spurious >3']} more than "
-                f"0.3 m from a true one; the search: none reachable {st['exhausted at end']}); subtasks won "
+                f"0.3 m from a true one; {st['false free']} traversable inside a true one; the search: none reachable "
+                f"{st['exhausted at end']}); subtasks won "
                 f"{st['won']} of 4, given up {st['give-ups']}")
         lines.append(line)
         print(line, flush=True)

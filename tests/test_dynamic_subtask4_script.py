@@ -111,4 +111,10 @@ def test_spurious_obstacles_are_those_far_from_every_true_footprint():
     frontier = np.zeros((12, 7), bool)
     frontier[10, 1:6] = True
     got = d4.reachable_frontiers(progress, occ, frontier, np.array([0.5, 3.5, 0.0]), ((0.0, 0.0), 1.0, 3), true)
-    assert got == {"spurious": 2, "spurious >3": 1, "reach plan": 0, "reach trav": 5, "reach clean": 5}
+    # the box's own cell is observed and not occupied in the map: false free 1 (plus the wall cell at
+    # (8, 5) below, which the map never marked: 2)
+    assert got == {"spurious": 2, "spurious >3": 1, "false free": 1, "reach plan": 0, "reach trav": 5,
+                   "reach clean": 5}
+    true[8, 5] = True
+    got = d4.reachable_frontiers(progress, occ, frontier, np.array([0.5, 3.5, 0.0]), ((0.0, 0.0), 1.0, 3), true)
+    assert got["false free"] == 2 and got["spurious"] == 2
