@@ -33,4 +33,7 @@ memory: {voxel_size: 0.1, max_instances: 192, max_voxels: 32768, max_new_per_fra
 params:
   agent: {stuck_steps: 6, backoff_steps: 2}
   search: {commit_steps: 8, lam: 1.0, reach_radius: 0.5}
-agent: {search: {inflate_cells: 2}}
+# max_subgraph 16: a candidate's local graph (the candidate and its related instances, what S_mem and
+# the VLM read) was cut at 8 nodes in 174 of the 2,304 rows of the dev sweep (results/README.md, range_dev):
+# a cluttered top holds more related instances than that, and a cut can drop the relation's anchor.
+agent: {search: {inflate_cells: 2, max_subgraph: 16}}
