@@ -45,7 +45,7 @@ NEAR = 1.0          # m: an instance "at" a place
 BLOCK = 50          # steps per device call between checks that every row ended
 FIELDS = ("before move", "stale", "at new", "room seen", "room explored", "frontiers", "exhausted", "free dist",
           "in view", "detected", "steps", "frontiers at end", "reach plan", "reach trav", "spurious", "spurious >3",
-          "false free", "reach clean", "won", "give-ups")
+          "false free", "walls seen", "walls free", "reach clean", "won", "give-ups")
 SHARES = ("before move", "stale", "at new", "room seen", "room explored", "exhausted")
 
 
@@ -82,18 +82,19 @@ def step_summary(out: dict, old_xy, new_xy, room_cells, category, grid=None):
     return res
 
 
-def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None) -> dict:
+def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None, walls=None) -> dict:
     """Frontier cells of a final map that the robot could reach (host NumPy, scipy's 8-connected labels;
     the geodesic also forbids cutting corners, so this is an upper bound): `reach plan` on the planning
     map (`search.grid.planning_map`: traversable, obstacles inflated by `inflate` cells, the robot's disk
     kept), `reach trav` on the traversable map without inflation. With `true_occ` [gx, gy] (the house's
     wall / furniture / object footprints on the same grid), also `spurious`, the map's occupied cells
     more than one cell from any true footprint (`spurious >3`: more than three, 0.3 m), `false free`, the
-    traversable cells (seen, not occupied) inside a true footprint (a wall seen only beyond
-    `obstacle_range` is one), and `reach clean`,
+    traversable cells (seen, not occupied) inside a true footprint, and `reach clean`,
     the planning map with those cells taken as free floor. progress, occupied, frontier [gx, gy]; base [3]; grid = (origin xy, cell size,
     inflate). Frontiers reachable only without inflation lie behind passages the inflation closes;
-    reachable only on the clean map, behind obstacles the sensor saw where there are none."""
+    reachable only on the clean map, behind obstacles the sensor saw where there are none. With `walls`
+    [gx, gy] (the walls' footprints alone), `walls seen` (wall cells the map covers) and `walls free` (those
+    it holds traversable: a wall seen only beyond `obstacle_range` is one)."""
     from scipy import ndimage
 
     from omninav_jax import geometry
@@ -114,6 +115,10 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None)
         out["spurious"] = int(spurious.sum())
         out["spurious >3"] = int((occ & ~near(3)).sum())
         out["false free"] = int((seen & ~occ & np.asarray(true_occ, bool)).sum())
+    if walls is not None:
+        walls = np.asarray(walls, bool)
+        out["walls seen"] = int((seen & walls).sum())
+        out["walls free"] = int((seen & ~occ & walls).sum())
     for name, free in maps.items():
         free = free.copy()
         free[rc[0], rc[1]] = True                              # the source counts as traversable
@@ -132,6 +137,21 @@ def true_obstacles(exp, e: int) -> np.ndarray:
     house = jax.tree.map(lambda x: x[int(exp.host_episodes.house[e])], exp.host_bank)
     mc = exp.rollout.config.memory
     return houses.occupancy_grid(house, mc.cell_size, tuple(mc.world_origin[:2]), mc.grid_shape)
+
+
+def true_walls(exp, e: int) -> np.ndarray:
+    """[gx, gy] the house's wall footprints alone on the memory's grid, episode e."""
+    import jax
+
+    from omninav_jax.sim import house_grid
+
+    house = jax.tree.map(lambda x: x[int(exp.host_episodes.house[e])], exp.host_bank)
+    mc = exp.rollout.config.memory
+    out = np.zeros(mc.grid_shape, bool)
+    m = np.asarray(house.wall_mask)
+    for lo, hi in zip(np.asarray(house.wall_lo)[m, :2], np.asarray(house.wall_hi)[m, :2]):
+        house_grid.stamp(out, 0, 0, lo, hi, 0.0, mc.cell_size, tuple(mc.world_origin[:2]))
+    return out
 
 
 def row_stats(s: dict, room_size: int, reason: int, steps: int) -> dict:
@@ -234,7 +254,7 @@ def run_rows(exp, rows: np.ndarray, batch: int, log=print):
         summ = {k: np.concatenate([p[k] for p in parts], 1) for k in parts[0]}
         for j, r in enumerate(rows[i:i + batch]):
             reach = reachable_frontiers(*(maps[k][j] for k in ("progress", "occupied", "frontier", "base")), grid,
-                                        true_obstacles(exp, int(e_idx[j])))
+                                        true_obstacles(exp, int(e_idx[j])), true_walls(exp, int(e_idx[j])))
             yield (int(r), {k: v[j] for k, v in summ.items()}, jax.tree.map(lambda x: x[j], rec), int(per[j][2].sum()),
                    {**reach, "frontiers at end": int(maps["frontier"][j].sum()),
                     "exhausted at end": bool(maps["exhausted"][j])})
@@ -280,7 +300,8 @@ def main(argv=None) -> int:
                 f"{metrics.STOP_REASONS[int(rec.stop_reason[2])]}; final map: {st['frontiers at end']} frontier cells, "
                 f"{st['reach plan']} reachable on the planning map, {st['reach trav']} without inflation, "
                 f"{st['reach clean']} without the {st['spurious']} spurious obstacle cells ({st['spurious >3']} more than "
-                f"0.3 m from a true one; {st['false free']} traversable inside a true one; the search: none reachable "
+                f"0.3 m from a true one; {st['false free']} traversable inside a true one, {st['walls free']} of the "
+                f"{st['walls seen']} wall cells seen; the search: none reachable "
                 f"{st['exhausted at end']}); subtasks won "
                 f"{st['won']} of 4, given up {st['give-ups']}")
         lines.append(line)

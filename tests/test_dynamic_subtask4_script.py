@@ -118,3 +118,9 @@ def test_spurious_obstacles_are_those_far_from_every_true_footprint():
     true[8, 5] = True
     got = d4.reachable_frontiers(progress, occ, frontier, np.array([0.5, 3.5, 0.0]), ((0.0, 0.0), 1.0, 3), true)
     assert got["false free"] == 2 and got["spurious"] == 2
+    walls = np.zeros((12, 7), bool)
+    walls[8, 4:6] = True                                       # (8, 4) seen and occupied, (8, 5) seen and free
+    occ[8, 4] = True
+    got = d4.reachable_frontiers(progress, occ, frontier, np.array([0.5, 3.5, 0.0]), ((0.0, 0.0), 1.0, 0), true,
+                                 walls)
+    assert got["walls seen"] == 2 and got["walls free"] == 1
