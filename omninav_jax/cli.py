@@ -112,6 +112,10 @@ def _paper_parser():
                     help="stop about SECONDS after the command began, keeping every finished row (a "
                          "resume runs the rest)")
     ap.add_argument("--status", action="store_true", help="print the status table and run nothing")
+    ap.add_argument("--jobs", type=int, default=1, metavar="N",
+                    help="run up to N studies at once, each in its own process (`omninav run` / `sweep`), so "
+                         "one compiles while another runs; each gets 0.9/N of the accelerator's memory "
+                         "(default 1: in this process, in order)")
     _overrides(ap, "key=value overrides applied to every study (episodes=8, chunk_size=256)")
     _allow_outside(ap)
     startup.add_options(ap)
@@ -122,6 +126,8 @@ def _paper(argv) -> int:
     from .eval import paper, store
 
     a = _paper_parser().parse_intermixed_args(argv)
+    if a.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {a.jobs}")
     only = None if a.only is None else [n.strip() for n in a.only.split(",") if n.strip()]
     store.resolve_out(a.out, a.allow_outside)
     out = Path(a.out)
@@ -131,7 +137,12 @@ def _paper(argv) -> int:
         startup.say(paper.status_table(planned, {p.study.name: paper.rows_done(p) for p in planned}))
         return 0
     paper.check(planned)
-    paper.run(planned, out, time_limit=a.time_limit, log=startup.say)
+    if a.jobs == 1:
+        paper.run(planned, out, time_limit=a.time_limit, log=startup.say)
+    else:
+        options = (["--verbose"] * a.verbose + (["--compile-cache", a.compile_cache] if a.compile_cache else [])
+                   + ["--no-compile-cache"] * a.no_compile_cache)
+        paper.run_parallel(planned, out, a.jobs, time_limit=a.time_limit, log=startup.say, options=options)
     return 0
 
 

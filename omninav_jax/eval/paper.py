@@ -10,7 +10,8 @@ The studies run the test configs (split: test): they are run once per result ver
 are written before anyone reads their episodes (results/README.md). The lambda curve is a study reported
 beside the ObjectNav table, never a choice (`omninav sweep --test-study`); lambda 1 is the ObjectNav study.
 Overrides apply to every study (e.g. `episodes=8` for a smoke run, `chunk_size=256`): a store keyed on
-other values is refused, as `omninav run` refuses it.
+other values is refused, as `omninav run` refuses it. `--jobs N` runs up to N studies at once, each as its
+own `omninav run` / `omninav sweep` process (`run_parallel`): one compiles while another's pool runs.
 """
 from __future__ import annotations
 
@@ -54,12 +55,15 @@ STUDIES = (
 @dataclasses.dataclass(frozen=True)
 class Planned:
     """A study with its config read: `runs` are (config, row names, variant_key or None), one per store
-    (a sweep over a static key has several); `where` names the config and overrides for messages."""
+    (a sweep over a static key has several); `where` names the config and overrides for messages; `path`
+    and `overrides` are the config file and every override that made `config` (`child_argv`)."""
     study: Study
     config: dict
     grid: dict | None
     runs: tuple
     where: str
+    path: Path = Path()
+    overrides: tuple[str, ...] = ()
 
     @property
     def rows(self) -> int:
@@ -83,10 +87,10 @@ def _plan_one(s: Study, configs: Path, out: Path, overrides) -> Planned:
     ovr = [*s.overrides, *overrides, f"out={out / s.name}"]
     config, where = cfg_mod.load(path, ovr), cfg_mod.source(path, ovr)
     if not s.grid:
-        return Planned(s, config, None, ((config, list(config["methods"]), None),), where)
+        return Planned(s, config, None, ((config, list(config["methods"]), None),), where, path, tuple(ovr))
     grid = sweep.parse_grid(s.grid)
     runs = tuple((c, [row[0] for row in rows], vk) for c, rows, vk in sweep.runs(config, grid))
-    return Planned(s, config, grid, runs, where)
+    return Planned(s, config, grid, runs, where, path, tuple(ovr))
 
 
 def check(planned: list[Planned]) -> None:
@@ -156,6 +160,11 @@ def run(planned: list[Planned], out: Path, time_limit: float | None = None, log=
         done[p.study.name] = rows_done(p)
         if res is None:                 # stopped by the clock
             break
+    return _finish(planned, out, done, log)
+
+
+def _finish(planned: list[Planned], out: Path, done: dict[str, int], log) -> bool:
+    """Write out/paper.md (atomically) and log it; whether every study is complete."""
     table = status_table(planned, done)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / "paper.md.tmp"
@@ -163,3 +172,75 @@ def run(planned: list[Planned], out: Path, time_limit: float | None = None, log=
     tmp.replace(out / "paper.md")
     log(table)
     return all(done[p.study.name] >= p.rows for p in planned)
+
+
+def child_argv(p: Planned, time_limit: float | None = None, options=()) -> list[str]:
+    """The command line that runs study `p` in a process of its own, as `run` would in this one:
+    `omninav run CONFIG OVERRIDES` (a sweep: `omninav sweep ... --grid ...`, `--test-study` on test
+    houses, where the curve is reported, never chosen from), with `--time-limit` when given. Its store is
+    the study's (`out=` is among the overrides); `--allow-outside`: the paper's `out` was checked already;
+    `options`: the command's own startup options (--verbose, --compile-cache ...), passed on."""
+    import sys
+
+    argv = [sys.executable, "-m", "omninav_jax.cli", "run" if p.grid is None else "sweep", str(p.path),
+            *p.overrides, "--allow-outside", *options]
+    for g in p.study.grid:
+        argv += ["--grid", g]
+    if p.grid is not None and p.config.get("split") == "test":
+        argv.append("--test-study")
+    if time_limit is not None:
+        argv += ["--time-limit", f"{time_limit:.0f}"]
+    return argv
+
+
+def run_parallel(planned: list[Planned], out: Path, jobs: int, time_limit: float | None = None, log=print,
+                 options=(), argv_of=child_argv, poll: float = 1.0) -> bool:
+    """`run` with up to `jobs` studies at once, each in a process of its own (`child_argv`), so one study
+    compiles while another's pool runs on the accelerator. Each child gets what is left of `time_limit`
+    when it starts, and 0.9 / jobs of the accelerator's memory (XLA_PYTHON_CLIENT_MEM_FRACTION, unless
+    set); its output lines are logged with its study's name in front. A child that fails is logged and
+    the others go on. Writes out/paper.md; returns whether every study is complete.
+    Why processes: a jitted program's trace and compile hold one Python thread for minutes (the first pool
+    call of a Habitat-scale study: 160-175 s on the H100 box), while the accelerator waits."""
+    import os
+    import subprocess
+    import threading
+
+    if jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    t_end = None if time_limit is None else time.perf_counter() + time_limit
+    done = {p.study.name: rows_done(p) for p in planned}
+    pending = [p for p in planned if done[p.study.name] < p.rows]
+    for p in planned:
+        if done[p.study.name] >= p.rows:
+            log(f"{p.study.name}: complete ({p.rows:,} rows)")
+    env = dict(os.environ)
+    env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / jobs:.2f}")
+    running: dict[str, tuple] = {}
+
+    def relay(name, stream):
+        for line in stream:
+            log(f"[{name}] {line.rstrip()}")
+
+    while pending or running:
+        left = None if t_end is None else t_end - time.perf_counter()
+        while pending and len(running) < jobs and (left is None or left > 0):
+            p = pending.pop(0)
+            log(f"{p.study.name}: {done[p.study.name]:,} of {p.rows:,} rows done; running {p.where} (own process)")
+            proc = subprocess.Popen(argv_of(p, left, options), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                    env=env)
+            th = threading.Thread(target=relay, args=(p.study.name, proc.stdout), daemon=True)
+            th.start()
+            running[p.study.name] = (proc, th)
+        if left is not None and left <= 0:
+            pending.clear()
+        for name, (proc, th) in list(running.items()):
+            if proc.poll() is not None:
+                th.join()
+                if proc.returncode:
+                    log(f"{name}: its process failed (exit {proc.returncode})")
+                del running[name]
+        if running:
+            time.sleep(poll)
+    done = {p.study.name: rows_done(p) for p in planned}
+    return _finish(planned, out, done, log)

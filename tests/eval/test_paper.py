@@ -51,3 +51,52 @@ def test_mistakes_are_one_line(tmp_path, monkeypatch, capsys, args, says):
     lines = text.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("omninav: error:") and says in lines[0], text
     assert not Path("/tmp/omninav-paper-outside").exists()
+
+
+def test_a_child_process_runs_the_study_config_itself(tmp_path):
+    """`--jobs`: each study's own command line (`child_argv`) reads back, through the CLI's own parser and
+    loader, to the config the plan holds, with the lambda curve a test study of its grid."""
+    planned = paper.plan(ROOT / "configs", tmp_path / "p", overrides=["episodes=8"])
+    for p in planned:
+        argv = paper.child_argv(p, time_limit=99.6, options=["--verbose"])
+        assert argv[1:3] == ["-m", "omninav_jax.cli"] and argv[-2:] == ["--time-limit", "100"]
+        parser = cli._run_parser() if p.grid is None else cli._sweep_parser()
+        a = parser.parse_intermixed_args(argv[4:])
+        assert argv[3] == ("run" if p.grid is None else "sweep") and a.allow_outside and a.verbose
+        config, _ = cli._load(a)
+        assert config == p.config and config["out"] == str(tmp_path / "p" / p.study.name)
+        if p.grid is not None:
+            assert a.grid == list(p.study.grid) and a.test_study
+    assert "--time-limit" not in paper.child_argv(planned[0])
+
+
+def test_jobs_run_at_most_n_studies_at_once_and_write_the_status(tmp_path):
+    """run_parallel's schedule, with stand-in children (a short Python each, no program compiled): every
+    pending study starts, never more than `jobs` at once, each line logged under its study's name, a
+    failed child reported, paper.md written; a spent time limit starts nothing."""
+    import sys
+
+    planned = paper.plan(ROOT / "configs", tmp_path / "p", only=["objectnav", "lambda", "instancenav"])
+    marks = tmp_path / "marks"
+    marks.mkdir()
+
+    def argv_of(p, left, options):
+        code = (f"import time, pathlib; d = pathlib.Path({str(marks)!r}); "
+                f"(d / '{p.study.name}.start').write_text(repr(time.time())); print('hello from', {p.study.name!r}); "
+                f"time.sleep(1.0); (d / '{p.study.name}.end').write_text(repr(time.time())); "
+                f"raise SystemExit(3 if {p.study.name!r} == 'lambda' else 0)")
+        return [sys.executable, "-c", code]
+
+    lines = []
+    assert paper.run_parallel(planned, tmp_path / "p", 2, log=lines.append, argv_of=argv_of, poll=0.05) is False
+    spans = {p.study.name: (float((marks / f"{p.study.name}.start").read_text()),
+                            float((marks / f"{p.study.name}.end").read_text())) for p in planned}
+    at_once = max(sum(s <= t < e for s, e in spans.values()) for t, _ in spans.values())
+    assert at_once == 2                                     # two ran together,
+    assert spans["instancenav"][0] >= min(spans["objectnav"][1], spans["lambda"][1])   # the third waited for one
+    assert "[objectnav] hello from objectnav" in lines and "lambda: its process failed (exit 3)" in lines
+    assert "| instancenav | 0 | 3,000 | not started |" in (tmp_path / "p" / "paper.md").read_text()
+    for f in marks.iterdir():
+        f.unlink()
+    assert paper.run_parallel(planned, tmp_path / "p", 2, time_limit=0, log=lines.append, argv_of=argv_of) is False
+    assert not list(marks.iterdir())
