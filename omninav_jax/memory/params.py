@@ -128,8 +128,7 @@ class MemoryParams:
       negative evidence (Eq. ee_posterior), so explore_range = the agent's fuse_range makes it hold only
       where a target would have been detected.
       obstacle_range (m, camera z): a ray's endpoint marks its cell occupied (obstacle band) only this
-      near; a farther band ray still makes the cells it passes OBSERVED, but not its own endpoint cell
-      (an obstacle too far to place is not floor). Default inf: the paper states no range. Why a
+      near; farther rays still make their cells OBSERVED. Default inf: the paper states no range. Why a
       range: depth noise grows as d² (sim.camera, 5 mm + 0.4% d²: 0.1 m std at 5 m), so far endpoints of
       walls and furniture land in free space, and an occupied cell is never cleared; ROS's costmap_2d
       marks obstacles within its `obstacle_range` (2.5 m by default) for the same reason.

@@ -25,8 +25,7 @@ of `MemoryConfig.ray_crossings` per ray, they are packed into that budget instea
 the same cells from the same float expressions); other frames use every slot.
 
 The height layer keeps, per cell, the highest endpoint z (m, world frame) among valid endpoints inside the
-obstacle band [obstacle_min_height, obstacle_max_height] and within `obstacle_range`; HEIGHT_NONE marks
-"no such endpoint". A band endpoint beyond `obstacle_range` marks neither height nor its own cell (`integrate`).
+obstacle band [obstacle_min_height, obstacle_max_height]; HEIGHT_NONE marks "no such endpoint".
 """
 from __future__ import annotations
 
@@ -178,7 +177,7 @@ def crossing_counts(g0: Float[Array, "... 2"], g1: Float[Array, "... 2"]) -> Int
 
 
 def packed_crossing_cells(g0: Float[Array, "r 2"], g1: Float[Array, "r 2"], counts: Int[Array, "r 2"],
-                          budget: int, num_slots: int, exclude_end: Bool[Array, "r"] | None = None):
+                          budget: int, num_slots: int):
     """The crossing entries of `segment_cells` for r segments, packed: segment after segment, its x
     crossings then its y crossings, `budget` entries in all, instead of 2 num_slots per segment.
 
@@ -186,8 +185,7 @@ def packed_crossing_cells(g0: Float[Array, "r 2"], g1: Float[Array, "r 2"], coun
     each must be <= num_slots (no overflow) and their sum <= budget for the result to be complete. Returns
     (cell x int32 [budget], cell y int32 [budget], mask bool [budget]): entry by entry the cell
     `segment_cells` gives that crossing, from the same float expressions, so the cells are the same to the
-    bit. (x and y apart: XLA's CPU backend is slow on a trailing axis of size 2.) `exclude_end` [r]: the
-    segments whose own endpoint cell floor(g1) is masked out where a crossing enters it."""
+    bit. (x and y apart: XLA's CPU backend is slow on a trailing axis of size 2.)"""
     c = jnp.sum(counts, -1)
     off = jnp.cumsum(c) - c
     e = jnp.arange(budget, dtype=jnp.int32)
@@ -197,10 +195,9 @@ def packed_crossing_cells(g0: Float[Array, "r 2"], g1: Float[Array, "r 2"], coun
     # Per entry, only its segment's ends, counts and offset are gathered (one vector each: XLA's CPU backend
     # is slow on gathers of records and on trailing axes of size 2); the rest is recomputed from them by
     # the expressions of `segment_cells`, so every value is the same float.
-    excl = jnp.zeros(c.shape, bool) if exclude_end is None else exclude_end
-    cols = cpu_fusion_barrier((g0[:, 0], g0[:, 1], g1[:, 0], g1[:, 1], counts[:, 0], counts[:, 1], off, excl, seg))
+    cols = cpu_fusion_barrier((g0[:, 0], g0[:, 1], g1[:, 0], g1[:, 1], counts[:, 0], counts[:, 1], off, seg))
     seg = cols[-1]
-    g0x, g0y, g1x, g1y, nx, ny, o, ex = cpu_fusion_barrier(tuple(v[seg] for v in cols[:-1]))
+    g0x, g0y, g1x, g1y, nx, ny, o = cpu_fusion_barrier(tuple(v[seg] for v in cols[:-1]))
     j = e - o
     on_y = j >= nx
     k = jnp.where(on_y, j - nx, j)
@@ -213,11 +210,7 @@ def packed_crossing_cells(g0: Float[Array, "r 2"], g1: Float[Array, "r 2"], coun
     nb = _count_crossings_le(_first_line(b0, sb), sb, b0, db, jnp.where(on_y, nx, ny), num_slots, t[:, None])[:, 0]
     cell_a = _dfloor(a0, sa).astype(jnp.int32) + sa.astype(jnp.int32) * (k + 1)
     cell_b = _dfloor(b0, sb).astype(jnp.int32) + sb.astype(jnp.int32) * nb
-    cx, cy = jnp.where(on_y, cell_b, cell_a), jnp.where(on_y, cell_a, cell_b)
-    mask = e < jnp.sum(c)
-    if exclude_end is not None:
-        mask = mask & ~(ex & (cx == jnp.floor(g1x).astype(jnp.int32)) & (cy == jnp.floor(g1y).astype(jnp.int32)))
-    return cx, cy, mask
+    return jnp.where(on_y, cell_b, cell_a), jnp.where(on_y, cell_a, cell_b), e < jnp.sum(c)
 
 
 def _mark(ncell, shape, ix, iy, ok):
@@ -245,9 +238,7 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     or lies more than 2^22 cells from the grid's corner, counts as invalid too); pose camera-to-world. A pixel is central when
     |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's);
     its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf). An endpoint in the
-    obstacle band raises its cell's height when depth <= params.obstacle_range (default inf); beyond it, its
-    ray covers the cells it passes but not its own endpoint cell, which it neither explores: something is
-    there, too far to be placed, so the ray must not make that cell floor.
+    obstacle band raises its cell's height when depth <= params.obstacle_range (default inf).
     max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
     longer than it are truncated and set `overflow` (module docstring).
 
@@ -268,12 +259,8 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     # being exact) marks nothing.
     near = lambda g: jnp.all(jnp.isfinite(g) & (jnp.abs(g) < 2.0 ** 22), -1)
     valid = frame.valid & near(g1) & near(g0)
-    z = pts[..., 2]
-    in_band = valid & (z >= params.obstacle_min_height) & (z <= params.obstacle_max_height)
-    # an obstacle-band endpoint beyond obstacle_range: its ray covers its cells, not its own endpoint cell
-    far = in_band & (frame.depth > params.obstacle_range)
     central = jnp.abs(geometry.pixel_azimuth(cam)) <= jnp.deg2rad(params.central_fov_deg) / 2   # [w]
-    explored = (valid & ~far & central[None, :] & (frame.depth <= params.explore_range)
+    explored = (valid & central[None, :] & (frame.depth <= params.explore_range)
                 & geometry.cells_in_bounds(end, shape))
     ncell = shape[0] * shape[1]
     slots = crossing_slots(config, max_range)
@@ -282,34 +269,30 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     budget = valid.size * config.ray_crossings
     exact = jnp.any(over) | (jnp.sum(counts) > budget)
 
-    def not_far_end(cells, far, end):
-        """Entries [..., E, 2] of rays [...] kept: all but a far ray's entries at its endpoint cell."""
-        return ~(far[..., None] & jnp.all(cells == end[..., None, :], -1))
-
     def every_slot(o):
-        g0, g1, valid, far, end = o
+        g0, g1, valid = o
         cells, mask, _ = segment_cells(g0, g1, slots)                                        # [h, w, E, 2]
-        return _mark(ncell, shape, cells[..., 0], cells[..., 1],
-                     mask & valid[..., None] & not_far_end(cells, far, end))
+        return _mark(ncell, shape, cells[..., 0], cells[..., 1], mask & valid[..., None])
 
     def packed(o):
-        g0, g1, valid, far, end, counts = o
+        g0, g1, valid, counts, end = o
         st = _dfloor(g0, jnp.sign(g1 - g0)).astype(jnp.int32)            # the start cell (segment_cells' entry 0)
         ends = jnp.stack([st, end], -2)                                                       # [h, w, 2, 2]
         cx, cy, mask = packed_crossing_cells(g0.reshape(-1, 2), g1.reshape(-1, 2), counts.reshape(-1, 2),
-                                             budget, slots, far.reshape(-1))
+                                             budget, slots)
         # two scatters, not one over a concatenation of their indices (slower on XLA's CPU;
         # docs/implementation.md)
-        return (_mark(ncell, shape, ends[..., 0], ends[..., 1], valid[..., None] & not_far_end(ends, far, end))
-                | _mark(ncell, shape, cx, cy, mask))
+        return _mark(ncell, shape, ends[..., 0], ends[..., 1], valid[..., None]) | _mark(ncell, shape, cx, cy, mask)
 
-    seen = sparse_cond(exact, lambda o: every_slot(o[:5]), packed, (g0, g1, valid, far, end, counts))
+    seen = sparse_cond(exact, lambda o: every_slot(o[:3]), packed, (g0, g1, valid, counts, end))
     lin_end = end[..., 0] * shape[1] + end[..., 1]
     hit = _scatter_true(ncell, jnp.where(explored, lin_end, ncell))
     upd = jnp.where(hit, EXPLORED, jnp.where(seen, OBSERVED, UNKNOWN)).astype(jnp.int8).reshape(shape)
     state = jnp.maximum(pm.state, upd)
 
-    band = in_band & (frame.depth <= params.obstacle_range) & geometry.cells_in_bounds(end, shape)
+    z = pts[..., 2]
+    band = (valid & (z >= params.obstacle_min_height) & (z <= params.obstacle_max_height)
+            & (frame.depth <= params.obstacle_range) & geometry.cells_in_bounds(end, shape))
     hupd = (jnp.full(shape[0] * shape[1], HEIGHT_NONE, jnp.float32)
             .at[jnp.where(band, lin_end, 0).ravel()].max(jnp.where(band, z, HEIGHT_NONE).ravel()))
     height = jnp.maximum(pm.height, hupd.reshape(shape))

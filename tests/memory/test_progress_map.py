@@ -358,51 +358,20 @@ def test_explored_cells_are_central_endpoint_cells(seed, fov, reach):
 @given(seed=st.integers(0, 2**32 - 1), reach=st.sampled_from([3.0, 1.5, 0.5]))
 def test_obstacle_range_marks_only_near_band_endpoints(seed, reach):
     """With obstacle_range r the occupied cells are those of in-band endpoints at depth <= r, a subset of
-    the cells without a range; coverage only loses cells, and only endpoint cells of in-band rays beyond
-    r (such a ray covers its cells but not its own endpoint's: something is there, too far to place)."""
+    the cells without a range; coverage (state) does not depend on r."""
     rng = np.random.default_rng(seed)
     frame = _random_frame(rng)
     near = _integrate(pm.init(CFG), frame, PARAMS.replace(obstacle_range=jnp.float32(reach)))
     every = _integrate(pm.init(CFG), frame, PARAMS)
-    s_near, s_all = np.asarray(near.state), np.asarray(every.state)
-    assert np.all(s_near <= s_all)
+    np.testing.assert_array_equal(np.asarray(near.state), np.asarray(every.state))
     occ_near, occ_all = (np.asarray(pm.occupied(m, PARAMS)) for m in (near, every))
     assert not (occ_near & ~occ_all).any()
     pts = np.asarray(geometry.transform(frame.pose, geometry.backproject(CAM, frame.depth)))
-    in_band = (np.asarray(frame.valid) & (pts[..., 2] >= float(PARAMS.obstacle_min_height))
-               & (pts[..., 2] <= float(PARAMS.obstacle_max_height)))
-    depth = np.asarray(frame.depth)
+    band = (np.asarray(frame.valid) & (pts[..., 2] >= float(PARAMS.obstacle_min_height))
+            & (pts[..., 2] <= float(PARAMS.obstacle_max_height)) & (np.asarray(frame.depth) <= np.float32(reach)))
     ends = np.floor((pts[..., :2] - np.array(CFG.world_origin[:2], np.float32)) / CFG.cell_size).astype(int)
-    on_grid = lambda cells: {tuple(c) for c in cells if 0 <= c[0] < GRID[0] and 0 <= c[1] < GRID[1]}
-    assert set(map(tuple, np.argwhere(occ_near).tolist())) == on_grid(ends[in_band & (depth <= np.float32(reach))])
-    lost = set(map(tuple, np.argwhere(s_near < s_all).tolist()))
-    assert lost <= on_grid(ends[in_band & (depth > np.float32(reach))])
-
-
-def test_a_wall_beyond_obstacle_range_is_not_floor():
-    """A wall 1.9 m ahead (every pixel), the band widened to every height: within obstacle_range (3 m) its
-    cells are covered, explored and occupied; beyond it (1.5 m) nothing is occupied or explored, the wall's
-    own cells are not all covered (none made traversable by its own rays), and the floor before it is covered
-    as before. Both traversals (every slot, packed) make the same maps."""
-    depth = np.full((CAM.height, CAM.width), 1.9, np.float32)
-    frame = _frame(depth, 0.0625, 0.0625, 0.0, height=0.5, pitch=0.0)
-    wide = PARAMS.replace(obstacle_min_height=jnp.float32(-10.0), obstacle_max_height=jnp.float32(10.0))
-    pts = np.asarray(geometry.transform(frame.pose, geometry.backproject(CAM, frame.depth)))
-    ends = np.floor((pts[..., :2] - np.array(CFG.world_origin[:2], np.float32)) / CFG.cell_size).astype(int)
-    ends = {tuple(c) for c in ends.reshape(-1, 2)}
-    maps = {}
-    for cfg in (CFG_SLOTS, CFG_PACKED):
-        for r in (1.5, 3.0):
-            m = _integrate_as[cfg](pm.init(CFG), frame, wide.replace(obstacle_range=jnp.float32(r)))
-            maps[cfg, r] = (np.asarray(m.state), np.asarray(pm.occupied(m, wide)))
-    for r in (1.5, 3.0):
-        for a, b in zip(maps[CFG_SLOTS, r], maps[CFG_PACKED, r]):
-            np.testing.assert_array_equal(a, b)
-    (s_far, occ_far), (s_near, occ_near) = maps[CFG_SLOTS, 1.5], maps[CFG_SLOTS, 3.0]
-    assert all(s_near[c] == pm.EXPLORED and occ_near[c] for c in ends if abs(c[1] - 16) <= 2)
-    assert not occ_far.any() and not (s_far == pm.EXPLORED).any()
-    assert sum(s_far[c] == pm.UNKNOWN for c in ends) >= len(ends) // 2
-    np.testing.assert_array_equal(s_far[:30] >= pm.OBSERVED, s_near[:30] >= pm.OBSERVED)   # x < 1.75 m
+    expect = {tuple(c) for c in ends[band] if 0 <= c[0] < GRID[0] and 0 <= c[1] < GRID[1]}
+    assert set(map(tuple, np.argwhere(occ_near).tolist())) == expect
 
 
 @settings(max_examples=10)

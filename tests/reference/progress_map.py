@@ -163,34 +163,24 @@ def integrate(state, height, depth, valid, rot, trans, fx, fy, cx, cy, central_f
             g1 = ((p[0] - ox) / cell_size, (p[1] - oy) / cell_size)
             central = abs(math.atan2(u - cx, fx)) <= half_fov
 
-            end = (math.floor(g1[0]), math.floor(g1[1]))
-            end_sure, end_maybe = point_cell_bounds(g1, eps)
-            zw = float(p[2])
-            # An obstacle-band endpoint beyond obstacle_range: the ray covers its cells but not its own
-            # endpoint cell (an obstacle is there, at a place too uncertain to mark), which it neither
-            # explores. `far_lo` / `far_hi`: surely / possibly such a ray, given z near the band's edges.
-            far = z_cam > obstacle_range and zmin <= zw <= zmax
-            far_lo = z_cam > obstacle_range and zmin + eps_z <= zw <= zmax - eps_z
-            far_hi = z_cam > obstacle_range and zmin - eps_z <= zw <= zmax + eps_z
             for c in amanatides_woo(g0, g1):
-                if not (far and c == end):
-                    raise_state("state", c, OBSERVED)
+                raise_state("state", c, OBSERVED)
             surely, maybe = ray_cell_bounds(g0, g1, eps)
             for c in surely:
-                if not (far_hi and (c == end_sure or c in end_maybe)):
-                    raise_state("state_lo", c, OBSERVED)
+                raise_state("state_lo", c, OBSERVED)
             for c in maybe:
-                if not (far_lo and end_sure is not None and c == end_sure):
-                    raise_state("state_hi", c, OBSERVED)
-            if central and z_cam <= explore_range:      # a central ray's endpoint, near enough
-                if not far:
-                    raise_state("state", end, EXPLORED)
-                if not far_hi and end_sure is not None:
-                    raise_state("state_lo", end_sure, EXPLORED)
-                if not far_lo:
-                    for c in end_maybe:
-                        raise_state("state_hi", c, EXPLORED)
+                raise_state("state_hi", c, OBSERVED)
 
+            end = (math.floor(g1[0]), math.floor(g1[1]))
+            end_sure, end_maybe = point_cell_bounds(g1, eps)
+            if central and z_cam <= explore_range:      # a central ray's endpoint, near enough
+                raise_state("state", end, EXPLORED)
+                if end_sure is not None:
+                    raise_state("state_lo", end_sure, EXPLORED)
+                for c in end_maybe:
+                    raise_state("state_hi", c, EXPLORED)
+
+            zw = float(p[2])
             if z_cam > obstacle_range:                   # too far to mark an obstacle
                 continue
             if zmin <= zw <= zmax:
