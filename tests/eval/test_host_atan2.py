@@ -1,12 +1,12 @@
-"""`tasks.geometry.atan2`, the sampler's angle: NumPy's arctan2 dtype rule, within an ulp of the correctly
-rounded value, the IEEE special cases, and the only arctan2 the samplers call (NumPy's own differs between
+"""`tasks.geometry.atan2`, the sampler's angle: NumPy's arctan2 dtype rule, within two ulps of the exact
+value, the IEEE special cases, and the only arctan2 the samplers call (NumPy's own differs between
 AVX-512 and AVX2 hosts in the last bit, which moved a start's yaw; geometry.atan2's docstring)."""
 import inspect
 import math
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 
 from omninav_jax.eval.tasks import geometry
 
@@ -14,12 +14,15 @@ finite32 = st.floats(-1e4, 1e4, width=32)
 
 
 @given(st.lists(st.tuples(finite32, finite32), min_size=1, max_size=40))
-def test_float32_within_one_ulp_of_the_correctly_rounded_angle(pairs):
+@example([(6676.68408203125, 9706.3916015625)])
+def test_float32_within_two_ulps_of_the_exact_angle(pairs):
+    """glibc's atan2f is not correctly rounded: the example is 1.04 ulps from the exact angle (found by
+    this test in CI, 2026-12-25), so the bound is two ulps."""
     y, x = (np.array(v, np.float32) for v in zip(*pairs))
     got = geometry.atan2(y, x)
     assert got.dtype == np.float32 and got.shape == y.shape
     exact = np.array([math.atan2(float(b), float(a)) for b, a in pairs])     # float64, then compared in ulps
-    assert np.all(np.abs(got.astype(np.float64) - exact) <= np.spacing(np.abs(exact).astype(np.float32)))
+    assert np.all(np.abs(got.astype(np.float64) - exact) <= 2 * np.spacing(np.abs(exact).astype(np.float32)))
     assert np.all((got >= -np.float32(np.pi)) & (got <= np.float32(np.pi)))
 
 
