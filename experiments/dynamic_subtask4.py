@@ -94,7 +94,7 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None,
     inflate). Frontiers reachable only without inflation lie behind passages the inflation closes;
     reachable only on the clean map, behind obstacles the sensor saw where there are none. With `walls`
     [gx, gy] (the walls' footprints alone), `walls seen` (wall cells the map covers) and `walls free` (those
-    it holds traversable: a wall seen only beyond `obstacle_range` is one)."""
+    it holds traversable: a wall never seen within `obstacle_range` is one)."""
     from scipy import ndimage
 
     from omninav_jax import geometry
@@ -127,31 +127,27 @@ def reachable_frontiers(progress, occupied, frontier, base, grid, true_occ=None,
     return out
 
 
-def true_obstacles(exp, e: int) -> np.ndarray:
-    """[gx, gy] the house's wall, furniture and object footprints (objects where they start) on the
-    memory's grid, episode e."""
+def _house_grid(exp, e: int, **parts) -> np.ndarray:
+    """`houses.occupancy_grid` of episode e's house on the memory's grid (`parts`: its objects /
+    furniture switches)."""
     import jax
 
     from omninav_jax.sim import houses
 
     house = jax.tree.map(lambda x: x[int(exp.host_episodes.house[e])], exp.host_bank)
     mc = exp.rollout.config.memory
-    return houses.occupancy_grid(house, mc.cell_size, tuple(mc.world_origin[:2]), mc.grid_shape)
+    return houses.occupancy_grid(house, mc.cell_size, tuple(mc.world_origin[:2]), mc.grid_shape, **parts)
+
+
+def true_obstacles(exp, e: int) -> np.ndarray:
+    """[gx, gy] the house's wall, furniture and object footprints (objects where they start) on the
+    memory's grid, episode e."""
+    return _house_grid(exp, e)
 
 
 def true_walls(exp, e: int) -> np.ndarray:
     """[gx, gy] the house's wall footprints alone on the memory's grid, episode e."""
-    import jax
-
-    from omninav_jax.sim import house_grid
-
-    house = jax.tree.map(lambda x: x[int(exp.host_episodes.house[e])], exp.host_bank)
-    mc = exp.rollout.config.memory
-    out = np.zeros(mc.grid_shape, bool)
-    m = np.asarray(house.wall_mask)
-    for lo, hi in zip(np.asarray(house.wall_lo)[m, :2], np.asarray(house.wall_hi)[m, :2]):
-        house_grid.stamp(out, 0, 0, lo, hi, 0.0, mc.cell_size, tuple(mc.world_origin[:2]))
-    return out
+    return _house_grid(exp, e, objects=False, furniture=False)
 
 
 def row_stats(s: dict, room_size: int, reason: int, steps: int) -> dict:

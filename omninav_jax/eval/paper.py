@@ -62,8 +62,8 @@ class Planned:
     grid: dict | None
     runs: tuple
     where: str
-    path: Path = Path()
-    overrides: tuple[str, ...] = ()
+    path: Path
+    overrides: tuple[str, ...]
 
     @property
     def rows(self) -> int:

@@ -253,11 +253,12 @@ class House:
 
 # ---------------------------------------------------------------------------------------------- grid
 
-def _footprints(house: House, objects: bool):
+def _footprints(house: House, objects: bool, furniture: bool = True):
     m = np.asarray(house.wall_mask)
     boxes = [(np.asarray(house.wall_lo)[m, :2], np.asarray(house.wall_hi)[m, :2])]
-    m = np.asarray(house.furn_mask)
-    boxes.append((np.asarray(house.furn_lo)[m, :2], np.asarray(house.furn_hi)[m, :2]))
+    if furniture:
+        m = np.asarray(house.furn_mask)
+        boxes.append((np.asarray(house.furn_lo)[m, :2], np.asarray(house.furn_hi)[m, :2]))
     if objects:
         m = np.asarray(house.obj_mask)
         c, h = np.asarray(house.obj_pos)[m, :2], np.asarray(house.obj_half)[m, :2]
@@ -266,13 +267,14 @@ def _footprints(house: House, objects: bool):
 
 
 def occupancy_grid(house: House, cell_size: float = 0.1, origin=(-10.0, -10.0), shape=(200, 200),
-                   inflate: float = 0.0, objects: bool = True) -> np.ndarray:
+                   inflate: float = 0.0, objects: bool = True, furniture: bool = True) -> np.ndarray:
     """Bool [nx, ny] grid (indexed [ix, iy] like `geometry.world_to_cell`): True where a cell's centre
-    lies within `inflate` of a wall, furniture or (if `objects`) small-object footprint. Unbatched house."""
+    lies within `inflate` of a wall, (if `furniture`) furniture or (if `objects`) small-object footprint.
+    Unbatched house."""
     if np.ndim(house.wall_mask) != 1:
         raise ValueError("occupancy_grid takes one house; index a batch first")
     occ = np.zeros(shape, bool)
-    for lo, hi in zip(*_footprints(house, objects)):
+    for lo, hi in zip(*_footprints(house, objects, furniture)):
         grid.stamp(occ, 0, 0, lo, hi, inflate, cell_size, origin)
     return occ
 

@@ -45,6 +45,7 @@ def test_status_prints_every_study_and_runs_nothing(tmp_path, monkeypatch, capsy
     (["--only", "objectnav,nope"], "no study nope"),
     (["--out", "/tmp/omninav-paper-outside"], "outside the working directory"),
     (["episodes=many"], "episodes"),
+    (["--jobs", "0"], "--jobs must be >= 1"),
 ])
 def test_mistakes_are_one_line(tmp_path, monkeypatch, capsys, args, says):
     rc, text = _cli(monkeypatch, capsys, "--status", *args)

@@ -5,11 +5,13 @@ from collections import deque
 import numpy as np
 
 
-def footprints(house, objects=True):
-    """Masked xy rectangles (lo [n, 2], hi [n, 2]) of walls, furniture and (optionally) objects."""
+def footprints(house, objects=True, furniture=True):
+    """Masked xy rectangles (lo [n, 2], hi [n, 2]) of walls and (optionally) furniture and objects."""
     los, his = [], []
-    for lo, hi, m in ((house.wall_lo, house.wall_hi, house.wall_mask),
-                      (house.furn_lo, house.furn_hi, house.furn_mask)):
+    parts = [(house.wall_lo, house.wall_hi, house.wall_mask)]
+    if furniture:
+        parts.append((house.furn_lo, house.furn_hi, house.furn_mask))
+    for lo, hi, m in parts:
         m = np.asarray(m)
         los.append(np.asarray(lo)[m, :2])
         his.append(np.asarray(hi)[m, :2])
@@ -27,11 +29,11 @@ def cell_centres(origin, cell, shape):
     return np.meshgrid(x, y, indexing="ij")
 
 
-def occupancy(house, origin, cell, shape, inflate, objects=True):
+def occupancy(house, origin, cell, shape, inflate, objects=True, furniture=True):
     """True where a cell centre is within `inflate` of any footprint (every box against every cell)."""
     cx, cy = cell_centres(origin, cell, shape)
     occ = np.zeros(shape, bool)
-    for lo, hi in zip(*footprints(house, objects)):
+    for lo, hi in zip(*footprints(house, objects, furniture)):
         dx = np.maximum(np.maximum(lo[0] - cx, cx - hi[0]), 0.0)
         dy = np.maximum(np.maximum(lo[1] - cy, cy - hi[1]), 0.0)
         occ |= dx * dx + dy * dy <= inflate * inflate + 1e-12

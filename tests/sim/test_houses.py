@@ -200,12 +200,13 @@ def test_start_pose_has_clearance(layout, seed):
 
 @LAYOUTS
 @settings(max_examples=8)
-@given(SEEDS, st.sampled_from([0.0, 0.2, 0.35]), st.booleans())
-def test_occupancy_grid_matches_reference(layout, seed, inflate, objs):
+@given(SEEDS, st.sampled_from([0.0, 0.2, 0.35]), st.booleans(), st.booleans())
+def test_occupancy_grid_matches_reference(layout, seed, inflate, objs, furn):
     cfg = CFGS[layout]
     h, _ = house(seed, layout)
-    got = houses.occupancy_grid(h, cfg.cell_size, cfg.world_origin, cfg.grid_shape, inflate, objs)
-    np.testing.assert_array_equal(got, ref.occupancy(h, cfg.world_origin, cfg.cell_size, cfg.grid_shape, inflate, objs))
+    got = houses.occupancy_grid(h, cfg.cell_size, cfg.world_origin, cfg.grid_shape, inflate, objs, furn)
+    np.testing.assert_array_equal(got, ref.occupancy(h, cfg.world_origin, cfg.cell_size, cfg.grid_shape, inflate, objs,
+                                                     furn))
     assert got.any() and not got.all()
 
 
