@@ -2,6 +2,13 @@
 surface points: the JAX kernel against a per-instance NumPy loop, on the same inputs, in one run.
 
     python benchmarks/memory.py [--instances 1024] [--points 512] [--record]
+    python benchmarks/memory.py --bandwidth [--instances 10000000] [--points 64] [--record]
+
+--bandwidth (for an accelerator): one update over many instances, inputs drawn on the device, no NumPy
+loop (its first 1024 instances are checked against it instead). It reports the bytes the update must move
+(every input read once, every output written once) per second of a call, against the same bytes streamed
+by a plain reduction (`sum` of every input: the card's practical read bandwidth, measured in the same
+call) and against the card's datasheet peak where it is known.
 """
 from __future__ import annotations
 
@@ -66,12 +73,87 @@ def numpy_loop(belief, active, points, point_valid, category, last_check, t, dep
     return out_b, died
 
 
+# Datasheet memory bandwidth (bytes/s) by `device_kind`. Sources: NVIDIA H100 Tensor Core GPU datasheet
+# (H100 SXM, HBM3: 3.35 TB/s; H100 PCIe, HBM2e: 2 TB/s), NVIDIA H200 datasheet (4.8 TB/s).
+PEAK_BANDWIDTH = {"NVIDIA H100 80GB HBM3": 3.35e12, "NVIDIA H100 PCIe": 2.0e12, "NVIDIA H200": 4.8e12}
+
+
+def device_inputs(key, n, p):
+    """The benchmark's scene drawn on the device (as main's NumPy draw, at any size): [n, p, 3] points
+    around n centres in front of the camera, 95% valid, beliefs, activity, categories, last checks."""
+    k = jax.random.split(key, 7)
+    lo, hi = jnp.array([0.5, -3.0, 0.0]), jnp.array([5.0, 3.0, 2.0])
+    centres = jax.random.uniform(k[0], (n, 1, 3), minval=lo, maxval=hi)
+    points = centres + 0.15 * jax.random.normal(k[1], (n, p, 3))
+    return (jax.random.uniform(k[2], (n,), minval=0.2, maxval=1.0), jax.random.uniform(k[3], (n,)) < 0.95,
+            points, jax.random.uniform(k[4], (n, p)) < 0.95, jax.random.randint(k[5], (n,), 0, 40),
+            jax.random.randint(k[6], (n,), 0, 20))
+
+
+def nbytes(tree) -> int:
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree))
+
+
+def bandwidth(a):
+    """--bandwidth: bytes an update must move per second, against a streaming read of the same inputs."""
+    n, p = a.instances, a.points
+    cam = Camera.from_fov(64, 48)
+    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.3, 1.0, 0.2)
+    depth = np.random.default_rng(0).uniform(0.5, 5.0, (48, 64)).astype(np.float32)
+    frame = DepthFrame.create(depth, pose, cam)
+    params = MemoryParams()
+    inputs = jax.jit(device_inputs, static_argnums=(1, 2))(jax.random.key(0), n, p)
+    f = jax.jit(persistence.update)
+    out = jax.block_until_ready(f(*inputs, 20, frame, params))
+    moved = nbytes(inputs) + nbytes(frame) + nbytes(out)
+    t_upd = best_of(lambda: jax.block_until_ready(f(*inputs, 20, frame, params)), repeats=7, number=5)
+    stream = jax.jit(lambda xs: [x.astype(jnp.float32).sum() for x in xs])   # every input read once
+    jax.block_until_ready(stream(inputs))
+    t_read = best_of(lambda: jax.block_until_ready(stream(inputs)), repeats=7, number=5)
+    read = nbytes(inputs)
+    kind = jax.devices()[0].device_kind
+    peak = PEAK_BANDWIDTH.get(kind)
+    # the kernel's answer on a slice, against the loop (same as main's check)
+    m = min(n, 1024)
+    sl = [np.asarray(x[:m]) for x in inputs]
+    pd = {k: np.asarray(getattr(params, k)) for k in params.__dataclass_fields__}
+    pd = {k: (v if v.ndim else v.item()) for k, v in pd.items()}
+    pd["max_depth"], pd["margin_px"] = float(cam.max_depth), persistence.MARGIN_PX
+    ref_b, ref_died = numpy_loop(sl[0].astype(np.float64), sl[1], sl[2].astype(np.float64), sl[3], sl[4], sl[5], 20,
+                                 np.asarray(frame.depth, np.float64), np.asarray(frame.valid),
+                                 np.asarray(pose.rot, np.float64), np.asarray(pose.trans, np.float64),
+                                 (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)), pd)
+    np.testing.assert_allclose(np.asarray(out["belief"][:m]), ref_b, rtol=1e-3, atol=1e-5)
+    assert np.array_equal(np.asarray(out["died"][:m]), ref_died)
+    rows = [["persistence.update", f"{t_upd * 1e3:.2f}", f"{moved / 1e9:.2f}", f"{moved / t_upd / 1e9:,.0f}",
+             f"{moved / t_upd / peak:.0%}" if peak else "-"],
+            ["streaming read of its inputs (sum)", f"{t_read * 1e3:.2f}", f"{read / 1e9:.2f}",
+             f"{read / t_read / 1e9:,.0f}", f"{read / t_read / peak:.0%}" if peak else "-"]]
+    bar = (f" Bar: >= 50% of the card's memory bandwidth (datasheet {peak / 1e12:.2f} TB/s)." if peak
+           else f" Bar: >= 50% of the card's memory bandwidth ({kind}: no datasheet figure here).")
+    txt = (f"Persistence update at scale, {n:,} instances x {p} surface points, one 64 x 48 depth frame "
+           f"(`python benchmarks/memory.py --bandwidth --instances {n} --points {p}`): bytes the update must "
+           f"move (inputs read once, outputs written once) per second.{bar}\n\n"
+           + table(["program", "ms / call", "GB moved", "GB/s", "of datasheet peak"], rows)
+           + f"\n\nThe update moves its bytes at {moved / t_upd / (read / t_read):.0%} of the streaming read's "
+           f"rate; its first {m} instances match the NumPy loop.")
+    print(txt)
+    if a.record:
+        record("Persistence update (memory)", txt)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--instances", type=int, default=1024)
-    ap.add_argument("--points", type=int, default=512)
+    ap.add_argument("--instances", type=int, help="default 1024 (10,000,000 with --bandwidth)")
+    ap.add_argument("--points", type=int, help="default 512 (64 with --bandwidth)")
+    ap.add_argument("--rounds", type=int, default=9, help="interleaved timing rounds (kernel and loop)")
+    ap.add_argument("--bandwidth", action="store_true", help="bytes/s at scale on the device, no NumPy loop")
     ap.add_argument("--record", action="store_true", help="write the result into BENCHMARKS.md")
     a = ap.parse_args(argv)
+    a.instances = a.instances or (10_000_000 if a.bandwidth else 1024)
+    a.points = a.points or (64 if a.bandwidth else 512)
+    if a.bandwidth:
+        return bandwidth(a)
     n, p = a.instances, a.points
     rng = np.random.default_rng(0)
     cam = Camera.from_fov(64, 48)
@@ -93,7 +175,6 @@ def main(argv=None):
             jnp.asarray(category), jnp.asarray(last_check), t, frame, params)
     out = f(*args)
     jax.block_until_ready(out)
-    t_jax = best_of(lambda: jax.block_until_ready(f(*args)), repeats=7, number=10)
 
     pd = {k: np.asarray(getattr(params, k)) for k in params.__dataclass_fields__}
     pd = {k: (v if v.ndim else v.item()) for k, v in pd.items()}
@@ -103,19 +184,26 @@ def main(argv=None):
                np.asarray(frame.depth, np.float64), np.asarray(frame.valid), np.asarray(pose.rot, np.float64),
                np.asarray(pose.trans, np.float64), (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)), pd)
     ref_b, ref_died = numpy_loop(*np_args)
-    t_np = best_of(lambda: numpy_loop(*np_args), repeats=3)
+    # Interleaved rounds, each timing both (10 kernel calls, one loop): this machine's speed wanders by
+    # up to 2x within minutes, and a ratio of two separately timed bests mixes two machine states.
+    t_jax, t_np = np.array([(best_of(lambda: jax.block_until_ready(f(*args)), repeats=1, number=10),
+                             best_of(lambda: numpy_loop(*np_args), repeats=1)) for _ in range(a.rounds)]).T
+    ratio = np.median(t_np / t_jax)
 
     # Same answer, or the comparison means nothing.
     np.testing.assert_allclose(np.asarray(out["belief"]), ref_b, rtol=1e-3, atol=1e-5)
     assert np.array_equal(np.asarray(out["died"]), ref_died)
 
-    rows = [["JAX kernel (jit)", f"{t_jax * 1e3:.3f}", f"{n / t_jax:,.0f}", "1.0x"],
-            ["per-instance NumPy loop", f"{t_np * 1e3:.2f}", f"{n / t_np:,.0f}", f"{t_np / t_jax:.0f}x slower"]]
+    rows = [["JAX kernel (jit)", f"{np.median(t_jax) * 1e3:.3f}", f"{t_jax.min() * 1e3:.3f}",
+             f"{n / np.median(t_jax):,.0f}"],
+            ["per-instance NumPy loop", f"{np.median(t_np) * 1e3:.2f}", f"{t_np.min() * 1e3:.2f}",
+             f"{n / np.median(t_np):,.0f}"]]
     txt = (f"Persistence update, {n} instances x {p} surface points, 64 x 48 depth "
-           f"(`python benchmarks/memory.py`). Bar: JAX >= 100x the NumPy loop.\n\n"
-           + table(["implementation", "ms / update", "instances / s", "relative"], rows)
-           + f"\n\nspeed-up: {t_np / t_jax:.0f}x; checked {int(np.asarray(out['checked']).sum())} instances,"
-           f" same beliefs and deaths as the loop.")
+           f"(`python benchmarks/memory.py`), {a.rounds} interleaved rounds. Bar: JAX >= 100x the NumPy loop."
+           f"\n\n" + table(["implementation", "ms / update (median)", "best", "instances / s (median)"], rows)
+           + f"\n\nspeed-up: {ratio:.0f}x, the median of the rounds' ratios (range {(t_np / t_jax).min():.0f}-"
+           f"{(t_np / t_jax).max():.0f}x); checked {int(np.asarray(out['checked']).sum())} instances, same "
+           f"beliefs and deaths as the loop.")
     print(txt)
     if a.record:
         record("Persistence update (memory)", txt)

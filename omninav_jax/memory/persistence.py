@@ -63,11 +63,15 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margi
     """Projected depth d̂, observed depth d, the window's smallest depth d_win (`free_window_depth`),
     tolerance τ_d(d̂) and the mask of points that give an observation.
 
-    Written per coordinate (not as a matrix product over the trailing axis of 3) and with a single gather
-    of (d, d_win) pairs: this is the hot loop of the memory factor, over instances x points."""
+    The hot loop of the memory factor, over instances x points, in two passes on the CPU: the projection
+    (coordinates read as three planes, written per coordinate rather than as a matrix product over the
+    trailing axis of 3) gives d̂ and the pixel index packed as one complex64 pair, materialised; then one
+    gather of (d, d_win) pairs. A point that gives no observation indexes an extra table entry reading
+    d = 0, so the gather alone decides `ok` (d > 0), as it does for an invalid pixel."""
     cam = frame.camera
     rot, trans = frame.pose.rot, frame.pose.trans
-    w = [points[..., i] - trans[i] for i in range(3)]
+    planes = jnp.moveaxis(points, -1, 0)                     # [3, ...]: unit-stride loads, vectorised
+    w = [planes[i] - trans[i] for i in range(3)]
     x, y, d_hat = ((rot[0, j] * w[0] + rot[1, j] * w[1] + rot[2, j] * w[2]) for j in range(3))   # Rᵀ(p − t)
     inv_z = 1.0 / d_hat
     u = cam.fx * x * inv_z + cam.cx
@@ -78,14 +82,20 @@ def _observe(points, point_valid, frame: DepthFrame, params: MemoryParams, margi
           & (d_hat <= cam.max_depth))
     # The lateral margin in pixels at this depth, ceil(f δ / d̂), capped by the table's rows.
     r = jnp.clip(jnp.ceil(cam.fx * params.empty_margin * inv_z), 0, margin_px).astype(jnp.int32)
-    pix = jnp.where(ok, r * (cam.width * cam.height) + v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), 0)
-    pix = cpu_fusion_barrier(pix)            # the projection fused into the gather runs unvectorised on CPU
+    hw = cam.width * cam.height
+    none = (margin_px + 1) * hw                              # the extra entry: d = 0, no observation
+    pix = jnp.where(ok, r * hw + v.astype(jnp.int32) * cam.width + u.astype(jnp.int32), none)
+    # One materialised pass (the projection fused into the gather runs unvectorised on CPU); the index,
+    # < 2^24, is exact as a float32.
+    packed = cpu_fusion_barrier(jax.lax.complex(d_hat, pix.astype(jnp.float32)))
+    d_hat, pix = packed.real, packed.imag.astype(jnp.int32)
     win = free_window_depth(frame, margin_px)
     # one gather of (d, d_win) pairs packed as complex64 (two scalar gathers are slower on the CPU)
     table = jax.lax.complex(jnp.tile(win[0], margin_px + 1), win.reshape(-1))
+    table = jnp.concatenate([table, jnp.zeros(1, table.dtype)])
     dd = table[pix]
     d, d_win = dd.real, dd.imag
-    ok = ok & (d > 0)                     # d = 0: invalid pixel (zeroed above), no second gather of `valid`
+    ok = d > 0                            # d = 0: no observation, or an invalid pixel (zeroed above)
     tau = params.tau0 + params.kappa * d_hat * d_hat
     return d_hat, d, d_win, tau, ok
 
