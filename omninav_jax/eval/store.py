@@ -63,7 +63,7 @@ ROW_COUNT_KEYS = ("episodes",)
 NON_RESULT_SEARCH_KEYS = ("sweep_loop", "sweep_unroll")
 # Bump when a code change moves results (module docstring); 0 leaves the hash without a version. What
 # each version changed: docs/store.md.
-RESULTS_VERSION = 6
+RESULTS_VERSION = 7
 FORMAT = 2
 MANIFEST = "manifest.json"
 LOCK = ".writer.lock"

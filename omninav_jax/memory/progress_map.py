@@ -238,7 +238,7 @@ def integrate(pm: ProgressMap, frame: DepthFrame, params: MemoryParams, config: 
     or lies more than 2^22 cells from the grid's corner, counts as invalid too); pose camera-to-world. A pixel is central when
     |azimuth of its column| <= central_fov_deg / 2 (`geometry.pixel_azimuth`; default 50°, the paper's);
     its endpoint becomes EXPLORED when also depth <= params.explore_range (default inf). An endpoint in the
-    obstacle band raises its cell's height when depth <= params.obstacle_range (default inf).
+    obstacle band raises its cell's height when depth <= params.obstacle_range (default 3 m).
     max_range (m, static, default 7.5): bound on a ray's horizontal length for exact traversal; rays
     longer than it are truncated and set `overflow` (module docstring).
 
