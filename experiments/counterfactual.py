@@ -419,6 +419,9 @@ def main(argv=None) -> int:
 
     a = parser().parse_intermixed_args(argv)
     t0 = time.time()
+    for path in (a.save, a.out):            # their folders exist before the traces run, not after
+        if path:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
     config = cfg_mod.load(a.config, a.overrides)
     refuse_test(config)
     eps = parse_range(a.episodes)
@@ -452,13 +455,13 @@ def main(argv=None) -> int:
               "", "confirmation (every live step with a candidate):", "", confirm_table(conf, names)]
     report += check
     report += ["", "per episode:"] + log
-    if a.save:
-        np.savez_compressed(a.save, episodes=eps, names=np.asarray(names),
-                            **{k: np.stack([t[k] for t in saved]) for k in saved[0]})
     text = "\n".join(report)
     print("\n" + text)
     if a.out:
         Path(a.out).write_text(text + "\n")
+    if a.save:
+        np.savez_compressed(a.save, episodes=eps, names=np.asarray(names),
+                            **{k: np.stack([t[k] for t in saved]) for k in saved[0]})
     return 0
 
 
