@@ -19,6 +19,6 @@ memory: {voxel_size: 0.1, max_instances: 256, max_voxels: 32768, world_origin: [
          world_extent: [30.0, 30.0, 3.5]}
 params:
   agent: {stuck_steps: 6, backoff_steps: 2}
-  # lam 1.0: chosen on the dev houses by the lambda study (results/lambda_dev: the best SR averaged over
+  # lam 1.0: chosen on the dev houses by the lambda study (results/lambda_dev_v6_2026-12-24: the best SR averaged over
   # the four methods, and OmniNav's best), 2026-12-24; never on test.
   search: {commit_steps: 8, lam: 1.0}

@@ -29,7 +29,7 @@ world: {head: [64, 48], head_height: 0.88, substeps: 25}
 memory: {voxel_size: 0.1, max_instances: 192, max_voxels: 32768, max_new_per_frame: 16,
          world_origin: [-15.0, -15.0, -0.5], world_extent: [30.0, 30.0, 3.5]}
 # Step-counted parameters at the 0.5 s control period (docs/regime.md); lam 1.0: the one lambda every task
-# shares, chosen on the ObjectNav dev houses (results/lambda_dev), never on test.
+# shares, chosen on the ObjectNav dev houses (results/lambda_dev_v6_2026-12-24), never on test.
 params:
   agent: {stuck_steps: 6, backoff_steps: 2}
   search: {commit_steps: 8, lam: 1.0, reach_radius: 0.5}

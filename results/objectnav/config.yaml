@@ -23,6 +23,6 @@ memory: {voxel_size: 0.1, max_instances: 192, max_voxels: 32768, world_origin: [
 # (docs/regime.md): stuck window 3 s, back-off 1 s, a frontier kept 4 s.
 params:
   agent: {stuck_steps: 6, backoff_steps: 2}
-  # lam 1.0: chosen on the dev houses by the lambda study (results/lambda_dev: the best SR averaged over
+  # lam 1.0: chosen on the dev houses by the lambda study (results/lambda_dev_v6_2026-12-24: the best SR averaged over
   # the four methods, and OmniNav's best), 2026-12-24; never on test.
   search: {commit_steps: 8, lam: 1.0}
