@@ -73,6 +73,34 @@ def numpy_loop(belief, active, points, point_valid, category, last_check, t, dep
     return out_b, died
 
 
+def scene(rng):
+    """The benchmark's camera: a 64 x 48 frame of uniform depths drawn from rng, posed at the origin."""
+    cam = Camera.from_fov(64, 48)
+    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.3, 1.0, 0.2)
+    return DepthFrame.create(rng.uniform(0.5, 5.0, (48, 64)).astype(np.float32), pose, cam)
+
+
+def loop_args(instances, t, frame: DepthFrame, params: MemoryParams):
+    """numpy_loop's arguments for the instance arrays (belief, active, points, point_valid, category,
+    last_check) of a kernel call: float64 where the loop computes, the params as plain numbers."""
+    belief, active, points, point_valid, category, last_check = (np.asarray(x) for x in instances)
+    cam, pose = frame.camera, frame.pose
+    pd = {k: np.asarray(getattr(params, k)) for k in params.__dataclass_fields__}
+    pd = {k: (v if v.ndim else v.item()) for k, v in pd.items()}
+    pd["max_depth"], pd["margin_px"] = float(cam.max_depth), persistence.MARGIN_PX
+    return (belief.astype(np.float64), active, points.astype(np.float64), point_valid, category, last_check, t,
+            np.asarray(frame.depth, np.float64), np.asarray(frame.valid), np.asarray(pose.rot, np.float64),
+            np.asarray(pose.trans, np.float64), (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)), pd)
+
+
+def check_against_loop(out, ref):
+    """Same beliefs and deaths as the loop on the instances it ran, or the comparison means nothing."""
+    ref_b, ref_died = ref
+    m = len(ref_b)
+    np.testing.assert_allclose(np.asarray(out["belief"][:m]), ref_b, rtol=1e-3, atol=1e-5)
+    assert np.array_equal(np.asarray(out["died"][:m]), ref_died)
+
+
 # Datasheet memory bandwidth (bytes/s) by `device_kind`. Sources: NVIDIA H100 Tensor Core GPU datasheet
 # (H100 SXM, HBM3: 3.35 TB/s; H100 PCIe, HBM2e: 2 TB/s), NVIDIA H200 datasheet (4.8 TB/s).
 PEAK_BANDWIDTH = {"NVIDIA H100 80GB HBM3": 3.35e12, "NVIDIA H100 PCIe": 2.0e12, "NVIDIA H200": 4.8e12}
@@ -97,11 +125,7 @@ def nbytes(tree) -> int:
 def bandwidth(a):
     """--bandwidth: bytes an update must move per second, against a streaming read of the same inputs."""
     n, p = a.instances, a.points
-    cam = Camera.from_fov(64, 48)
-    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.3, 1.0, 0.2)
-    depth = np.random.default_rng(0).uniform(0.5, 5.0, (48, 64)).astype(np.float32)
-    frame = DepthFrame.create(depth, pose, cam)
-    params = MemoryParams()
+    frame, params = scene(np.random.default_rng(0)), MemoryParams()
     inputs = jax.jit(device_inputs, static_argnums=(1, 2))(jax.random.key(0), n, p)
     f = jax.jit(persistence.update)
     out = jax.block_until_ready(f(*inputs, 20, frame, params))
@@ -113,18 +137,8 @@ def bandwidth(a):
     read = nbytes(inputs)
     kind = jax.devices()[0].device_kind
     peak = PEAK_BANDWIDTH.get(kind)
-    # the kernel's answer on a slice, against the loop (same as main's check)
-    m = min(n, 1024)
-    sl = [np.asarray(x[:m]) for x in inputs]
-    pd = {k: np.asarray(getattr(params, k)) for k in params.__dataclass_fields__}
-    pd = {k: (v if v.ndim else v.item()) for k, v in pd.items()}
-    pd["max_depth"], pd["margin_px"] = float(cam.max_depth), persistence.MARGIN_PX
-    ref_b, ref_died = numpy_loop(sl[0].astype(np.float64), sl[1], sl[2].astype(np.float64), sl[3], sl[4], sl[5], 20,
-                                 np.asarray(frame.depth, np.float64), np.asarray(frame.valid),
-                                 np.asarray(pose.rot, np.float64), np.asarray(pose.trans, np.float64),
-                                 (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)), pd)
-    np.testing.assert_allclose(np.asarray(out["belief"][:m]), ref_b, rtol=1e-3, atol=1e-5)
-    assert np.array_equal(np.asarray(out["died"][:m]), ref_died)
+    m = min(n, 1024)                                    # the kernel's answer on a slice, against the loop
+    check_against_loop(out, numpy_loop(*loop_args([x[:m] for x in inputs], 20, frame, params)))
     rows = [["persistence.update", f"{t_upd * 1e3:.2f}", f"{moved / 1e9:.2f}", f"{moved / t_upd / 1e9:,.0f}",
              f"{moved / t_upd / peak:.0%}" if peak else "-"],
             ["streaming read of its inputs (sum)", f"{t_read * 1e3:.2f}", f"{read / 1e9:.2f}",
@@ -156,10 +170,7 @@ def main(argv=None):
         return bandwidth(a)
     n, p = a.instances, a.points
     rng = np.random.default_rng(0)
-    cam = Camera.from_fov(64, 48)
-    pose = geometry.camera_pose_from_base(0.0, 0.0, 0.3, 1.0, 0.2)
-    depth = rng.uniform(0.5, 5.0, (48, 64)).astype(np.float32)
-    frame = DepthFrame.create(depth, pose, cam)
+    frame = scene(rng)
     centres = np.stack([rng.uniform(0.5, 5, n), rng.uniform(-3, 3, n), rng.uniform(0, 2, n)], 1)
     points = (centres[:, None] + rng.normal(0, 0.15, (n, p, 3))).astype(np.float32)
     point_valid = rng.random((n, p)) < 0.95
@@ -167,32 +178,20 @@ def main(argv=None):
     active = rng.random(n) < 0.95
     category = rng.integers(0, 40, n).astype(np.int32)
     last_check = rng.integers(0, 20, n).astype(np.int32)
+    instances = (belief, active, points, point_valid, category, last_check)
     params = MemoryParams()
     t = 20
 
     f = jax.jit(persistence.update)
-    args = (jnp.asarray(belief), jnp.asarray(active), jnp.asarray(points), jnp.asarray(point_valid),
-            jnp.asarray(category), jnp.asarray(last_check), t, frame, params)
-    out = f(*args)
-    jax.block_until_ready(out)
-
-    pd = {k: np.asarray(getattr(params, k)) for k in params.__dataclass_fields__}
-    pd = {k: (v if v.ndim else v.item()) for k, v in pd.items()}
-    pd["max_depth"] = float(cam.max_depth)
-    pd["margin_px"] = persistence.MARGIN_PX
-    np_args = (belief.astype(np.float64), active, points.astype(np.float64), point_valid, category, last_check, t,
-               np.asarray(frame.depth, np.float64), np.asarray(frame.valid), np.asarray(pose.rot, np.float64),
-               np.asarray(pose.trans, np.float64), (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)), pd)
-    ref_b, ref_died = numpy_loop(*np_args)
+    args = (*map(jnp.asarray, instances), t, frame, params)
+    out = jax.block_until_ready(f(*args))
+    np_args = loop_args(instances, t, frame, params)
+    check_against_loop(out, numpy_loop(*np_args))
     # Interleaved rounds, each timing both (10 kernel calls, one loop): this machine's speed wanders by
     # up to 2x within minutes, and a ratio of two separately timed bests mixes two machine states.
     t_jax, t_np = np.array([(best_of(lambda: jax.block_until_ready(f(*args)), repeats=1, number=10),
                              best_of(lambda: numpy_loop(*np_args), repeats=1)) for _ in range(a.rounds)]).T
     ratio = np.median(t_np / t_jax)
-
-    # Same answer, or the comparison means nothing.
-    np.testing.assert_allclose(np.asarray(out["belief"]), ref_b, rtol=1e-3, atol=1e-5)
-    assert np.array_equal(np.asarray(out["died"]), ref_died)
 
     rows = [["JAX kernel (jit)", f"{np.median(t_jax) * 1e3:.3f}", f"{t_jax.min() * 1e3:.3f}",
              f"{n / np.median(t_jax):,.0f}"],

@@ -130,9 +130,10 @@ class MemoryParams:
       obstacle_range (m, camera z): a ray's endpoint marks its cell occupied (obstacle band) only this
       near; farther rays still make their cells OBSERVED. Default 3 m (RESULTS_VERSION 7; inf, the
       paper's reading, before): chosen on the dev houses by a rule fixed before the sweeps
-      (results/README.md, range_dev; docs/parameters.md). Why a range: depth noise grows as d² (sim.camera, 5 mm + 0.4% d²: 0.1 m std at 5 m), so far endpoints of
-      walls and furniture land in free space, and an occupied cell is never cleared; ROS's costmap_2d
-      marks obstacles within its `obstacle_range` (2.5 m by default) for the same reason.
+      (results/README.md, range_dev; docs/parameters.md). Why a range: depth noise grows as d²
+      (sim.camera, 5 mm + 0.4% d²: 0.1 m std at 5 m), so far endpoints of walls and furniture land in
+      free space, and an occupied cell is never cleared; ROS's costmap_2d marks obstacles within its
+      `obstacle_range` (2.5 m by default) for the same reason.
     """
 
     epsilon: Float[Array, ""] = _f32(0.01)

@@ -14,6 +14,4 @@ timeout $left python3 -m omninav_jax.cli paper --out .gpu/paper wandb.mode=disab
 (cd .gpu/paper && tar -cf $OUT/paper.tar $(ls paper.md */chunk_*.npz */manifest.json */results.md */results.csv \
   */curves.png 2>/dev/null))
 tar -tvf $OUT/paper.tar | tail -5
-# the compile cache this machine wrote (it lives in /tmp and is lost with the machine): sizes, to
-# decide whether carrying it per card type fits the 64 MiB carry limit (issue 38)
-echo "jax cache: $(du -sh /tmp/jaxcache 2>/dev/null | cut -f1) in $(ls /tmp/jaxcache 2>/dev/null | wc -l) files; largest:"; ls -lS /tmp/jaxcache 2>/dev/null | sed -n 2,4p
+bash scripts/device/cache_size.sh
