@@ -2,6 +2,7 @@
 # after subtask 1, on the TEST houses (eval/splits.py: run once per result version, no single episode
 # looked at before the table is written). The Habitat-like regime of configs/objectnav.yaml (docs/regime.md:
 # 0.5 s decisions, corridor houses of 8-15 rooms, success with the goal in view); 500 decisions a subtask.
+name: dynamic
 task: dynamic
 split: test
 # without_dynamic_memory (persistence off, confirmation kept) separates the stale instance's effect from

@@ -3,6 +3,7 @@
 # view). The lambda study, one curve per method (nearest frontier is lambda 0 by its name: left out):
 #   omninav sweep configs/objectnav_dev.yaml --grid params.search.lam=0,0.25,0.5,0.75,1 \
 #     methods=[omninav,without_progress,without_dpa,semantic_prior_only]
+name: objectnav_dev
 task: objectnav
 split: dev
 methods: [omninav, without_progress, without_dpa, nearest_frontier, semantic_prior_only]

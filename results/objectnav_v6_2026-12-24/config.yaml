@@ -4,6 +4,7 @@
 # corridor houses of 8-15 rooms (docs/houses.md); success = stop within 1 m of a goal that is in view
 # (habitat's ObjectNav v2 view points; docs/tasks.md). lambda is the one every method shares: chosen on the
 # dev houses by the lambda study (configs/objectnav_dev.yaml, results/README.md), never here.
+name: objectnav
 task: objectnav
 split: test
 methods: [omninav, without_progress, without_dpa, nearest_frontier, semantic_prior_only]
