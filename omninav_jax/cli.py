@@ -132,6 +132,8 @@ def _paper(argv) -> int:
     store.resolve_out(a.out, a.allow_outside)
     out = Path(a.out)
     planned = paper.plan(Path(a.configs), out, a.overrides, only)
+    if a.jobs > 1 and not a.status:
+        paper.host_only()                   # before anything imports MJX or builds an array
     startup.start(a)                        # (counting a store's rows reads it with the package imported)
     if a.status:
         startup.say(paper.status_table(planned, {p.study.name: paper.rows_done(p) for p in planned}))

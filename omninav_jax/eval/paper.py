@@ -193,6 +193,18 @@ def child_argv(p: Planned, time_limit: float | None = None, options=()) -> list[
     return argv
 
 
+def host_only() -> None:
+    """This process on the CPU alone (JAX's `jax_platforms`; the environment is untouched, so the children
+    `run_parallel` starts still see the accelerator). For `--jobs N > 1`, whose children do all the
+    accelerator's work: checking the studies' params builds small arrays, and on a GPU that made the parent
+    take the card first (JAX preallocates 75% of its memory). On one NVIDIA H200 (2026-12-25) the first of
+    two children then failed to initialise CUDA ("no supported devices found"); the other ran. That the
+    parent's hold was the cause is the likely reading, not re-run."""
+    import jax
+
+    jax.config.update("jax_platforms", "cpu")
+
+
 def run_parallel(planned: list[Planned], out: Path, jobs: int, time_limit: float | None = None, log=print,
                  options=(), argv_of=child_argv, poll: float = 1.0) -> bool:
     """`run` with up to `jobs` studies at once, each in a process of its own (`child_argv`), so one study

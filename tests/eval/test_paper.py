@@ -101,3 +101,31 @@ def test_jobs_run_at_most_n_studies_at_once_and_write_the_status(tmp_path):
         f.unlink()
     assert paper.run_parallel(planned, tmp_path / "p", 2, time_limit=0, log=lines.append, argv_of=argv_of) is False
     assert not list(marks.iterdir())
+
+
+def test_with_jobs_the_parent_process_keeps_off_the_accelerator(tmp_path):
+    """`--jobs 2`: the parent only plans, checks and waits, so it runs on the CPU (`paper.host_only`) and
+    leaves the accelerator to its children, whose environment still names none. Run in a fresh process
+    without JAX_PLATFORMS (the suite's own process has JAX started already); the children are stood in for."""
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import os, sys, jax
+sys.path.insert(0, {str(ROOT)!r})
+from omninav_jax import cli
+from omninav_jax.eval import paper
+def stand_in(planned, out, jobs, **kw):
+    print("platforms", jax.config.jax_platforms, "backend", jax.default_backend(),
+          "env", os.environ.get("JAX_PLATFORMS"), "studies", [p.study.name for p in planned], "jobs", jobs)
+    return True
+paper.run_parallel = stand_in
+os.chdir({str(ROOT)!r})
+sys.exit(cli.main(["paper", "--jobs", "2", "--only", "instancenav", "--out", {str(tmp_path / "p")!r},
+                   "--allow-outside", "episodes=1"]))
+"""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_PLATFORMS"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "platforms cpu backend cpu env None studies ['instancenav'] jobs 2" in done.stdout, done.stdout
