@@ -361,14 +361,28 @@ def group_line(gs: list[dict]) -> str:
 PAIRS = (("base", "base"), ("end_mode", "mode"), ("goal", "goal"))     # (here, eval.viz.trace_rows)
 
 
+def departure(tr: dict, a: int, cell_size: float) -> tuple[int, str | None]:
+    """(step, kind): the first step where ablation `a`'s own rollout can depart from OmniNav's. "goal": the
+    committed frontier goal differs (`compare`'s first); "act": in a trace with the confirmation's views,
+    what the agent acts on differs first (`compare_confirm`'s first_act: the VLM / E-E ablations depart
+    there, with the same frontier goals); (-1, None): neither, on the live steps."""
+    f = compare(tr, a, cell_size)["first"]
+    fa = compare_confirm(tr, a)["first_act"] if "best" in tr else -1
+    if fa >= 0 and (f < 0 or fa < f):
+        return fa, "act"
+    return (f, "goal") if f >= 0 else (-1, None)
+
+
 def agrees(tr: dict, ref: dict, a: int, cell_size: float) -> bool:
     """Whether the package's own traced row of ablation `a` (`ref`: base, mode, goal [T, ...]) is what the
-    counterfactual predicts from OmniNav's trace `tr`: the same base poses and modes up to the first
-    divergence (all live steps if none), and there its goal is the counterfactual's."""
-    f = compare(tr, a, cell_size)["first"]
-    n = f + 1 if f >= 0 else int(np.sum(tr["live"]))
-    same = np.array_equal(tr["base"][:n], ref["base"][:n]) and np.array_equal(tr["end_mode"][:n], ref["mode"][:n])
-    return same and (f < 0 or np.array_equal(ref["goal"][f], tr["cell"][f, a + 1]))
+    counterfactual predicts from OmniNav's trace `tr`: the same base poses up to and at the departure step
+    (`departure`; all live steps if none), the same modes before it (and at it, for a goal departure), and
+    at a goal departure its goal is the counterfactual's (an "act" departure's mode is the ablation's own)."""
+    d, kind = departure(tr, a, cell_size)
+    n = d + 1 if d >= 0 else int(np.sum(tr["live"]))
+    m = d if kind == "act" else n
+    same = np.array_equal(tr["base"][:n], ref["base"][:n]) and np.array_equal(tr["end_mode"][:m], ref["mode"][:m])
+    return same and (kind != "goal" or np.array_equal(ref["goal"][d], tr["cell"][d, a + 1]))
 
 
 def check_rows(config: dict, base, names: list[str], eps, trs: list[dict], cell_size: float, batch: int) -> list[str]:

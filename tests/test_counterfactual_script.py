@@ -166,3 +166,26 @@ def test_compare_confirm_counts_a_constructed_trace():
             "| 3 | 0 | 1 | 1 | 1/1 | 4 |") in text
     tr["exploit"][1] = [0, 1]                  # the ablation would pursue at step 1, a free step
     assert cf.compare_confirm(tr, 0)["act_go"] == 1 and cf.compare_confirm(tr, 0)["first_act"] == 1
+
+
+def test_agrees_predicts_a_confirmation_departure():
+    """The VLM / E-E ablations keep OmniNav's frontier goals and depart where what the agent acts on
+    differs (`compare_confirm`'s first_act): their own row must be OmniNav's before that step (base and
+    mode) and at it (base), whatever follows; a departure earlier than that is not predicted."""
+    tr = _trace()
+    tr["cell"][6, 2] = tr["cell"][6, 0]         # ablation 1 never diverges in its frontier goal
+    T = len(tr["live"])
+    tr.update(best=np.full((T, 3), 3), accept=np.zeros((T, 3), bool), exploit=np.zeros((T, 3), bool),
+              cand_accepted=np.zeros((T, 3), bool), alpha_best=np.zeros(T), n_obs_best=np.zeros(T),
+              vlm_best=np.zeros(T, bool))
+    tr["exploit"][3, 0] = True                  # OmniNav takes up its candidate at step 3, free to; ablation 1 not
+    assert cf.departure(tr, 1, 0.1) == (3, "act") and cf.departure(tr, 0, 0.1) == (1, "goal")
+    ref = dict(base=tr["base"].copy(), mode=tr["mode"].copy(), goal=tr["goal"].copy())
+    ref["mode"][3:] = E                         # after the step it acts otherwise: its mode and poses are its own
+    ref["base"][4:] += 1.0
+    assert cf.agrees(tr, ref, 1, 0.1)
+    ref["base"][3] += 1.0                       # but at the step itself its pose was OmniNav's
+    assert not cf.agrees(tr, ref, 1, 0.1)
+    ref["base"][3] -= 1.0
+    ref["mode"][2] = A                          # and before it, its modes
+    assert not cf.agrees(tr, ref, 1, 0.1)
