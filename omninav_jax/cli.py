@@ -132,7 +132,7 @@ def _paper(argv) -> int:
     store.resolve_out(a.out, a.allow_outside)
     out = Path(a.out)
     planned = paper.plan(Path(a.configs), out, a.overrides, only)
-    if a.jobs > 1 and not a.status:
+    if a.jobs > 1:
         paper.host_only()                   # before anything imports MJX or builds an array
     startup.start(a)                        # (counting a store's rows reads it with the package imported)
     if a.status:

@@ -9,11 +9,8 @@ set -o pipefail
 source scripts/device/on.sh
 cfg=$1; name=$2; secs=$3; shift 3
 mkdir -p .gpu/$name
-# --time-limit: the run stops 75 s before `left` runs out (counted from the run's start, the world's build
-# included; a pool call of 25 steps can run past the check) and writes the rows finished by then; `timeout`
-# stays as the backstop.
-left=$((secs - SECONDS - 20))      # the wheels' install and the imports came first; 20 s for the tar
+call_limits $secs                  # left, pool_limit (on.sh); `timeout` stays as the backstop
 timeout $left python3 -m omninav_jax.cli run $cfg out=.gpu/$name wandb.mode=disabled progress=false "$@" \
-  --time-limit $((left - 75)) 2>&1 | tee $OUT/$name.log | tail -40
+  --time-limit $pool_limit 2>&1 | tee $OUT/$name.log | tail -40
 (cd .gpu/$name && tar -cf $OUT/$name.tar $(ls chunk_*.npz manifest.json results.md 2>/dev/null))
 tar -tvf $OUT/$name.tar
